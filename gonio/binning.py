@@ -1,0 +1,325 @@
+"""Partitions of the hemisphere into cells.
+
+Each partition gives cell bounds, a representative direction, the exact solid
+angle and projected solid angle of each cell, vectorised direction -> cell,
+and stratified sampling of directions inside a cell with density
+proportional to cos(theta).
+
+Directions are unit vectors pointing away from the surface, theta from +z,
+phi from +x toward +y (DESIGN §2).
+
+References
+----------
+- Shirley, P. and Chiu, K. (1997). A low distortion map between disk and
+  square. Journal of Graphics Tools 2(3).
+- Malley's method: a uniform point on the unit disk lifted to the hemisphere
+  is a cosine-distributed direction (e.g. Pharr, Jakob & Humphreys,
+  Physically Based Rendering, 4th ed., §A.5.3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import GonioError
+from .vec import angles, spherical
+
+_QUARTER_PI = np.pi / 4
+
+
+def _stratified_unit_square(n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points in [0, 1)^2: a jittered k x k grid (k = floor(sqrt n)) plus uniform extras.
+
+    Returns
+    -------
+    (n, 2) float. The strata come in random order, so the i-th point is
+    uniform on its own and independent of anything paired with it by index.
+    """
+    k = int(np.sqrt(n))
+    points = rng.random((n, 2))
+    i, j = np.divmod(rng.permutation(k * k), k)
+    points[: k * k, 0] += i
+    points[: k * k, 1] += j
+    points[: k * k] /= k
+    return points
+
+
+def lift(disk_xy: np.ndarray) -> np.ndarray:
+    """Malley lift of points on the unit disk to the upper hemisphere. ``(..., 2) -> (..., 3)``."""
+    x, y = disk_xy[..., 0], disk_xy[..., 1]
+    z = np.sqrt(np.maximum(0.0, 1.0 - x * x - y * y))
+    return np.stack([x, y, z], axis=-1)
+
+
+def _concentric_polar(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed radius and angle of the Shirley-Chiu map: the point is ``r (cos phi, sin phi)``."""
+    # Arithmetic selects instead of np.where: branch-free, several times faster.
+    wide = np.abs(a) > np.abs(b)
+    r = b + wide * (a - b)
+    ratio = (a + wide * (b - a)) / (r + (r == 0))  # |numerator| <= |r|; 0 at the centre
+    # wide: phi = pi/4 * b/a;  otherwise: phi = pi/2 - pi/4 * a/b
+    phi = _QUARTER_PI * (2.0 - 2.0 * wide + ratio * (2.0 * wide - 1.0))
+    return r, phi
+
+
+def square_to_disk(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Shirley-Chiu concentric map from [-1, 1]^2 to the unit disk. Area-preserving up to pi/4.
+
+    ``(...), (...) -> (..., 2)``
+    """
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    r, phi = _concentric_polar(a, b)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
+
+
+def square_to_hemisphere(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Concentric map then Malley lift: uniform (a, b) give cosine-distributed directions. ``(n,), (n,) -> (n, 3)``"""
+    r, phi = _concentric_polar(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    w = np.empty((len(r), 3))
+    w[:, 0] = r * np.cos(phi)
+    w[:, 1] = r * np.sin(phi)
+    w[:, 2] = np.sqrt(np.maximum(0.0, 1.0 - r * r))
+    return w
+
+
+def disk_to_square(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`square_to_disk`. ``(...), (...) -> (a, b)``, each in [-1, 1]."""
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+    r = np.minimum(np.sqrt(x * x + y * y), 1.0)
+    wide = np.abs(x) >= np.abs(y)
+    # The wedge's axis coordinate is +-r; the other follows from the angle
+    # to that axis, arctan of a ratio whose magnitude is at most 1.
+    # (Arithmetic selects instead of np.where: branch-free, several times faster.)
+    major = y + wide * (x - y)
+    ratio = (x + y - major) / (major + (major == 0))  # |minor| <= |major|; 0 at the centre
+    signed_r = np.copysign(r, major)
+    along = signed_r * np.arctan(ratio) * (1 / _QUARTER_PI)
+    a = along + wide * (signed_r - along)
+    return a, signed_r + along - a
+
+
+def _corner_integral(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``int_0^u int_0^v ds dt / sqrt(1 - max(s, t)^2)`` for 0 <= u, v <= 1.
+
+    The square [0, m]^2 (m = min) contributes ``int_0^m 2 s ds / sqrt(1-s^2)``
+    and the strip beyond it ``m (asin M - asin m)``.
+    """
+    m, big = np.minimum(u, v), np.maximum(u, v)
+    return 2 * (1 - np.sqrt(1 - m**2)) + m * (np.arcsin(big) - np.arcsin(m))
+
+
+class Partition:
+    """A set of cells on the upper hemisphere (or of incident directions).
+
+    Attributes (all ``(n,)`` float arrays, radians or steradians)
+    -------------------------------------------------------------
+    theta_lo, theta_hi, phi_lo, phi_hi
+        Bounds of each cell in (theta, phi); for Shirley-Chiu cells, which are
+        not (theta, phi) rectangles, the bounding ranges. ``phi_hi`` may exceed
+        2 pi for a cell that straddles phi = 0.
+    theta_center, phi_center
+        A representative direction of each cell.
+    solid_angle, projected_solid_angle
+        ``int_cell dw`` and ``int_cell cos(theta) dw``, exact.
+    """
+
+    scheme: str
+    resolution: list[int]
+
+    @property
+    def n(self) -> int:
+        """Number of cells."""
+        return len(self.solid_angle)
+
+    @property
+    def centers(self) -> np.ndarray:
+        """``(n, 3)`` representative unit direction of each cell."""
+        return spherical(self.theta_center, self.phi_center)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The cell arrays under their HDF5 names (DESIGN §7)."""
+        names = (
+            "theta_lo",
+            "theta_hi",
+            "phi_lo",
+            "phi_hi",
+            "theta_center",
+            "phi_center",
+            "solid_angle",
+            "projected_solid_angle",
+        )
+        return {name: getattr(self, name) for name in names}
+
+    def cell_of(self, w: np.ndarray) -> np.ndarray:
+        """Cell index of each direction. ``(..., 3) -> (...) int``; directions need not be unit."""
+        raise NotImplementedError
+
+    def sample(self, cell: int, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``(n, 3)`` unit directions in ``cell``, stratified, density proportional to cos(theta).
+
+        Strata come in random order: the k-th direction alone is distributed
+        as one cosine-weighted direction in the cell.
+        """
+        raise NotImplementedError
+
+    def same_as(self, other: Partition) -> bool:
+        """True when both partitions have the same cells."""
+        return (
+            type(self) is type(other)
+            and self.resolution == other.resolution
+            and all(np.array_equal(a, b) for a, b in zip(self.arrays().values(), other.arrays().values(), strict=True))
+        )
+
+
+class ShirleyChiu(Partition):
+    """An N x N grid on [-1, 1]^2 mapped to the disk by the concentric map and lifted.
+
+    Every cell has projected solid angle exactly pi / N^2; no cell degenerates
+    at the pole; direction -> cell is O(1). Cell ``k = ib * N + ia`` covers
+    ``a`` in ``[-1 + 2 ia / N, -1 + 2 (ia + 1) / N]`` and likewise ``b``.
+    """
+
+    scheme = "shirley-chiu"
+
+    def __init__(self, N: int):
+        if not (isinstance(N, (int, np.integer)) and N >= 1):
+            raise GonioError(f"shirley-chiu resolution = {N!r}: must be a positive integer N (N x N cells)")
+        self.N = int(N)
+        self.resolution = [self.N]
+        edges = np.linspace(-1.0, 1.0, self.N + 1)
+        ib, ia = np.divmod(np.arange(self.N**2), self.N)
+        a0, a1, b0, b1 = edges[ia], edges[ia + 1], edges[ib], edges[ib + 1]
+
+        # theta bounds: r = sin(theta) = max(|a|, |b|) over the cell.
+        def nearest_to_zero(lo, hi):
+            return np.where((lo < 0) & (hi > 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+
+        r_lo = np.maximum(nearest_to_zero(a0, a1), nearest_to_zero(b0, b1))
+        r_hi = np.maximum(np.maximum(np.abs(a0), np.abs(a1)), np.maximum(np.abs(b0), np.abs(b1)))
+        self.theta_lo, self.theta_hi = np.arcsin(r_lo), np.arcsin(np.minimum(r_hi, 1.0))
+
+        center_xy = square_to_disk(0.5 * (a0 + a1), 0.5 * (b0 + b1))
+        self.theta_center, self.phi_center = angles(lift(center_xy))
+
+        # phi bounds: phi is monotone in the angle of (a, b), so its extremes
+        # over a cell that does not hold the origin sit at corners.
+        corners = square_to_disk(np.stack([a0, a1, a0, a1], -1), np.stack([b0, b0, b1, b1], -1))
+        corner_phi = np.arctan2(corners[..., 1], corners[..., 0])
+        rel = np.mod(corner_phi - self.phi_center[:, None] + np.pi, 2 * np.pi) - np.pi
+        at_origin = np.hypot(corners[..., 0], corners[..., 1]) == 0
+        rel_lo = np.where(at_origin, np.inf, rel).min(-1)
+        rel_hi = np.where(at_origin, -np.inf, rel).max(-1)
+        holds_pole = r_lo == 0
+        phi_lo = np.where(holds_pole & ~at_origin.any(-1), 0.0, self.phi_center + rel_lo)
+        phi_hi = np.where(holds_pole & ~at_origin.any(-1), 2 * np.pi, self.phi_center + rel_hi)
+        shift = 2 * np.pi * np.floor(phi_lo / (2 * np.pi))
+        self.phi_lo, self.phi_hi = phi_lo - shift, phi_hi - shift
+
+        # Solid angle: the map's Jacobian is pi/4 and d(omega) = dA_disk / cos(theta).
+        def signed_corner(u, v):
+            return np.sign(u) * np.sign(v) * _corner_integral(np.abs(u), np.abs(v))
+
+        rect = signed_corner(a1, b1) - signed_corner(a0, b1) - signed_corner(a1, b0) + signed_corner(a0, b0)
+        self.solid_angle = _QUARTER_PI * rect
+        self.projected_solid_angle = np.full(self.N**2, np.pi / self.N**2)
+
+    def cell_of(self, w):
+        w = np.asarray(w, dtype=float)
+        x, y, z = w[..., 0], w[..., 1], w[..., 2]
+        norm = np.sqrt(x * x + y * y + z * z)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a, b = disk_to_square(x / norm, y / norm)
+        # a, b are in [-1, 1] so only the upper edge needs clamping.
+        ia = np.minimum(((a + 1) * (0.5 * self.N)).astype(np.int64), self.N - 1)
+        ib = np.minimum(((b + 1) * (0.5 * self.N)).astype(np.int64), self.N - 1)
+        return ib * self.N + ia
+
+    def sample(self, cell, n, rng):
+        ib, ia = divmod(int(cell), self.N)
+        uv = _stratified_unit_square(n, rng)
+        a = -1 + (ia + uv[:, 0]) * (2 / self.N)
+        b = -1 + (ib + uv[:, 1]) * (2 / self.N)
+        return square_to_hemisphere(a, b)
+
+
+class Uniform(Partition):
+    """``n_theta x n_phi`` cells of equal angular size; cell ``k = it * n_phi + ip``."""
+
+    scheme = "uniform"
+
+    def __init__(self, n_theta: int, n_phi: int):
+        for name, value in (("n_theta", n_theta), ("n_phi", n_phi)):
+            if not (isinstance(value, (int, np.integer)) and value >= 1):
+                raise GonioError(f"uniform resolution {name} = {value!r}: must be a positive integer")
+        self.n_theta, self.n_phi = int(n_theta), int(n_phi)
+        self.resolution = [self.n_theta, self.n_phi]
+        it, ip = np.divmod(np.arange(self.n_theta * self.n_phi), self.n_phi)
+        d_theta, d_phi = (np.pi / 2) / self.n_theta, 2 * np.pi / self.n_phi
+        self.theta_lo, self.theta_hi = it * d_theta, (it + 1) * d_theta
+        self.phi_lo, self.phi_hi = ip * d_phi, (ip + 1) * d_phi
+        self.theta_center, self.phi_center = (it + 0.5) * d_theta, (ip + 0.5) * d_phi
+        self.solid_angle = (np.cos(self.theta_lo) - np.cos(self.theta_hi)) * d_phi
+        self.projected_solid_angle = 0.5 * (np.sin(self.theta_hi) ** 2 - np.sin(self.theta_lo) ** 2) * d_phi
+
+    def cell_of(self, w):
+        theta, phi = angles(w)
+        it = np.clip((theta * (2 * self.n_theta / np.pi)).astype(np.int64), 0, self.n_theta - 1)
+        ip = np.clip((phi * (self.n_phi / (2 * np.pi))).astype(np.int64), 0, self.n_phi - 1)
+        return it * self.n_phi + ip
+
+    def sample(self, cell, n, rng):
+        uv = _stratified_unit_square(n, rng)
+        s2_lo, s2_hi = np.sin(self.theta_lo[cell]) ** 2, np.sin(self.theta_hi[cell]) ** 2
+        sin_theta = np.sqrt(s2_lo + uv[:, 0] * (s2_hi - s2_lo))
+        phi = self.phi_lo[cell] + uv[:, 1] * (self.phi_hi[cell] - self.phi_lo[cell])
+        return lift(sin_theta[:, None] * np.stack([np.cos(phi), np.sin(phi)], -1))
+
+
+class Directions(Partition):
+    """Explicit incident directions (collimated incidence); incident side only.
+
+    Cells have zero extent: bounds equal the direction, solid angles are 0.
+    ``cell_of`` answers the nearest direction.
+    """
+
+    scheme = "directions"
+
+    def __init__(self, theta, phi):
+        theta, phi = np.atleast_1d(np.asarray(theta, dtype=float)), np.atleast_1d(np.asarray(phi, dtype=float))
+        if theta.shape != phi.shape or theta.ndim != 1 or len(theta) == 0:
+            raise GonioError("incident directions must be a non-empty list of [theta_deg, phi_deg] pairs")
+        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(phi))) or np.any((theta < 0) | (theta >= np.pi / 2)):
+            raise GonioError(f"incident directions theta = {np.degrees(theta).tolist()} deg: each must be in [0, 90)")
+        self.resolution = [len(theta)]
+        self.theta_lo = self.theta_hi = self.theta_center = theta
+        self.phi_lo = self.phi_hi = self.phi_center = np.mod(phi, 2 * np.pi)
+        self.solid_angle = self.projected_solid_angle = np.zeros(len(theta))
+
+    @classmethod
+    def from_degrees(cls, pairs) -> Directions:
+        pairs = np.asarray(pairs, dtype=float).reshape(-1, 2)
+        return cls(np.radians(pairs[:, 0]), np.radians(pairs[:, 1]))
+
+    def cell_of(self, w):
+        w = np.asarray(w, dtype=float)
+        return np.argmax(w @ self.centers.T, axis=-1)
+
+    def sample(self, cell, n, rng):
+        return np.repeat(self.centers[cell][None, :], n, axis=0)
+
+
+SCHEMES = {"shirley-chiu": ShirleyChiu, "uniform": Uniform, "directions": Directions}
+
+
+def make_partition(scheme: str, resolution=None, directions=None) -> Partition:
+    """A partition from its scheme name and resolution (or directions in degrees)."""
+    if scheme == "shirley-chiu":
+        return ShirleyChiu(resolution)
+    if scheme == "uniform":
+        res = np.atleast_1d(resolution)
+        if res.shape != (2,):
+            raise GonioError(f"uniform resolution = {resolution!r}: must be [n_theta, n_phi]")
+        return Uniform(*(int(v) if float(v).is_integer() else v for v in res))
+    if scheme == "directions":
+        return Directions.from_degrees(directions)
+    raise GonioError(f"partition scheme = {scheme!r}: must be one of {', '.join(map(repr, SCHEMES))}")

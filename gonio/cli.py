@@ -1,0 +1,216 @@
+"""Command line: ``gonio simulate | info | lookup`` (DESIGN §9). No physics here.
+
+Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
+1 internal error, 130 interrupted (finished cells kept for ``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GonioError
+from .scene import Scene
+from .simulate import resolve_threads, simulate
+from .table import BRDFTable, partial_path
+from .vec import spherical
+
+DEFAULT_OUTPUT = Path("outputs/default.h5")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad usage as one line, exit code 2."""
+
+    def error(self, message):
+        raise GonioError(f"{message} (see '{self.prog} --help')")
+
+
+def _direction(text: str) -> np.ndarray:
+    try:
+        theta, phi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not THETA,PHI in degrees") from None
+    if not (0 <= theta <= 90 and np.isfinite(phi)):
+        raise argparse.ArgumentTypeError(f"{text!r}: theta must be in [0, 90] degrees")
+    return spherical(np.radians(theta), np.radians(phi))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must not be negative")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gonio", description="A virtual gonioreflectometer: BRDF tables from microgeometry.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("simulate", help="trace a scene and write its BRDF table")
+    p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
+    p.add_argument("-o", "--output", help="output HDF5 file (default: outputs/<scene name>.h5)")
+    p.add_argument("--rays", type=_positive_int, help="rays per incident cell (overrides the scene)")
+    p.add_argument("--threads", type=_positive_int, help="worker threads, 0 = all cores (overrides the scene)")
+    p.add_argument("--seed", type=_positive_int, help="random seed of the rays (overrides the scene)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run of the same scene")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("info", help="describe a BRDF table")
+    p.add_argument("table", help="HDF5 table written by gonio")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+    p = sub.add_parser("lookup", help="evaluate a BRDF table at one pair of directions")
+    p.add_argument("table", help="HDF5 table written by gonio")
+    p.add_argument("--wi", type=_direction, required=True, metavar="THETA,PHI", help="toward the light, degrees")
+    p.add_argument("--wo", type=_direction, required=True, metavar="THETA,PHI", help="toward the viewer, degrees")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    return parser
+
+
+def _cmd_simulate(args) -> int:
+    scene = Scene.default() if args.scene is None else Scene.from_toml(args.scene)
+    scene = scene.replace(rays_per_cell=args.rays, threads=args.threads, seed=args.seed)
+    if args.output is not None:
+        output = Path(args.output)
+    else:
+        output = DEFAULT_OUTPUT if args.scene is None else Path("outputs") / (Path(args.scene).stem + ".h5")
+    start = time.perf_counter()
+    try:
+        table = simulate(scene, progress=not args.quiet, output=output, resume=args.resume, overwrite=args.overwrite)
+    except KeyboardInterrupt:
+        tmp = partial_path(output)
+        kept = int(BRDFTable.load(tmp).stats["done"].sum()) if tmp.exists() else 0
+        print(
+            f"gonio: interrupted; {kept} finished incident cells kept in {tmp} (rerun with --resume)", file=sys.stderr
+        )
+        return 130
+    seconds = time.perf_counter() - start
+    _print_summary(table, scene, output, seconds, resolve_threads(scene.simulation["threads"]))
+    return 0
+
+
+def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float, threads: int) -> None:
+    albedo = table.albedo()[:, 0]
+    rel = table.relative_error()[:, 0]
+    inc = table.incident
+    print(f"scene: {scene.source}")
+    print(
+        f"incident: {inc.scheme} {inc.resolution} ({inc.n} cells), "
+        f"receiver: {table.outgoing.scheme} {table.outgoing.resolution} ({table.outgoing.n} cells)"
+    )
+    print(" cell  theta_i  phi_i   albedo  trapped  unresolved  rel.err")
+    for i in range(inc.n):
+        print(
+            f"{i:5d} {np.degrees(inc.theta_center[i]):7.1f} {np.degrees(inc.phi_center[i]):6.1f} "
+            f"{albedo[i]:8.4f} {table.energy['trapped'][i, 0]:8.4f} {table.energy['unresolved'][i, 0]:10.2e} "
+            f"{rel[i]:8.2%}"
+        )
+    rays, segments = int(table.stats["rays"].sum()), int(table.stats["segments"].sum())
+    print(
+        f"rays: {rays:,} primary, {segments:,} segments; {rays / seconds / 1e6:.3f} M rays/s, "
+        f"{segments / seconds / 1e6:.3f} M segments/s; {seconds:.2f} s on {threads} threads"
+    )
+    print(
+        f"error: largest relative stderr {np.nanmax(rel):.2%} over the bins holding 90% of each cell's "
+        f"reflected energy; largest stderr {table.stderr.max():.4g} 1/sr"
+    )
+    print(
+        f"energy: max |closure - 1| = {np.abs(table.energy_closure()).max():.1e}, "
+        f"largest unresolved fraction {table.energy['unresolved'].max():.1e}"
+    )
+    print(f"wrote {output}")
+
+
+def table_info(table: BRDFTable) -> dict:
+    """What ``gonio info`` reports, as plain data."""
+    done = table.stats["done"]
+    albedo = table.albedo()[done]
+    rel = table.relative_error()[done]
+    return {
+        "format_version": 1,
+        "gonio_version": table.version,
+        "created": table.created,
+        "complete": table.complete,
+        "cells_done": int(done.sum()),
+        "incident": {
+            "scheme": table.incident.scheme,
+            "resolution": table.incident.resolution,
+            "cells": table.incident.n,
+        },
+        "outgoing": {
+            "scheme": table.outgoing.scheme,
+            "resolution": table.outgoing.resolution,
+            "cells": table.outgoing.n,
+        },
+        "channels": [str(c) for c in table.channels],
+        "rays": int(table.stats["rays"].sum()),
+        "segments": int(table.stats["segments"].sum()),
+        "cell_seconds": float(table.stats["seconds"].sum()),  # summed over cells, not wall time
+        "albedo_min": float(albedo.min()) if albedo.size else None,
+        "albedo_max": float(albedo.max()) if albedo.size else None,
+        "max_relative_stderr": float(np.nanmax(rel)) if np.isfinite(rel).any() else None,
+        "max_energy_closure_error": float(np.abs(table.energy_closure()[done]).max(initial=0.0)),
+        "max_unresolved": float(table.energy["unresolved"][done].max(initial=0.0)),
+        "scene": table.scene,
+    }
+
+
+def _cmd_info(args) -> int:
+    info = table_info(BRDFTable.load(args.table))
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    for key, value in info.items():
+        if key == "scene":
+            print("scene:\n  " + value.strip().replace("\n", "\n  "))
+        else:
+            print(f"{key}: {value}")
+    return 0
+
+
+def _cmd_lookup(args) -> int:
+    table = BRDFTable.load(args.table)
+    f, s = table.eval(args.wi, args.wo), table.stderr_at(args.wi, args.wo)
+    i, j = int(table.incident.cell_of(args.wi)), int(table.outgoing.cell_of(args.wo))
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "incident_cell": i,
+                    "outgoing_cell": j,
+                    "channels": [str(c) for c in table.channels],
+                    "brdf": f.tolist(),
+                    "stderr": s.tolist(),
+                    "units": "1/sr",
+                }
+            )
+        )
+        return 0
+    for c, name in enumerate(table.channels):
+        print(f"f_r[{name}] = {f[c]:.6g} +- {s[c]:.2g} 1/sr  (incident cell {i}, outgoing cell {j})")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return {"simulate": _cmd_simulate, "info": _cmd_info, "lookup": _cmd_lookup}[args.command](args)
+    except GonioError as err:
+        print(f"gonio: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gonio: interrupted", file=sys.stderr)
+        return 130
+
+
+def entry_point() -> None:
+    sys.exit(main())

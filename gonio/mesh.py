@@ -1,0 +1,109 @@
+"""Heightfield -> one tile of the periodic triangle mesh.
+
+The tile covers one period. Its border row and column repeat the first, so
+the tile closes exactly against its translated copies: no seam and no skirt.
+Each grid cell holds two triangles; the diagonal alternates in a
+checkerboard so that no diagonal direction is preferred. Coordinates are
+normalised (longer period = 1, heights centred on zero) so that float32, which
+Embree uses, keeps its precision whatever the user's units and offsets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from .heightfield import Heightfield
+
+_embree_dtype = np.float32  # Embree stores vertices in float32
+
+
+@dataclass(frozen=True, eq=False)
+class Tile:
+    """One period of the surface, in normalised coordinates.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        ``(nx+1)(ny+1)`` vertices and ``2 nx ny`` faces, counter-clockwise
+        seen from +z. Vertex coordinates are exactly float32 values.
+    period : (px, py) float
+        Period lengths in normalised units; the longer one is 1.
+    z_top, z_bottom : float
+        Planes strictly above and below every vertex.
+    scale : float
+        Physical length of one normalised unit.
+    normals : (F, 3) float64
+        Unit face normals, all with n_z > 0.
+    planes : (F, 4) float32
+        ``(n, c)`` per face, the plane ``n . x = c``, packed so that a hit
+        costs one cache line to look up. ``c`` is computed in float64 from
+        the rounded normal, so each plane holds the face's first vertex.
+    """
+
+    mesh: trimesh.Trimesh
+    period: tuple[float, float]
+    z_top: float
+    z_bottom: float
+    scale: float
+    normals: np.ndarray
+    planes: np.ndarray
+
+    @property
+    def epsilon(self) -> float:
+        """Offset along the facet normal for secondary ray origins.
+
+        2^-20 of the tile's extent: about 16 float32 ulps of the largest
+        coordinate, and far below the size of any facet.
+        """
+        return 2.0**-20 * max(1.0, self.z_top - self.z_bottom)
+
+
+def grid_faces(nx: int, ny: int) -> np.ndarray:
+    """Faces of an ``(ny+1) x (nx+1)`` vertex grid, checkerboard diagonals.
+
+    Returns
+    -------
+    (2 nx ny, 3) int
+        Vertex indices (row-major ``iy * (nx+1) + ix``), counter-clockwise seen from +z.
+    """
+    iy, ix = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
+    v00 = iy * (nx + 1) + ix
+    v10, v01, v11 = v00 + 1, v00 + (nx + 1), v00 + (nx + 2)
+    even = ((ix + iy) % 2 == 0)[..., None]
+    # Even cells split along v00-v11, odd cells along v10-v01.
+    first = np.where(even, np.stack([v00, v10, v11], -1), np.stack([v00, v10, v01], -1))
+    second = np.where(even, np.stack([v00, v11, v01], -1), np.stack([v10, v11, v01], -1))
+    return np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)])
+
+
+def build_tile(hf: Heightfield) -> Tile:
+    """The periodic mesh tile of a heightfield (see the module docstring)."""
+    ny, nx = hf.shape
+    scale = max(hf.size)
+    px, py = hf.size[0] / scale, hf.size[1] / scale
+    height = hf.height - 0.5 * (hf.height.max() + hf.height.min())
+    z = np.pad(height, ((0, 1), (0, 1)), mode="wrap") / scale
+    y, x = np.meshgrid(np.linspace(0.0, py, ny + 1), np.linspace(0.0, px, nx + 1), indexing="ij")
+    vertices = np.stack([x, y, z], -1).reshape(-1, 3).astype(_embree_dtype).astype(float)
+    faces = grid_faces(nx, ny)
+    v0, v1, v2 = (vertices.take(faces[:, k], axis=0) for k in range(3))
+    normals = np.cross(v1 - v0, v2 - v0)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    planes = np.empty((len(faces), 4), np.float32)
+    planes[:, :3] = normals
+    planes[:, 3] = np.einsum("ij,ij->i", planes[:, :3].astype(float), v0)
+    mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
+    z_lo, z_hi = vertices[:, 2].min(), vertices[:, 2].max()
+    margin = 2.0**-16 * max(1.0, z_hi - z_lo)
+    return Tile(
+        mesh=mesh,
+        period=(float(vertices[nx, 0]), float(vertices[-1, 1])),
+        z_top=float(z_hi + margin),
+        z_bottom=float(z_lo - margin),
+        scale=float(scale),
+        normals=normals,
+        planes=planes,
+    )

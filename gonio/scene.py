@@ -1,0 +1,309 @@
+"""Scene files (TOML) -> a validated, frozen configuration.
+
+Every key has a type, a range and a default; unknown keys, wrong types and
+out-of-range values are errors naming the key path, the value and what is
+allowed (DESIGN §6). The resolved scene, with every default filled in, is
+stored in each output table.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import tomli_w
+
+from .binning import Partition, make_partition
+from .errors import GonioError
+from .heightfield import Heightfield
+
+# -- value checks: each returns the clean value or raises ValueError("must be ...")
+
+
+def _int(lo: int, hi: int | None = None) -> Callable[[Any], int]:
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+            rng = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+            raise ValueError(f"must be an integer {rng}")
+        return v
+
+    return check
+
+
+def _float(lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False) -> Callable[[Any], float]:
+    def check(v):
+        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+        ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+        if not ok:
+            left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+            raise ValueError(f"must be a number in {left}{lo}, {hi}{right}")
+        return float(v)
+
+    return check
+
+
+def _one_or_pair(check: Callable, what: str) -> Callable:
+    def check_pair(v):
+        if isinstance(v, list):
+            if len(v) != 2:
+                raise ValueError(f"must be {what} or a pair [x, y] of them")
+            return [check(x) for x in v]
+        return check(v)
+
+    return check_pair
+
+
+def _choice(*allowed: str) -> Callable[[Any], str]:
+    def check(v):
+        if v not in allowed:
+            raise ValueError(f"must be one of {', '.join(map(repr, allowed))}")
+        return v
+
+    return check
+
+
+def _string(v):
+    if not isinstance(v, str) or not v:
+        raise ValueError("must be a non-empty string")
+    return v
+
+
+def _direction_list(v):
+    ok = isinstance(v, list) and len(v) > 0
+    ok = ok and all(
+        isinstance(p, list)
+        and len(p) == 2
+        and all(not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) for x in p)
+        for p in v
+    )
+    if not ok or any(not 0 <= p[0] < 90 for p in v):
+        raise ValueError("must be a non-empty list of [theta_deg, phi_deg] pairs with 0 <= theta < 90")
+    return [[float(x) for x in p] for p in v]
+
+
+_positive = _float(0.0, lo_open=True)
+_positive_or_pair = _one_or_pair(_positive, "a positive number")
+_resolution = _one_or_pair(_int(1, 1 << 16), "a positive integer")
+
+# key -> (check, default); a default of None means the key is optional.
+_SURFACE = {
+    "flat": {"resolution": (_resolution, 1), "size": (_positive_or_pair, 1.0)},
+    "gaussian": {
+        "resolution": (_resolution, 512),
+        "size": (_positive_or_pair, 1.0),
+        "correlation_length": (_positive_or_pair, 0.015625),
+        "alpha": (_positive_or_pair, None),
+        "rms_height": (_float(0.0), None),
+        "seed": (_int(0), 0),
+    },
+    "v_grooves": {
+        "facet_angle": (_float(0.0, 90.0, hi_open=True), 45.0),
+        "grooves": (_int(1, 1 << 15), 1),
+        "resolution": (_resolution, None),
+        "size": (_positive_or_pair, 1.0),
+        "orientation": (_choice("x", "y"), "x"),
+    },
+    "file": {
+        "path": (_string, None),
+        "size": (_positive_or_pair, 1.0),
+        "height_scale": (_float(), 1.0),
+    },
+}
+_PLANNED_GENERATORS = ("brushed", "sinusoid", "image")
+_SECTIONS = {
+    "incident": {
+        "scheme": (_choice("shirley-chiu", "uniform", "directions"), "shirley-chiu"),
+        "resolution": (_resolution, None),
+        "directions": (_direction_list, None),
+    },
+    "receiver": {
+        "scheme": (_choice("shirley-chiu", "uniform"), "shirley-chiu"),
+        "resolution": (_resolution, None),
+    },
+    "simulation": {
+        "rays_per_cell": (_int(1, 10**10), 100_000),
+        "max_bounces": (_int(1, 1000), 1),
+        "seed": (_int(0), 0),
+        "threads": (_int(0, 4096), 0),
+    },
+    "effects": {"fresnel": (_choice("none"), "none")},
+}
+_DEFAULT_RESOLUTION = {"incident": 8, "receiver": 32}
+
+
+def _check_table(path: str, raw: Mapping, spec: Mapping) -> dict:
+    unknown = sorted(set(raw) - set(spec))
+    if unknown:
+        raise GonioError(f"unknown scene key {path}.{unknown[0]}; allowed keys in [{path}]: {', '.join(sorted(spec))}")
+    out = {}
+    for key, (check, default) in spec.items():
+        if key in raw:
+            try:
+                out[key] = check(raw[key])
+            except ValueError as err:
+                raise GonioError(f"scene key {path}.{key} = {raw[key]!r}: {err}") from None
+        elif default is not None:
+            out[key] = default
+    return out
+
+
+def _check_surface(raw: Mapping, base_dir: Path) -> dict:
+    generator = raw.get("generator", "gaussian")
+    if generator in _PLANNED_GENERATORS:
+        raise GonioError(
+            f"scene key surface.generator = {generator!r} is not available in this version; "
+            f"allowed: {', '.join(map(repr, _SURFACE))}"
+        )
+    if generator not in _SURFACE:
+        raise GonioError(
+            f"scene key surface.generator = {generator!r}: must be one of {', '.join(map(repr, _SURFACE))}"
+        )
+    rest = {k: v for k, v in raw.items() if k not in ("generator", "boundary")}
+    boundary = raw.get("boundary", "periodic")
+    if boundary != "periodic":
+        raise GonioError(f"scene key surface.boundary = {boundary!r}: only 'periodic' is available in this version")
+    surface = {"generator": generator, **_check_table("surface", rest, _SURFACE[generator])}
+    if generator == "gaussian":
+        if "alpha" in surface and "rms_height" in surface:
+            raise GonioError("scene keys surface.alpha and surface.rms_height: give one of them, not both")
+        if "rms_height" not in surface:
+            surface.setdefault("alpha", 0.4)
+    if generator == "file":
+        if "path" not in surface:
+            raise GonioError("scene key surface.path is required with generator = 'file'")
+        surface["path"] = str((base_dir / surface["path"]).resolve())
+    surface["boundary"] = boundary
+    return surface
+
+
+def _check_partition(name: str, section: dict) -> None:
+    scheme = section["scheme"]
+    if scheme == "directions":
+        if "directions" not in section:
+            raise GonioError(f"scene key {name}.directions is required with scheme = 'directions'")
+        section.pop("resolution", None)
+        return
+    if "directions" in section:
+        raise GonioError(f"scene key {name}.directions applies only with scheme = 'directions'")
+    section.setdefault("resolution", _DEFAULT_RESOLUTION[name] if scheme == "shirley-chiu" else None)
+    res = section["resolution"]
+    if scheme == "shirley-chiu" and not isinstance(res, int):
+        raise GonioError(f"scene key {name}.resolution = {res!r}: shirley-chiu needs one integer N (N x N cells)")
+    if scheme == "uniform" and not isinstance(res, list):
+        raise GonioError(f"scene key {name}.resolution = {res!r}: uniform needs [n_theta, n_phi]")
+
+
+def _freeze(d: dict) -> Mapping:
+    return MappingProxyType({k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene; build it with :meth:`from_toml`, :meth:`from_dict` or :meth:`default`.
+
+    Each section is a read-only mapping holding every key, defaults filled in.
+    """
+
+    surface: Mapping
+    incident: Mapping
+    receiver: Mapping
+    simulation: Mapping
+    effects: Mapping
+    source: str = field(default="<dict>", compare=False)
+
+    @classmethod
+    def from_dict(cls, raw: Mapping, base_dir: Path | str = ".", source: str = "<dict>") -> Scene:
+        """Validate a nested mapping (as parsed from TOML)."""
+        sections = ("surface", *_SECTIONS)
+        unknown = sorted(set(raw) - set(sections))
+        if unknown:
+            raise GonioError(f"unknown scene table [{unknown[0]}]; allowed tables: {', '.join(sections)}")
+        for name in sections:
+            if name in raw and not isinstance(raw[name], Mapping):
+                raise GonioError(f"scene key {name} must be a table [{name}], got {raw[name]!r}")
+        surface = _check_surface(raw.get("surface", {}), Path(base_dir))
+        checked = {name: _check_table(name, raw.get(name, {}), spec) for name, spec in _SECTIONS.items()}
+        for name in ("incident", "receiver"):
+            _check_partition(name, checked[name])
+        return cls(_freeze(surface), *(_freeze(checked[name]) for name in _SECTIONS), source=source)
+
+    @classmethod
+    def from_toml(cls, path: Path | str) -> Scene:
+        """Read and validate a scene file. Relative surface paths are relative to the file."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise GonioError(f"scene file {str(path)!r} does not exist") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise GonioError(f"scene file {str(path)!r} cannot be read: {err}") from None
+        return cls.from_toml_text(text, base_dir=path.parent, source=str(path))
+
+    @classmethod
+    def from_toml_text(cls, text: str, base_dir: Path | str = ".", source: str = "<text>") -> Scene:
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise GonioError(f"scene {source} is not valid TOML: {err}") from None
+        return cls.from_dict(raw, base_dir=base_dir, source=source)
+
+    @classmethod
+    def default(cls) -> Scene:
+        """The built-in default scene: Gaussian alpha 0.3, 256 x 256, shirley-chiu 8 / 32."""
+        text = resources.files("gonio").joinpath("default_scene.toml").read_text(encoding="utf-8")
+        return cls.from_toml_text(text, source="<built-in default scene>")
+
+    def to_dict(self) -> dict:
+        return {
+            name: {k: list(v) if isinstance(v, tuple) else v for k, v in getattr(self, name).items()}
+            for name in ("surface", "incident", "receiver", "simulation", "effects")
+        }
+
+    def to_toml(self) -> str:
+        """The resolved scene as TOML text; ``Scene.from_toml_text`` reads it back equal."""
+        return tomli_w.dumps(self.to_dict())
+
+    def replace(self, **simulation) -> Scene:
+        """A copy with some ``[simulation]`` keys changed (validated)."""
+        raw = self.to_dict()
+        raw["simulation"].update({k: v for k, v in simulation.items() if v is not None})
+        return Scene.from_dict(raw, source=self.source)
+
+    def physics_key(self) -> str:
+        """The resolved scene without the keys that cannot change results (threads)."""
+        raw = self.to_dict()
+        raw["simulation"].pop("threads")
+        return tomli_w.dumps(raw)
+
+    # -- what the scene describes --------------------------------------------
+
+    def heightfield(self) -> Heightfield:
+        """Build the surface the scene names."""
+        s = dict(self.surface)
+        generator = s.pop("generator")
+        s.pop("boundary")
+        s = {k: list(v) if isinstance(v, tuple) else v for k, v in s.items()}
+        if generator == "flat":
+            return Heightfield.flat(**s)
+        if generator == "gaussian":
+            return Heightfield.gaussian(**s)
+        if generator == "v_grooves":
+            return Heightfield.v_grooves(**s)
+        return Heightfield.from_file(**s)
+
+    def incident_partition(self) -> Partition:
+        return _partition(self.incident)
+
+    def receiver_partition(self) -> Partition:
+        return _partition(self.receiver)
+
+
+def _partition(section: Mapping) -> Partition:
+    res = section.get("resolution")
+    return make_partition(section["scheme"], list(res) if isinstance(res, tuple) else res, section.get("directions"))

@@ -1,0 +1,285 @@
+"""The gonioreflectometer: incident cell -> rays -> bounces -> outgoing bins.
+
+For incident cell i, ``rays_per_cell`` rays start on the plane above the
+surface with origins uniform over the period and directions sampled in the
+cell with density proportional to cos(theta_i) (stratified), each carrying
+equal power. A ray reflects at mirror facets up to ``max_bounces`` times; a
+ray that escapes after k reflections is binned by its direction into
+outgoing cell j and counted in bounce order k. Then (DESIGN §3)
+
+    f_ij = (power leaving into j / power launched) / P_j,
+
+and its standard error follows from the per-bin sums of the ray weights
+(``w`` and ``w^2``) as for a mean of independent rays; the stratification of
+directions only lowers the true error, so the bars err on the safe side.
+
+A ray still bouncing after ``max_bounces`` reflections is `trapped`
+(with ``max_bounces = 1`` that is exactly the masking of microfacet theory);
+one lost in a crack or stopped by a bounded loop is `unresolved`.
+
+Incident cells run in parallel threads (Embree and numpy release the GIL);
+each has its own random stream spawned from the scene seed, so results do not
+depend on the thread count or on the order in which cells finish.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .binning import Partition
+from .effects import reflect
+from .errors import GonioError
+from .mesh import Tile, build_tile
+from .scene import Scene
+from .table import BRDFTable, TableWriter, partial_path
+from .tracer import Tracer
+
+BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
+ORIGIN_GRID = 64  # origins come bucket by bucket on a 64 x 64 grid: coherent rays, ~2x Embree speed
+CHANNELS = np.array(["1"])  # one achromatic channel
+
+
+@dataclass
+class CellResult:
+    """What one incident cell produced; arrays over outgoing cells and channels."""
+
+    cell: int
+    brdf: np.ndarray  # (n_out, C)
+    stderr: np.ndarray  # (n_out, C)
+    energy: dict  # term -> (C,), "by_bounce" -> (max_bounces, C)
+    rays: int
+    segments: int
+    seconds: float
+
+
+def _bucket_corners(g: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lower-left corners, in bucket units, of a g x g grid visited row by row, serpentine."""
+    iy, ix = np.divmod(np.arange(g * g), g)
+    ix = np.where(iy % 2 == 1, g - 1 - ix, ix)
+    return ix.astype(float), iy.astype(float)
+
+
+_BUCKETS = _bucket_corners(ORIGIN_GRID)
+
+
+def uniform_origins(period: tuple[float, float], n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` independent uniform points over the period, listed in spatial order.
+
+    Bucket counts on a ``ORIGIN_GRID`` x ``ORIGIN_GRID`` grid are drawn from the
+    multinomial distribution and each point is uniform in its bucket: as a set
+    these are exactly ``n`` iid uniform points, but neighbours in the list are
+    neighbours on the surface, which keeps Embree's traversal coherent.
+
+    Returns
+    -------
+    (n, 2) float
+    """
+    g = ORIGIN_GRID
+    counts = rng.multinomial(n, np.full(g * g, 1.0 / (g * g)))
+    xy = rng.random((n, 2))
+    xy[:, 0] += np.repeat(_BUCKETS[0], counts)
+    xy[:, 1] += np.repeat(_BUCKETS[1], counts)
+    xy *= np.array(period) / g
+    return xy
+
+
+def primary_rays(tile: Tile, incident: Partition, cell: int, n: int, rng: np.random.Generator):
+    """Rays launched for an incident cell: origins on the top plane, travelling along ``-wi``.
+
+    Origins and directions are independent: the directions come in random
+    stratum order, the origins in spatial order (:func:`uniform_origins`).
+
+    Returns
+    -------
+    origins : (n, 3) float, uniform over the period at z = ``tile.z_top``
+    directions : (n, 3) float, unit, pointing down
+    """
+    directions = incident.sample(cell, n, rng)
+    np.negative(directions, out=directions)
+    origins = np.empty((n, 3))
+    origins[:, :2] = uniform_origins(tile.period, n, rng)
+    origins[:, 2] = tile.z_top
+    return origins, directions
+
+
+def trace_cell(
+    tracer: Tracer,
+    incident: Partition,
+    outgoing: Partition,
+    cell: int,
+    rays: int,
+    max_bounces: int,
+    rng: np.random.Generator,
+) -> CellResult:
+    """Simulate one incident cell (see the module docstring)."""
+    start = time.perf_counter()
+    tile = tracer.tile
+    n_out = outgoing.n
+    counts = np.zeros(n_out)  # unit weights: sum w = sum w^2 = number of rays
+    by_bounce = np.zeros(max_bounces)
+    trapped = unresolved = 0
+    segments = 0
+    for first in range(0, rays, BATCH):
+        n = min(BATCH, rays - first)
+        o, d = primary_rays(tile, incident, cell, n, rng)
+        exclude = None
+        for bounce in range(max_bounces + 1):
+            tr = tracer.trace(o, d, exclude)
+            segments += tr.segments
+            unresolved += len(tr.lost)
+            if bounce == 0:
+                unresolved += len(tr.escaped)  # a downward ray cannot escape; count, never hide
+            else:
+                counts += np.bincount(outgoing.cell_of(d.take(tr.escaped, axis=0)), minlength=n_out)
+                by_bounce[bounce - 1] += len(tr.escaped)
+            if bounce == max_bounces:
+                trapped += len(tr.hit)
+                break
+            if len(tr.hit) == 0:
+                break
+            d = reflect(d.take(tr.hit, axis=0), tr.normal)
+            o = tr.point + tile.epsilon * tr.normal
+            exclude = tr.prim
+    fraction = counts / rays
+    P = outgoing.projected_solid_angle
+    brdf = fraction / P
+    # Standard error of a mean of independent 0/1 ray scores.
+    stderr = np.sqrt(np.maximum(fraction - fraction**2, 0.0) / max(rays - 1, 1)) / P
+    energy = {
+        "reflected": np.array([by_bounce.sum() / rays]),
+        "absorbed": np.zeros(1),
+        "trapped": np.array([trapped / rays]),
+        "unresolved": np.array([unresolved / rays]),
+        "by_bounce": (by_bounce / rays)[:, None],
+    }
+    return CellResult(cell, brdf[:, None], stderr[:, None], energy, rays, segments, time.perf_counter() - start)
+
+
+def _store(table: BRDFTable, r: CellResult) -> None:
+    i = r.cell
+    table.brdf[i], table.stderr[i] = r.brdf, r.stderr
+    for term, values in r.energy.items():
+        table.energy[term][i] = values
+    table.stats["rays"][i], table.stats["segments"][i] = r.rays, r.segments
+    table.stats["seconds"][i], table.stats["done"][i] = r.seconds, True
+
+
+def resolve_threads(threads: int) -> int:
+    """``threads = 0`` means every core this process may use."""
+    if threads > 0:
+        return threads
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def simulate(
+    scene: Scene,
+    progress: bool = False,
+    output: Path | str | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+) -> BRDFTable:
+    """Run the virtual gonioreflectometer on a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    progress : bool
+        Show a progress bar over incident cells on stderr.
+    output : path, optional
+        Write the table here as cells finish (via ``OUTPUT.partial``, renamed
+        when complete). An existing ``output`` is refused unless ``overwrite``.
+    resume : bool
+        Continue an interrupted run from ``OUTPUT.partial``; its scene must
+        match (the thread count may differ).
+
+    Returns
+    -------
+    BRDFTable
+    """
+    sim = scene.simulation
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    table = BRDFTable.empty(incident, outgoing, CHANNELS, sim["max_bounces"], scene.to_toml())
+    if output is not None:
+        _check_output(Path(output), scene, resume, overwrite)
+    # Build (and so validate) the surface before any file is created.
+    tracer = Tracer(build_tile(scene.heightfield()))
+    writer = None if output is None else _open_writer(Path(output), table, resume)
+    try:
+        if resume:
+            for i in np.flatnonzero(writer.done()):
+                writer.read_cell(table, int(i))
+        todo = np.flatnonzero(~table.stats["done"])
+        streams = np.random.SeedSequence(sim["seed"]).spawn(incident.n)
+        bar = tqdm(
+            total=incident.n,
+            initial=incident.n - len(todo),
+            unit="cell",
+            disable=not progress,
+            desc="incident cells",
+            leave=False,
+        )
+        with bar, ThreadPoolExecutor(max_workers=resolve_threads(sim["threads"])) as pool:
+            futures = [
+                pool.submit(
+                    trace_cell,
+                    tracer,
+                    incident,
+                    outgoing,
+                    int(i),
+                    sim["rays_per_cell"],
+                    sim["max_bounces"],
+                    np.random.default_rng(streams[i]),
+                )
+                for i in todo
+            ]
+            try:
+                for future in as_completed(futures):
+                    result = future.result()
+                    _store(table, result)
+                    if writer is not None:
+                        writer.write_cell(table, result.cell)
+                    bar.update()
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+        table.complete = True
+        if writer is not None:
+            writer.finish()
+    finally:
+        if writer is not None:
+            writer.__exit__()
+    return table
+
+
+def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> None:
+    """Refuse, before anything is traced or written, what would lose or mix up results."""
+    tmp = partial_path(output)
+    if output.exists() and not overwrite:
+        raise GonioError(f"output {str(output)!r} exists; pass --overwrite to replace it")
+    if resume:
+        if not tmp.exists():
+            raise GonioError(f"nothing to resume: {str(tmp)!r} does not exist")
+        stored = BRDFTable.load(tmp)
+        if Scene.from_toml_text(stored.scene).physics_key() != scene.physics_key():
+            raise GonioError(f"{str(tmp)!r} was written for a different scene; resume needs the same scene")
+    elif tmp.exists() and not overwrite:
+        raise GonioError(
+            f"{str(tmp)!r} holds an interrupted run; pass --resume to continue it or --overwrite to start again"
+        )
+
+
+def _open_writer(output: Path, table: BRDFTable, resume: bool) -> TableWriter:
+    try:
+        return TableWriter(output, table, resume=resume)
+    except OSError as err:
+        raise GonioError(f"cannot write {str(partial_path(output))!r}: {err}") from None

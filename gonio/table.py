@@ -1,0 +1,339 @@
+"""BRDFTable: the tabulated BRDF, its error bars and energy books, in HDF5.
+
+The file layout is DESIGN §7 (format "gonio.brdf", format_version 1). A
+table entry ``brdf[i, j, c]`` is the projected-solid-angle average of f_r
+over incident cell i and outgoing cell j (DESIGN §3), in 1/sr.
+
+Files are written under a temporary name (``NAME.partial``), one incident
+cell at a time with ``/stats/done`` marking finished cells, and renamed to
+their final name only when complete: an interrupted run loses at most the
+cells in flight and can be resumed.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import h5py
+import numpy as np
+from scipy import stats
+
+from .binning import Directions, Partition, make_partition
+from .errors import GonioError
+
+FORMAT = "gonio.brdf"
+FORMAT_VERSION = 1
+ENERGY_TERMS = ("reflected", "absorbed", "trapped", "unresolved")
+STATS = ("rays", "segments", "seconds")
+
+
+def gonio_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("gonio")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def partial_path(path: Path | str) -> Path:
+    """Where a table is written until it is complete."""
+    path = Path(path)
+    return path.with_name(path.name + ".partial")
+
+
+@dataclass(frozen=True)
+class Reciprocity:
+    """How far ``f_ij`` is from ``f_ji``, absolutely and in units of the error bars.
+
+    Attributes
+    ----------
+    relative : float
+        ``||f - f^T|| / ||f||`` over all bins (Frobenius norm).
+    chi2, dof, p_value : float, int, float
+        ``sum z^2`` with ``z = (f_ij - f_ji) / sqrt(s_ij^2 + s_ji^2)`` over pairs
+        i < j where both bins were reached, and its chi-square p-value.
+    max_abs_z : float
+        Largest ``|z|``.
+    """
+
+    relative: float
+    chi2: float
+    dof: int
+    p_value: float
+    max_abs_z: float
+
+
+@dataclass
+class BRDFTable:
+    """A tabulated BRDF over an incident and an outgoing partition.
+
+    Attributes
+    ----------
+    brdf, stderr : (n_in, n_out, n_channels) float
+        f_ij in 1/sr and its standard error. A bin no ray reached holds 0 with
+        stderr 0; its 95% upper bound is ``3 / (rays * P_j)``.
+    channels : (n_channels,) wavelengths in nm, or names
+    incident, outgoing : Partition
+    energy : dict of (n_in, n_channels) arrays, ``ENERGY_TERMS`` plus "by_bounce"
+        ``(n_in, max_bounces, n_channels)``; the terms of one cell sum to 1.
+    stats : dict of (n_in,) arrays: rays, segments, seconds, done
+    scene : str
+        The resolved scene as TOML.
+    """
+
+    brdf: np.ndarray
+    stderr: np.ndarray
+    channels: np.ndarray
+    incident: Partition
+    outgoing: Partition
+    energy: dict
+    stats: dict
+    scene: str = ""
+    complete: bool = True
+    created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
+    version: str = field(default_factory=gonio_version)
+
+    @classmethod
+    def empty(cls, incident: Partition, outgoing: Partition, channels, max_bounces: int, scene: str) -> BRDFTable:
+        """A table with no cell done yet."""
+        channels = np.asarray(channels)
+        n_in, n_out, nc = incident.n, outgoing.n, len(channels)
+        energy = {term: np.zeros((n_in, nc)) for term in ENERGY_TERMS}
+        energy["by_bounce"] = np.zeros((n_in, max_bounces, nc))
+        table_stats = {name: np.zeros(n_in) for name in STATS}
+        table_stats["rays"] = np.zeros(n_in, np.int64)
+        table_stats["segments"] = np.zeros(n_in, np.int64)
+        table_stats["done"] = np.zeros(n_in, bool)
+        return cls(
+            brdf=np.zeros((n_in, n_out, nc)),
+            stderr=np.zeros((n_in, n_out, nc)),
+            channels=channels,
+            incident=incident,
+            outgoing=outgoing,
+            energy=energy,
+            stats=table_stats,
+            scene=scene,
+            complete=False,
+        )
+
+    # -- derived quantities ---------------------------------------------------
+
+    def albedo(self) -> np.ndarray:
+        """Directional-hemispherical reflectance of each incident cell: ``sum_j f_ij P_j``. ``(n_in, n_channels)``"""
+        return np.einsum("ijc,j->ic", self.brdf, self.outgoing.projected_solid_angle)
+
+    def energy_closure(self) -> np.ndarray:
+        """``reflected + absorbed + trapped + unresolved (+ transmitted) - 1`` per cell. ``(n_in, n_channels)``"""
+        return sum(self.energy[t] for t in self.energy if t != "by_bounce") - 1.0
+
+    def relative_error(self, mass: float = 0.9) -> np.ndarray:
+        """Largest relative stderr among the bins that hold ``mass`` of each cell's reflected energy.
+
+        Bins are taken in order of decreasing energy until their sum reaches
+        ``mass`` of the cell's total. ``(n_in, n_channels)``; nan where nothing was reflected.
+        """
+        energy = self.brdf * self.outgoing.projected_solid_angle[None, :, None]
+        order = np.argsort(-energy, axis=1)
+        e = np.take_along_axis(energy, order, axis=1)
+        rel = np.take_along_axis(
+            np.divide(self.stderr, self.brdf, out=np.full_like(self.brdf, np.nan), where=self.brdf > 0), order, axis=1
+        )
+        total = e.sum(axis=1, keepdims=True)
+        before = np.cumsum(e, axis=1) - e  # energy in the bins ranked above
+        inside = (before < mass * total) & (e > 0)
+        out = np.where(inside, rel, -np.inf).max(axis=1)
+        return np.where(np.isfinite(out), out, np.nan)
+
+    def reciprocity_error(self) -> Reciprocity:
+        """Compare f_ij with f_ji; needs equal incident and outgoing partitions."""
+        if not self.incident.same_as(self.outgoing) or isinstance(self.incident, Directions):
+            raise GonioError("reciprocity needs the same partition on the incident and outgoing side")
+        f, s = self.brdf, self.stderr
+        ft, st = f.transpose(1, 0, 2), s.transpose(1, 0, 2)
+        upper = np.triu(np.ones(f.shape[:2], bool), k=1)[..., None]
+        var = s**2 + st**2
+        use = upper & (var > 0) & (f > 0) & (ft > 0)
+        z = (f - ft)[use] / np.sqrt(var[use])
+        chi2 = float(np.sum(z**2))
+        return Reciprocity(
+            relative=float(np.linalg.norm(f - ft) / np.linalg.norm(f)),
+            chi2=chi2,
+            dof=int(use.sum()),
+            p_value=float(stats.chi2.sf(chi2, use.sum())),
+            max_abs_z=float(np.abs(z).max(initial=0.0)),
+        )
+
+    def eval(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """f_r(wi, wo) in 1/sr by nearest cell: the value of the cells that hold wi and wo.
+
+        No interpolation: the answer is piecewise constant over the cells (the
+        nearest tabulated direction for a ``directions`` incident side).
+        Directions below the horizon (z < 0) give 0.
+
+        Parameters
+        ----------
+        wi, wo : (..., 3) float
+            Directions toward the light and the viewer, local frame; broadcast together.
+
+        Returns
+        -------
+        (..., n_channels) float
+        """
+        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
+        i = self.incident.cell_of(wi)
+        j = self.outgoing.cell_of(wo)
+        above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
+        return np.where(above[..., None], self.brdf[i, j], 0.0)
+
+    def stderr_at(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """The standard error of :meth:`eval` at the same directions."""
+        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
+        above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
+        return np.where(above[..., None], self.stderr[self.incident.cell_of(wi), self.outgoing.cell_of(wo)], 0.0)
+
+    # -- files ------------------------------------------------------------------
+
+    def save(self, path: Path | str, overwrite: bool = False) -> Path:
+        """Write the whole table to ``path`` (via a temporary name; see module docstring)."""
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise GonioError(f"output {str(path)!r} exists; pass overwrite=True (--overwrite) to replace it")
+        with TableWriter(path, self) as writer:
+            for i in np.flatnonzero(self.stats["done"]):
+                writer.write_cell(self, int(i))
+            writer.finish(self.complete)
+        return path
+
+    @classmethod
+    def load(cls, path: Path | str) -> BRDFTable:
+        """Read a table written by :meth:`save` or ``gonio simulate`` (a ``.partial`` file too)."""
+        path = Path(path)
+        if not path.exists():
+            raise GonioError(f"table {str(path)!r} does not exist")
+        try:
+            with h5py.File(path, "r") as f:
+                return cls._read(f, path)
+        except OSError as err:
+            raise GonioError(f"table {str(path)!r} is not a readable HDF5 file ({err})") from None
+        except KeyError as err:
+            raise GonioError(f"table {str(path)!r} is damaged or incomplete: missing {err}") from None
+
+    @classmethod
+    def _read(cls, f: h5py.File, path: Path) -> BRDFTable:
+        if f.attrs.get("format") != FORMAT:
+            raise GonioError(f"{str(path)!r} is not a gonio table (attribute format = {f.attrs.get('format')!r})")
+        version = int(f.attrs.get("format_version", -1))
+        if version != FORMAT_VERSION:
+            raise GonioError(f"{str(path)!r} has format_version {version}; this gonio reads {FORMAT_VERSION}")
+        channels = f["channels"][()]
+        if channels.dtype.kind in "SO":
+            channels = np.array([c.decode() if isinstance(c, bytes) else c for c in channels])
+        energy = {name: f["energy"][name][()] for name in f["energy"]}
+        return cls(
+            brdf=f["brdf"][()],
+            stderr=f["stderr"][()],
+            channels=channels,
+            incident=_read_partition(f["incident"]),
+            outgoing=_read_partition(f["outgoing"]),
+            energy=energy,
+            stats={name: f["stats"][name][()] for name in f["stats"]},
+            scene=str(f.attrs["scene"]),
+            complete=bool(f.attrs["complete"]),
+            created=str(f.attrs["created"]),
+            version=str(f.attrs["gonio_version"]),
+        )
+
+
+def _read_partition(group: h5py.Group) -> Partition:
+    scheme = group.attrs["scheme"]
+    scheme = scheme.decode() if isinstance(scheme, bytes) else str(scheme)
+    if scheme == "directions":
+        return Directions(group["theta_center"][()], group["phi_center"][()])
+    resolution = [int(v) for v in np.atleast_1d(group.attrs["resolution"])]
+    return make_partition(scheme, resolution[0] if scheme == "shirley-chiu" else resolution)
+
+
+class TableWriter:
+    """Writes a table to ``NAME.partial`` cell by cell; :meth:`finish` renames it to ``NAME``.
+
+    Open an existing partial file with ``resume=True`` to add cells to it.
+    Used as a context manager: leaving it without :meth:`finish` keeps the
+    partial file (for ``--resume``) and never touches ``NAME``.
+    """
+
+    def __init__(self, path: Path | str, table: BRDFTable, resume: bool = False):
+        self.path = Path(path)
+        self.tmp = partial_path(self.path)
+        if resume:
+            self.file = h5py.File(self.tmp, "r+")
+            return
+        self.tmp.parent.mkdir(parents=True, exist_ok=True)
+        self.file = f = h5py.File(self.tmp, "w")
+        n_in, n_out, nc = table.brdf.shape
+        f.attrs.update(
+            format=FORMAT,
+            format_version=FORMAT_VERSION,
+            gonio_version=table.version,
+            created=table.created,
+            units="1/sr",
+            scene=table.scene,
+            complete=False,
+        )
+        cell_chunks = dict(chunks=(1, n_out, nc), compression="gzip", compression_opts=4, shuffle=True)
+        f.create_dataset("brdf", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
+        f.create_dataset("stderr", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
+        channels = table.channels
+        f["channels"] = channels.astype(h5py.string_dtype()) if channels.dtype.kind in "UO" else channels
+        for name, part in (("incident", table.incident), ("outgoing", table.outgoing)):
+            g = f.create_group(name)
+            g.attrs["scheme"] = part.scheme
+            g.attrs["resolution"] = np.asarray(part.resolution, dtype=np.int64)
+            for key, values in part.arrays().items():
+                g[key] = values
+        for term, values in table.energy.items():
+            f.create_dataset(f"energy/{term}", shape=values.shape, dtype="f8", fillvalue=0.0)
+        for name, values in table.stats.items():
+            f.create_dataset(f"stats/{name}", shape=values.shape, dtype=values.dtype)
+        f.flush()
+
+    def done(self) -> np.ndarray:
+        """``/stats/done`` of the file being written."""
+        return self.file["stats/done"][()]
+
+    def read_cell(self, table: BRDFTable, i: int) -> None:
+        """Copy incident cell ``i`` from the file into ``table`` (for resume)."""
+        f = self.file
+        table.brdf[i], table.stderr[i] = f["brdf"][i], f["stderr"][i]
+        for term in table.energy:
+            table.energy[term][i] = f["energy"][term][i]
+        for name in table.stats:
+            table.stats[name][i] = f["stats"][name][i]
+
+    def write_cell(self, table: BRDFTable, i: int) -> None:
+        """Store incident cell ``i`` of ``table`` and mark it done, durably."""
+        f = self.file
+        f["brdf"][i], f["stderr"][i] = table.brdf[i], table.stderr[i]
+        for term, values in table.energy.items():
+            f["energy"][term][i] = values[i]
+        for name, values in table.stats.items():
+            if name != "done":
+                f["stats"][name][i] = values[i]
+        f["stats/done"][i] = True
+        f.flush()
+
+    def finish(self, complete: bool = True) -> None:
+        """Mark the file complete and move it to its final name."""
+        self.file.attrs["complete"] = bool(complete)
+        self.file.close()
+        os.replace(self.tmp, self.path)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.file.id.valid:
+            self.file.close()

@@ -1,0 +1,190 @@
+"""Embree ray queries on one periodic tile, with wrap-around tracing.
+
+A ray that leaves the tile sideways below its top plane re-enters through the
+opposite side (the surface is the periodic tiling of the tile) and is traced
+on, inside a bounded loop. A ray that reaches the top plane has escaped. One
+that reaches the bottom plane, or hits a facet from behind, got under the
+surface through a crack; it is reported as lost and counted as `unresolved`.
+
+Hit points are recomputed in float64 on the plane of the facet Embree names,
+so that the offset of a secondary origin along the facet normal is measured
+from the true facet, not from a float32 estimate. Hits on the facet a ray has
+just left (before any wrap) are rejected and the ray is traced on.
+
+Known pitfalls: Embree works in float32 with tnear = 0 (hence normalised tile
+coordinates and the offset); rays may report a hit twice on a shared edge
+(Embree #188), and robust mode is used so that shared edges are watertight.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+from .mesh import Tile
+from .vec import dot
+
+MAX_WRAPS = 1024  # bound on tile crossings per trace; beyond it a ray is `unresolved`
+_embree_dtype = np.float32  # embree takes float32 origins and directions only
+
+
+@dataclass
+class Trace:
+    """Where each traced ray ended.
+
+    Index arrays refer to the rays passed to :meth:`Tracer.trace`.
+
+    Attributes
+    ----------
+    hit : (h,) int         rays that hit a facet from the front
+    prim : (h,) int        the facet each of them hit
+    point : (h, 3) float   hit point on the facet plane, tile coordinates
+    normal : (h, 3) float  unit normal of that facet
+    escaped : (e,) int     rays that left through the top plane
+    lost : (l,) int        rays that got under the surface or hit the wrap bound
+    segments : int         ray queries sent to Embree
+    self_hits : int        hits on the facet just left, rejected and traced on
+    """
+
+    hit: np.ndarray
+    prim: np.ndarray
+    point: np.ndarray
+    normal: np.ndarray
+    escaped: np.ndarray
+    lost: np.ndarray
+    segments: int
+    self_hits: int
+
+
+class Tracer:
+    """An Embree scene over one tile; thread-safe after construction."""
+
+    def __init__(self, tile: Tile, robust: bool = True):
+        self.tile = tile
+        self.scene = rtcore_scene.EmbreeScene(robust=robust)
+        self._geometry = TriangleMesh(
+            self.scene,
+            np.ascontiguousarray(tile.mesh.vertices, dtype=_embree_dtype),
+            np.ascontiguousarray(tile.mesh.faces, dtype=np.int32),
+        )
+        # The first query commits (builds the BVH); do it here, on one thread.
+        self.scene.run(np.zeros((1, 3), _embree_dtype), np.array([[0, 0, -1]], _embree_dtype))
+
+    def intersect(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Raw Embree query: facet index of the first hit or -1. ``(n, 3), (n, 3) -> (n,)``"""
+        return self.scene.run(
+            np.ascontiguousarray(origins, dtype=_embree_dtype),
+            np.ascontiguousarray(directions, dtype=_embree_dtype),
+        )
+
+    def trace(self, origins: np.ndarray, directions: np.ndarray, exclude: np.ndarray | None = None) -> Trace:
+        """Trace rays through the periodic surface until they hit, escape or are lost.
+
+        Parameters
+        ----------
+        origins : (n, 3) float
+            Ray origins in tile coordinates, inside the tile's slab.
+        directions : (n, 3) float
+            Unit directions (not modified).
+        exclude : (n,) int, optional
+            Facet each ray has just left (-1 for none); a hit on it before the
+            ray first wraps is rejected.
+        """
+        tile = self.tile
+        period = np.array(tile.period)
+        eps = tile.epsilon
+        n = len(origins)
+        o = np.asarray(origins, dtype=float)
+        d = np.asarray(directions, dtype=float)
+        ex = None if exclude is None else np.array(exclude, dtype=np.int64)
+        active = np.arange(n)
+        none, nowhere = np.zeros(0, np.int64), np.zeros((0, 3))  # so that zero rays concatenate too
+        hits, prims, points, normals, escaped = [none], [none.astype(np.int32)], [nowhere], [nowhere], [none]
+        segments = self_hits = 0
+        # Row selection below uses take/compress: 3-8x faster than fancy indexing.
+        # A for loop, not a while: every ray ends within MAX_WRAPS crossings.
+        for _ in range(MAX_WRAPS):
+            m = len(active)
+            if m == 0:
+                break
+            da = d if m == n else d.take(active, axis=0)
+            prim = self.intersect(o, da)
+            segments += m
+            got = prim >= 0
+
+            # Hits: recompute the point on the facet's plane in float64.
+            i_hit = np.flatnonzero(got)
+            all_hit = len(i_hit) == m
+            f = prim if all_hit else prim.take(i_hit)
+            plane = tile.planes.take(f, axis=0).astype(float)
+            nf = plane[:, :3]
+            oh, dh = (o, da) if all_hit else (o.take(i_hit, axis=0), da.take(i_hit, axis=0))
+            cos_in = dot(nf, dh)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (plane[:, 3] - dot(nf, oh)) / cos_in
+            point = oh + np.maximum(t, 0.0)[:, None] * dh
+            own = np.zeros(len(f), bool) if ex is None else f == ex.take(active.take(i_hit))
+            self_hits += int(np.count_nonzero(own))
+            front = (cos_in < 0) & ~own  # a back-face hit means the ray got under the surface
+            if front.all():
+                hits.append(active.take(i_hit))
+                prims.append(f)
+                points.append(point)
+                normals.append(nf)
+            else:
+                hits.append(active.take(i_hit.compress(front)))
+                prims.append(f.compress(front))
+                points.append(point.compress(front, axis=0))
+                normals.append(nf.compress(front, axis=0))
+
+            # Misses leave the tile through the top (escape), a side (wrap) or
+            # the bottom (lost under the surface).
+            i_miss = np.flatnonzero(~got)
+            om, dm = (o, da) if len(i_miss) == m else (o.take(i_miss, axis=0), da.take(i_miss, axis=0))
+            dxy, dz = dm[:, :2], dm[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_xy = ((dxy > 0) * period - om[:, :2]) / dxy  # +-inf or nan where d = 0
+                t_xy[dxy == 0] = np.inf
+                t_side = np.maximum(np.minimum(t_xy[:, 0], t_xy[:, 1]), 0.0)  # (not .min(axis=1): 40x slower)
+                t_z = (np.where(dz > 0, tile.z_top, tile.z_bottom) - om[:, 2]) / dz  # inf or nan where dz = 0
+            up = (dz > 0) & (t_z <= t_side)
+            escaped.append(active.take(i_miss.compress(up)))
+            wrap = ~up & ~((dz < 0) & (t_z <= t_side)) & (t_side < np.inf)
+
+            # Wrapped rays re-enter through the opposite side, a hair outside
+            # it, so the boundary edge is crossed inside the query, not at tnear.
+            i_wrap = np.flatnonzero(wrap)
+            dw = dm.take(i_wrap, axis=0)
+            ts = t_side.take(i_wrap)[:, None]
+            ow = om.take(i_wrap, axis=0) + ts * dw
+            leaving = t_xy.take(i_wrap, axis=0) <= ts
+            ow[:, :2] = np.where(leaving, np.where(dw[:, :2] > 0, 0.0, period), np.mod(ow[:, :2], period))
+            ow -= eps * dw
+
+            # Self-hits: step off the facet again and retry from there.
+            o_own = point.compress(own, axis=0) + eps * nf.compress(own, axis=0)
+
+            wrapped = active.take(i_miss.take(i_wrap))
+            if ex is not None:
+                ex[wrapped] = -1  # in the next tile the same facet index is another facet
+            active = np.concatenate([wrapped, active.take(i_hit.compress(own))])
+            o = np.concatenate([ow, o_own])
+        # Rays still active after MAX_WRAPS are among the lost.
+        hit = np.concatenate(hits)
+        escaped = np.concatenate(escaped)
+        done = np.zeros(n, bool)
+        done[hit] = True
+        done[escaped] = True
+        return Trace(
+            hit=hit,
+            prim=np.concatenate(prims),
+            point=np.concatenate(points),
+            normal=np.concatenate(normals),
+            escaped=escaped,
+            lost=np.flatnonzero(~done),
+            segments=segments,
+            self_hits=self_hits,
+        )

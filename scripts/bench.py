@@ -1,0 +1,103 @@
+"""Pipeline throughput against raw Embree on the same mesh, in one run.
+
+All timings use the same thread count, the same 512 x 512 mesh and the same
+primary rays (drawn from the streams gonio.simulate uses):
+
+  raw embreex  : embreex intersection of every incident cell's primary rays
+                 (facet index only, the cheapest full query), no gonio code;
+  tracing      : gonio's per-cell worker (trace_cell: sampling, wrap tracing,
+                 reflection, binning) on an Embree scene built beforehand;
+  end to end   : gonio.simulate, which also builds the heightfield and the mesh
+                 and uploads it to Embree.
+
+Throughput is segments per second: every query sent to Embree (primary,
+wrapped and reflected rays). The ratios are pipeline segments/s over raw rays/s.
+
+    python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0] [--bounces 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+import gonio
+from gonio.mesh import build_tile
+from gonio.simulate import primary_rays, resolve_threads, trace_cell
+from gonio.tracer import Tracer
+
+
+def best_of(repeat, fn):
+    """Shortest wall time of ``repeat`` calls, and the last result."""
+    times, out = [], None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - start)
+    return min(times), out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolution", type=int, default=512, help="heightfield samples per side")
+    ap.add_argument("--incident", type=int, default=8, help="shirley-chiu N of the incident side")
+    ap.add_argument("--rays", type=int, default=100_000, help="rays per incident cell")
+    ap.add_argument("--threads", type=int, default=0, help="0 = all cores")
+    ap.add_argument("--bounces", type=int, default=1, help="max_bounces")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings")
+    args = ap.parse_args()
+    threads = resolve_threads(args.threads)
+    scene = gonio.Scene.from_dict(
+        {
+            "surface": {"generator": "gaussian", "resolution": args.resolution,
+                        "correlation_length": 8 / args.resolution, "alpha": 0.4},
+            "incident": {"scheme": "shirley-chiu", "resolution": args.incident},
+            "receiver": {"scheme": "shirley-chiu", "resolution": 32},
+            "simulation": {"rays_per_cell": args.rays, "max_bounces": args.bounces, "threads": threads},
+        }
+    )
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    tile = build_tile(scene.heightfield())
+    tracer = Tracer(tile)
+    cells = range(incident.n)
+    streams = np.random.SeedSequence(scene.simulation["seed"]).spawn(incident.n)
+
+    def rng(i):
+        return np.random.default_rng(streams[i])
+
+    rays = [primary_rays(tile, incident, i, args.rays, rng(i)) for i in cells]
+    rays = [(o.astype(np.float32), d.astype(np.float32)) for o, d in rays]
+
+    def raw():
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(lambda od: tracer.scene.run(*od), rays))
+
+    def tracing():
+        with ThreadPoolExecutor(threads) as pool:
+            return list(pool.map(
+                lambda i: trace_cell(tracer, incident, outgoing, i, args.rays, args.bounces, rng(i)), cells))
+
+    n_primary = incident.n * args.rays
+    t_raw, _ = best_of(args.repeat, raw)
+    t_trace, results = best_of(args.repeat, tracing)
+    t_sim, table = best_of(args.repeat, lambda: gonio.simulate(scene))
+    segments = int(table.stats["segments"].sum())
+    assert segments == sum(r.segments for r in results)
+    raw_rate = n_primary / t_raw
+
+    print(f"machine: {os.cpu_count()} cores; threads: {threads}")
+    print(f"mesh: {len(tile.mesh.faces):,} triangles ({args.resolution}^2 heightfield); max_bounces: {args.bounces}")
+    print(f"primary rays: {n_primary:,} ({incident.n} cells x {args.rays:,}); segments: {segments:,} "
+          f"({segments / n_primary:.2f} per primary ray)")
+    print(f"raw embreex : {raw_rate / 1e6:7.3f} M rays/s     ({t_raw:.3f} s)")
+    for name, t in (("tracing", t_trace), ("end to end", t_sim)):
+        print(f"{name:<12}: {segments / t / 1e6:7.3f} M segments/s ({t:.3f} s, {n_primary / t / 1e6:.3f} M primary "
+              f"rays/s)  ratio {segments / t / raw_rate:.3f}")
+
+
+if __name__ == "__main__":
+    main()

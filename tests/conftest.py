@@ -1,0 +1,49 @@
+import numpy as np
+import pytest
+
+import gonio
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+def run(raw: dict, **kwargs) -> gonio.BRDFTable:
+    """Simulate a scene given as a nested dict (as parsed from TOML)."""
+    return gonio.simulate(gonio.Scene.from_dict(raw), **kwargs)
+
+
+def concentric(a, b):
+    """Shirley & Chiu (1997) square -> disk map, written independently of gonio.binning."""
+    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+    x, y = np.zeros_like(a), np.zeros_like(a)
+    wide = np.abs(a) > np.abs(b)
+    tall = ~wide & (b != 0)
+    phi = np.pi / 4 * b[wide] / a[wide]
+    x[wide], y[wide] = a[wide] * np.cos(phi), a[wide] * np.sin(phi)
+    phi = np.pi / 2 - np.pi / 4 * a[tall] / b[tall]
+    x[tall], y[tall] = b[tall] * np.cos(phi), b[tall] * np.sin(phi)
+    return x, y
+
+
+def shirley_chiu_cell_points(N: int, cell: int, m: int = 24):
+    """Midpoint quadrature nodes (m x m) of a Shirley-Chiu cell, as unit directions.
+
+    Each node carries equal projected solid angle, so a plain mean over the nodes is
+    the projected-solid-angle average over the cell (DESIGN §3).
+    """
+    ib, ia = divmod(cell, N)
+    u = (np.arange(m) + 0.5) / m
+    A, B = np.meshgrid(-1 + (ia + u) * 2 / N, -1 + (ib + u) * 2 / N)
+    x, y = concentric(A, B)
+    return np.stack([x, y, np.sqrt(np.maximum(0, 1 - x**2 - y**2))], -1).reshape(-1, 3)
+
+
+def chi2_pvalue(a, sa, b, sb, min_count_sigma=None):
+    """p-value of sum z^2, z = (a - b) / sqrt(sa^2 + sb^2), over entries where both are nonzero."""
+    from scipy import stats
+
+    use = (sa > 0) & (sb > 0) & (a > 0) & (b > 0)
+    z = (a - b)[use] / np.sqrt(sa[use] ** 2 + sb[use] ** 2)
+    return stats.chi2.sf(np.sum(z**2), use.sum()), use.sum()

@@ -1,0 +1,215 @@
+"""The command line: the README's main command, info, lookup, and bad input."""
+
+import importlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gonio import BRDFTable, simulate
+from gonio.cli import main
+
+
+@pytest.fixture
+def in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def small_scene(scene_path, rays=2000, **surface):
+    surface = surface or {"generator": "gaussian", "resolution": 32, "correlation_length": 0.25, "alpha": 0.4}
+    lines = ["[surface]"] + [f"{k} = {v!r}".replace("'", '"') for k, v in surface.items()]
+    lines += ["[incident]", "resolution = 3", "[receiver]", "resolution = 6", "[simulation]", f"rays_per_cell = {rays}"]
+    scene_path.write_text("\n".join(lines) + "\n")
+    return scene_path
+
+
+def one_line_error(capsys, code, expected_code=2):
+    _out, err = capsys.readouterr()
+    assert code == expected_code
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_default_scene_writes_outputs_default(in_tmp, capsys):
+    assert main(["simulate", "--rays", "500", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert (in_tmp / "outputs" / "default.h5").exists()
+    assert "albedo" in out
+    assert "M rays/s" in out
+    assert "largest relative stderr" in out
+    table = BRDFTable.load(in_tmp / "outputs" / "default.h5")
+    assert table.brdf.shape == (64, 1024, 1)
+    assert table.complete
+    assert np.all(table.stats["rays"] == 500)
+
+
+def test_info_and_lookup(in_tmp, capsys):
+    scene = small_scene(in_tmp / "s.toml")
+    assert main(["simulate", str(scene), "-o", "t.h5", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["info", "t.h5", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["complete"]
+    assert info["cells_done"] == 9
+    assert info["rays"] == 9 * 2000
+    assert main(["info", "t.h5"]) == 0
+    assert "incident:" in capsys.readouterr().out
+    assert main(["lookup", "t.h5", "--wi", "30,0", "--wo", "30,180", "--json"]) == 0
+    answer = json.loads(capsys.readouterr().out)
+    table = BRDFTable.load(in_tmp / "t.h5")
+    assert answer["brdf"] == table.brdf[answer["incident_cell"], answer["outgoing_cell"]].tolist()
+    assert main(["lookup", "t.h5", "--wi", "30,0", "--wo", "30,180"]) == 0
+    assert "1/sr" in capsys.readouterr().out
+
+
+def test_scene_name_sets_the_default_output(in_tmp, capsys):
+    small_scene(in_tmp / "rough.toml", rays=200)
+    assert main(["simulate", "rough.toml", "--quiet"]) == 0
+    assert (in_tmp / "outputs" / "rough.h5").exists()
+
+
+def test_existing_output_is_refused_without_overwrite(in_tmp, capsys):
+    scene = small_scene(in_tmp / "s.toml", rays=200)
+    assert main(["simulate", str(scene), "-o", "t.h5", "--quiet"]) == 0
+    before = (in_tmp / "t.h5").read_bytes()
+    err = one_line_error(capsys, main(["simulate", str(scene), "-o", "t.h5", "--quiet", "--seed", "4"]))
+    assert "exists" in err
+    assert "--overwrite" in err
+    assert (in_tmp / "t.h5").read_bytes() == before
+    assert main(["simulate", str(scene), "-o", "t.h5", "--quiet", "--seed", "4", "--overwrite"]) == 0
+
+
+@pytest.mark.parametrize(
+    ("setup", "args", "message"),
+    [
+        (
+            lambda d: (
+                np.save(d / "nan.npy", np.array([[0.0, np.nan], [1.0, 0.0]]))
+                or (small_scene(d / "s.toml", generator="file", path="nan.npy") and None)
+            ),
+            ["s.toml"],
+            "non-finite",
+        ),
+        (
+            lambda d: (d / "s.toml").write_text("[surface]\nroughness = 0.3\n"),
+            ["s.toml"],
+            "unknown scene key surface.roughness",
+        ),
+        (
+            lambda d: (d / "s.toml").write_text("[simulation]\nrays_per_cell = -100\n"),
+            ["s.toml"],
+            "rays_per_cell = -100",
+        ),
+        (lambda d: None, ["missing.toml"], "does not exist"),
+        (lambda d: small_scene(d / "s.toml", generator="file", path="nowhere.npy"), ["s.toml"], "does not exist"),
+        (lambda d: None, ["--rays", "-3"], "must not be negative"),
+        (lambda d: None, ["--rays", "0"], "rays_per_cell = 0"),
+        (lambda d: None, ["--bogus"], "unrecognized arguments"),
+    ],
+    ids=[
+        "nan-heightfield",
+        "unknown-key",
+        "negative-rays",
+        "missing-scene",
+        "missing-surface-file",
+        "negative-rays-flag",
+        "zero-rays-flag",
+        "unknown-flag",
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(in_tmp, capsys, setup, args, message):
+    setup(in_tmp)
+    err = one_line_error(capsys, main(["simulate", *args, "-o", "out.h5", "--quiet"]))
+    assert message in err
+    assert not (in_tmp / "out.h5").exists()
+    assert not (in_tmp / "out.h5.partial").exists()
+    assert not (in_tmp / "outputs").exists()
+
+
+def test_bad_tables_for_info_and_lookup(in_tmp, capsys):
+    (in_tmp / "junk.h5").write_bytes(b"\x00" * 64)
+    assert "not a readable HDF5" in one_line_error(capsys, main(["info", "junk.h5"]))
+    assert "does not exist" in one_line_error(capsys, main(["lookup", "none.h5", "--wi", "0,0", "--wo", "0,0"]))
+    assert "THETA,PHI" in one_line_error(capsys, main(["lookup", "junk.h5", "--wi", "0", "--wo", "0,0"]))
+
+
+def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
+    """Kill after some cells, resume: identical to an uninterrupted run with the same seed."""
+    sim = importlib.import_module("gonio.simulate")  # the module; gonio.simulate is the function
+
+    scene = small_scene(in_tmp / "s.toml", rays=3000)
+    assert main(["simulate", str(scene), "-o", "full.h5", "--quiet"]) == 0
+    full = BRDFTable.load(in_tmp / "full.h5")
+
+    real_store, stored = sim._store, []
+
+    def store_then_interrupt(table, result):
+        real_store(table, result)
+        stored.append(result.cell)
+        if len(stored) == 4:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sim, "_store", store_then_interrupt)
+    code = main(["simulate", str(scene), "-o", "part.h5", "--quiet", "--threads", "1"])
+    assert code == 130
+    assert "--resume" in capsys.readouterr().err
+    assert not (in_tmp / "part.h5").exists()
+    partial = BRDFTable.load(in_tmp / "part.h5.partial")
+    assert 1 <= partial.stats["done"].sum() < 9
+    assert not partial.complete
+    monkeypatch.setattr(sim, "_store", real_store)
+
+    err = one_line_error(capsys, main(["simulate", str(scene), "-o", "part.h5", "--quiet"]))
+    assert "--resume" in err  # a partial run is never silently thrown away
+    assert main(["simulate", str(scene), "-o", "part.h5", "--quiet", "--resume", "--threads", "2"]) == 0
+    resumed = BRDFTable.load(in_tmp / "part.h5")
+    assert resumed.complete
+    assert not (in_tmp / "part.h5.partial").exists()
+    np.testing.assert_array_equal(resumed.brdf, full.brdf)
+    np.testing.assert_array_equal(resumed.stderr, full.stderr)
+    for term in full.energy:
+        np.testing.assert_array_equal(resumed.energy[term], full.energy[term])
+
+
+def test_resume_refuses_a_different_scene(in_tmp, capsys, monkeypatch):
+    scene = small_scene(in_tmp / "s.toml", rays=500)
+    sim = importlib.import_module("gonio.simulate")
+    with monkeypatch.context() as patch:
+        patch.setattr(sim, "_store", lambda table, result: (_ for _ in ()).throw(KeyboardInterrupt))
+        assert main(["simulate", str(scene), "-o", "p.h5", "--quiet"]) == 130
+    capsys.readouterr()
+    err = one_line_error(capsys, main(["simulate", str(scene), "-o", "p.h5", "--quiet", "--resume", "--seed", "9"]))
+    assert "different scene" in err
+
+
+def test_python_dash_m_gonio(in_tmp):
+    done = subprocess.run([sys.executable, "-m", "gonio", "--help"], capture_output=True, text=True, check=False)
+    assert done.returncode == 0
+    assert "simulate" in done.stdout
+    done = subprocess.run(
+        [sys.executable, "-m", "gonio", "info", "nothing.h5"], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 2
+    assert done.stderr.startswith("gonio: error:")
+    assert "Traceback" not in done.stderr
+
+
+def test_simulate_api_without_output():
+    from gonio import Scene
+
+    t = simulate(
+        Scene.from_dict(
+            {
+                "surface": {"generator": "flat"},
+                "incident": {"resolution": 2},
+                "receiver": {"resolution": 2},
+                "simulation": {"rays_per_cell": 100},
+            }
+        )
+    )
+    assert t.complete
+    assert t.brdf.shape == (4, 4, 1)

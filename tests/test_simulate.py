@@ -1,0 +1,281 @@
+"""The gonioreflectometer against physics: mirrors, energy, invariances, microfacet theory."""
+
+import numpy as np
+import pytest
+from scipy import special, stats
+
+from gonio import Heightfield
+from gonio.vec import spherical
+
+from .conftest import run, shirley_chiu_cell_points
+
+
+def chi2_test(a, b):
+    """p-value that tables a and b estimate the same f_ij, from their stderr.
+
+    Uses bins that at least 20 rays reached in both (where the normal approximation holds).
+    """
+    n_a = a.brdf * a.outgoing.projected_solid_angle[None, :, None] * a.stats["rays"][:, None, None]
+    n_b = b.brdf * b.outgoing.projected_solid_angle[None, :, None] * b.stats["rays"][:, None, None]
+    use = (n_a >= 20) & (n_b >= 20)
+    z = (a.brdf - b.brdf)[use] / np.hypot(a.stderr, b.stderr)[use]
+    return stats.chi2.sf(np.sum(z**2), use.sum()), int(use.sum())
+
+
+def gaussian(resolution=128, alpha=0.5, seed=0, **extra):
+    return {
+        "generator": "gaussian",
+        "resolution": resolution,
+        "correlation_length": 8 / resolution,
+        "alpha": alpha,
+        "seed": seed,
+        **extra,
+    }
+
+
+# -- flat mirror ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("partition", "mirror"),
+    [
+        ({"scheme": "shirley-chiu", "resolution": 8}, lambda k: 63 - k),  # (ia, ib) -> (7 - ia, 7 - ib)
+        ({"scheme": "uniform", "resolution": [4, 8]}, lambda k: (k // 8) * 8 + (k % 8 + 4) % 8),
+    ],
+    ids=["shirley-chiu", "uniform"],
+)
+def test_flat_surface_is_a_mirror(partition, mirror):
+    """Every incident cell sends all its power into the mirror cell, with f = 1 / P_j there."""
+    t = run(
+        {
+            "surface": {"generator": "flat"},
+            "incident": partition,
+            "receiver": partition,
+            "simulation": {"rays_per_cell": 3000},
+        }
+    )
+    P = t.outgoing.projected_solid_angle
+    for i in range(t.incident.n):
+        j = mirror(i)
+        assert t.brdf[i, j, 0] == pytest.approx(1 / P[j], rel=1e-12)
+        others = np.delete(t.brdf[i, :, 0], j)
+        assert np.all(others == 0)
+        assert t.stderr[i, j, 0] == 0
+    assert np.abs(t.energy_closure()).max() < 1e-12
+    np.testing.assert_allclose(t.energy["reflected"], 1, rtol=1e-12)
+    np.testing.assert_allclose(t.albedo(), 1, rtol=1e-12)
+    assert t.energy["unresolved"].max() == 0
+    assert t.energy["trapped"].max() == 0
+
+
+# -- energy --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("max_bounces", [1, 4])
+def test_energy_closes_on_a_rough_surface(max_bounces):
+    """reflected + trapped + unresolved = 1 per cell; unresolved < 1e-4 up to theta_i = 80 deg."""
+    scene = {
+        "surface": gaussian(alpha=0.8),
+        "receiver": {"resolution": 8},
+        "simulation": {"rays_per_cell": 20000, "max_bounces": max_bounces},
+    }
+    cells = run({**scene, "incident": {"scheme": "shirley-chiu", "resolution": 6}})
+    directions = run(
+        {**scene, "incident": {"scheme": "directions", "directions": [[0, 0], [45, 10], [70, 100], [80, 0], [80, 225]]}}
+    )
+    for t in (cells, directions):
+        assert np.abs(t.energy_closure()).max() < 1e-12
+        np.testing.assert_allclose(t.energy["by_bounce"].sum(axis=1), t.energy["reflected"], rtol=1e-12)
+        np.testing.assert_allclose(t.albedo(), t.energy["reflected"], rtol=1e-12)
+    up_to_80 = cells.incident.theta_hi <= np.radians(80)
+    assert cells.energy["unresolved"][up_to_80].max() < 1e-4
+    assert directions.energy["unresolved"].max() < 1e-4
+    if max_bounces == 4:  # interreflection returns the masked light: far less is trapped
+        assert directions.energy["trapped"].max() < 0.01
+
+
+# -- invariances -------------------------------------------------------------
+
+
+def test_cyclic_shift_of_the_surface_leaves_the_brdf_unchanged(tmp_path):
+    """np.roll of the heightfield: same table within the error bars (chi-square); a rougher surface is not."""
+    hf = Heightfield.gaussian(resolution=128, correlation_length=8 / 128, alpha=0.5, seed=5)
+    np.save(tmp_path / "h.npy", hf.height)
+    np.save(tmp_path / "rolled.npy", np.roll(hf.height, (37, 101), axis=(0, 1)))
+    np.save(tmp_path / "rougher.npy", 1.15 * hf.height)
+    base = {"incident": {"resolution": 4}, "receiver": {"resolution": 8}, "simulation": {"rays_per_cell": 40000}}
+
+    def table(name, seed):
+        return run(
+            {
+                **base,
+                "surface": {"generator": "file", "path": str(tmp_path / name)},
+                "simulation": {**base["simulation"], "seed": seed},
+            }
+        )
+
+    original = table("h.npy", 0)
+    p, dof = chi2_test(original, table("rolled.npy", 1))
+    assert dof > 200
+    assert p > 1e-3, p
+    p_control, _ = chi2_test(original, table("rougher.npy", 1))
+    assert p_control < 1e-6  # the test can tell a 15% rougher surface apart
+
+
+def test_reciprocity():
+    """With equal Shirley-Chiu partitions, f_ij - f_ji is consistent with the error bars."""
+    t = run(
+        {
+            "surface": gaussian(alpha=0.5, seed=2),
+            "incident": {"resolution": 5},
+            "receiver": {"resolution": 5},
+            "simulation": {"rays_per_cell": 60000},
+        }
+    )
+    r = t.reciprocity_error()
+    assert r.dof > 150
+    assert r.p_value > 1e-3, r
+    assert r.max_abs_z < 5
+
+
+def test_thread_count_does_not_change_results():
+    scene = {
+        "surface": gaussian(resolution=64),
+        "incident": {"resolution": 3},
+        "receiver": {"resolution": 8},
+        "simulation": {"rays_per_cell": 5000, "max_bounces": 3},
+    }
+    one = run({**scene, "simulation": {**scene["simulation"], "threads": 1}})
+    two = run({**scene, "simulation": {**scene["simulation"], "threads": 2}})
+    np.testing.assert_array_equal(one.brdf, two.brdf)
+    np.testing.assert_array_equal(one.stderr, two.stderr)
+    for term in one.energy:
+        np.testing.assert_array_equal(one.energy[term], two.energy[term])
+    np.testing.assert_array_equal(one.stats["segments"], two.stats["segments"])
+
+
+def test_error_bars_match_the_spread_between_seeds():
+    """Over independent seeds the scatter of f_ij is what stderr says (stratification may only lower it)."""
+    scene = {
+        "surface": gaussian(resolution=64, alpha=0.4),
+        "incident": {"resolution": 2},
+        "receiver": {"resolution": 6},
+    }
+    runs = [run({**scene, "simulation": {"rays_per_cell": 4000, "seed": s}}) for s in range(12)]
+    f = np.array([t.brdf for t in runs])
+    s = np.array([t.stderr for t in runs])
+    counts = f.mean(0) * runs[0].outgoing.projected_solid_angle[None, :, None] * 4000
+    use = counts > 30
+    ratio = f.std(0, ddof=1)[use] / s.mean(0)[use]
+    assert 0.8 < np.median(ratio) < 1.1, np.median(ratio)
+
+
+# -- microfacet theory -------------------------------------------------------
+
+
+def beckmann_smith(wi, wo, alpha):
+    """Beckmann D with uncorrelated Smith masking: D G1(wi) G1(wo) / (4 cos_i cos_o).
+
+    Walter et al. 2007, eqs. 20, 25-27 (Smith G1 for Beckmann via Lambda with erf).
+    """
+    h = wi + wo
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    cos_h = h[..., 2]
+    tan2 = (1 - cos_h**2) / cos_h**2
+    D = np.exp(-tan2 / alpha**2) / (np.pi * alpha**2 * cos_h**4)
+
+    def G1(w):
+        cos = w[..., 2]
+        a = cos / (alpha * np.sqrt(np.maximum(1 - cos**2, 1e-300)))
+        Lambda = (special.erf(a) - 1) / 2 + np.exp(-(a**2)) / (2 * a * np.sqrt(np.pi))
+        return 1 / (1 + Lambda)
+
+    return D * G1(wi) * G1(wo) / (4 * wi[..., 2] * wo[..., 2])
+
+
+@pytest.mark.slow
+def test_gaussian_surface_matches_beckmann_smith(capsys):
+    """alpha 0.4, 512^2, l = 8 samples, theta_i = 30 deg, single scattering, F = 1: relative L2 < 6%."""
+    N = 16
+    t = run(
+        {
+            "surface": gaussian(resolution=512, alpha=0.4, seed=0),
+            "receiver": {"resolution": N},
+            "incident": {"scheme": "directions", "directions": [[30.0, 0.0]]},
+            "simulation": {"rays_per_cell": 1_000_000},
+        }
+    )
+    wi = spherical(np.radians(30), 0.0)
+    reference = np.array([beckmann_smith(wi, shirley_chiu_cell_points(N, j), 0.4).mean() for j in range(N * N)])
+    f = t.brdf[0, :, 0]
+    P = t.outgoing.projected_solid_angle
+    rel_l2 = np.sqrt(np.sum(P * (f - reference) ** 2) / np.sum(P * reference**2))
+    noise = np.sqrt(np.sum(P * t.stderr[0, :, 0] ** 2) / np.sum(P * reference**2))
+    with capsys.disabled():
+        print(f"\n  Beckmann-Smith relative L2 difference: {rel_l2:.2%} (Monte Carlo part {noise:.2%})")
+    assert rel_l2 < 0.06
+    # Uncorrelated Smith over-counts shadowing: the real surface reflects a little more.
+    assert t.albedo()[0, 0] == pytest.approx(np.sum(P * reference), abs=0.01)
+
+
+def _mirror(d, n):
+    return d - 2 * np.dot(d, n) * n
+
+
+@pytest.mark.parametrize("orientation", ["x", "y"])
+def test_v_grooves_reflect_into_the_two_mirror_directions(orientation):
+    """beta = 20 deg at normal incidence: half the power at theta = 2 beta on either side, nothing else."""
+    beta = np.radians(20)
+    t = run(
+        {
+            "surface": {"generator": "v_grooves", "facet_angle": 20.0, "grooves": 8, "orientation": orientation},
+            "incident": {"scheme": "directions", "directions": [[0.0, 0.0]]},
+            "receiver": {"resolution": 31},
+            "simulation": {"rays_per_cell": 40000},
+        }
+    )
+    across = np.array([0.0, 1.0, 0.0]) if orientation == "x" else np.array([1.0, 0.0, 0.0])
+    cells = []
+    for sign in (1, -1):
+        n = sign * np.sin(beta) * across + np.array([0, 0, np.cos(beta)])
+        cells.append(int(t.outgoing.cell_of(_mirror(np.array([0, 0, -1.0]), n))))
+    fraction = t.brdf[0, :, 0] * t.outgoing.projected_solid_angle
+    assert fraction[cells].sum() == pytest.approx(1, rel=1e-12)
+    sigma = np.sqrt(0.25 / 40000)
+    for j in cells:
+        assert abs(fraction[j] - 0.5) < 4 * sigma
+    assert t.energy["trapped"][0, 0] == 0  # beta < 30 deg: no second bounce
+
+
+def test_v_grooves_follow_torrance_sparrow_masking():
+    """beta = 40 deg at normal incidence: a share 2 cos(2 beta) escapes after one bounce, the rest after two."""
+    beta = np.radians(40)
+    rays = 50000
+    scene = {
+        "surface": {"generator": "v_grooves", "facet_angle": 40.0, "grooves": 4},
+        "incident": {"scheme": "directions", "directions": [[0.0, 0.0]]},
+        "receiver": {"resolution": 31},
+    }
+    single = run({**scene, "simulation": {"rays_per_cell": rays, "max_bounces": 1}})
+    # V-groove G at normal incidence: min(1, 2 (n.h)(n.wo) / (wo.h)) = 2 cos(2 beta) (Torrance & Sparrow 1967)
+    G = 2 * np.cos(2 * beta)
+    sigma = np.sqrt(G * (1 - G) / rays)
+    assert abs(single.energy["reflected"][0, 0] - G) < 4 * sigma
+    assert single.energy["trapped"][0, 0] == pytest.approx(1 - single.energy["reflected"][0, 0], abs=1e-12)
+
+    multiple = run({**scene, "simulation": {"rays_per_cell": rays, "max_bounces": 8}})
+    by_bounce = multiple.energy["by_bounce"][0, :, 0]
+    assert abs(by_bounce[0] - G) < 4 * sigma
+    assert by_bounce[1] == pytest.approx(1 - by_bounce[0], abs=1e-12)  # 180 - 4 beta = 20 deg: escapes
+    # Directions: one bounce leaves at 2 beta = 80 deg, two bounces at 180 - 4 beta = 20 deg.
+    fraction = multiple.brdf[0, :, 0] * multiple.outgoing.projected_solid_angle
+    down = np.array([0, 0, -1.0])
+    expected = set()
+    for sign in (1, -1):
+        n1 = np.array([0, sign * np.sin(beta), np.cos(beta)])
+        n2 = np.array([0, -sign * np.sin(beta), np.cos(beta)])
+        once = _mirror(down, n1)
+        twice = _mirror(once, n2)
+        np.testing.assert_allclose(np.degrees(np.arccos([once[2], twice[2]])), [80, 20], atol=1e-9)
+        expected |= {int(multiple.outgoing.cell_of(once)), int(multiple.outgoing.cell_of(twice))}
+    assert fraction[sorted(expected)].sum() == pytest.approx(1, rel=1e-12)

@@ -1,0 +1,89 @@
+"""Periodic wrap tracing against known geometry."""
+
+import numpy as np
+import pytest
+
+from gonio import Heightfield
+from gonio.mesh import build_tile
+from gonio.tracer import Tracer
+from gonio.vec import spherical
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return Tracer(build_tile(Heightfield.flat(resolution=4)))
+
+
+def test_vertical_rays_hit_the_plane_where_they_start(flat, rng):
+    n = 1000
+    o = np.column_stack([rng.random(n), rng.random(n), np.full(n, flat.tile.z_top)])
+    d = np.tile([0.0, 0.0, -1.0], (n, 1))
+    tr = flat.trace(o, d)
+    assert len(tr.hit) == n
+    assert len(tr.escaped) == 0
+    assert len(tr.lost) == 0
+    np.testing.assert_allclose(tr.point[:, :2], o[tr.hit, :2], atol=1e-12)
+    np.testing.assert_allclose(tr.point[:, 2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(tr.normal, np.tile([0, 0, 1.0], (n, 1)))
+    assert tr.segments == n
+
+
+@pytest.mark.parametrize("theta_deg", [45.0, 89.0, 89.9])
+def test_grazing_rays_wrap_to_the_right_place(flat, rng, theta_deg):
+    """A ray at theta_i lands at x0 + z0 tan(theta_i), wrapped into the period."""
+    n = 2000
+    z0 = 0.05  # above the slab: at 89.9 deg the ray crosses ~30 periods before it lands
+    phi = rng.uniform(0, 2 * np.pi, n)
+    d = -spherical(np.full(n, np.radians(theta_deg)), phi)
+    o = np.column_stack([rng.random(n), rng.random(n), np.full(n, z0)])
+    tr = flat.trace(o, d)
+    assert len(tr.hit) == n
+    travel = z0 * np.tan(np.radians(theta_deg))
+    # one query per tile crossed, about 1 + travel (|cos phi| + |sin phi|) per ray
+    crossings = travel * (np.abs(np.cos(phi)) + np.abs(np.sin(phi)))
+    assert tr.segments == pytest.approx(n + crossings.sum(), rel=0.02)
+    expected = np.mod(o[tr.hit, :2] - travel * np.column_stack([np.cos(phi), np.sin(phi)])[tr.hit], 1.0)
+    gap = np.abs(tr.point[:, :2] - expected)
+    assert np.minimum(gap, 1 - gap).max() < 1e-9
+
+
+def test_upward_rays_escape_and_rays_under_the_surface_are_lost(flat, rng):
+    n = 500
+    o = np.column_stack([rng.random(n), rng.random(n), np.full(n, flat.tile.epsilon)])
+    d = spherical(np.full(n, 1.2), rng.uniform(0, 2 * np.pi, n))
+    tr = flat.trace(o, d)
+    assert len(tr.escaped) == n
+    below = o.copy()
+    below[:, 2] = -flat.tile.epsilon
+    tr = flat.trace(below, -d)  # heading further down: falls out of the bottom
+    assert len(tr.lost) == n
+    tr = flat.trace(below, d)  # heading up from below: hits the back face
+    assert len(tr.lost) == n
+    assert len(tr.hit) == 0
+
+
+def test_the_facet_just_left_is_rejected(rng):
+    """A ray leaving a facet from exactly on it never reports that facet again."""
+    tracer = Tracer(build_tile(Heightfield.gaussian(resolution=32, correlation_length=0.2, alpha=0.5)))
+    n = 4000
+    o = np.column_stack([rng.random(n), rng.random(n), np.full(n, tracer.tile.z_top)])
+    first = tracer.trace(o, np.tile([0.0, 0.0, -1.0], (n, 1)))
+    # Leave each facet along its normal, starting exactly on it (no offset).
+    tr = tracer.trace(first.point, first.normal, exclude=first.prim)
+    again = np.isin(np.arange(len(first.hit)), tr.hit)
+    assert not np.any(tr.prim == first.prim[tr.hit])
+    assert len(tr.escaped) + again.sum() + len(tr.lost) == len(first.hit)
+    assert len(tr.lost) <= 0.001 * n
+
+
+def test_v_groove_second_bounce_geometry():
+    """A vertical ray on a 40 deg groove facet reflects to the opposite facet (2 beta + beta > 90)."""
+    beta = np.radians(40)
+    tracer = Tracer(build_tile(Heightfield.v_grooves(40.0, grooves=1, resolution=[1, 2])))
+    o = np.array([[0.5, 0.1, tracer.tile.z_top]])  # over the facet rising from the valley at y = 0
+    first = tracer.trace(o, np.array([[0.0, 0.0, -1.0]]))
+    np.testing.assert_allclose(first.normal[0], [0, -np.sin(beta), np.cos(beta)], atol=1e-7)
+    r = np.array([0.0, 0.0, -1.0]) - 2 * np.dot([0, 0, -1.0], first.normal[0]) * first.normal[0]
+    second = tracer.trace(first.point + tracer.tile.epsilon * first.normal, r[None], exclude=first.prim)
+    assert len(second.hit) == 1
+    np.testing.assert_allclose(second.normal[0], [0, np.sin(beta), np.cos(beta)], atol=1e-7)
