@@ -35,12 +35,9 @@ class Tile:
         Planes strictly above and below every vertex.
     scale : float
         Physical length of one normalised unit.
-    normals : (F, 3) float64
-        Unit face normals, all with n_z > 0.
-    planes : (F, 4) float32
-        ``(n, c)`` per face, the plane ``n . x = c``, packed so that a hit
-        costs one cache line to look up. ``c`` is computed in float64 from
-        the rounded normal, so each plane holds the face's first vertex.
+    planes : (F, 4) float64
+        ``(n, c)`` per face: unit normal n (n_z > 0) and the plane ``n . x = c``,
+        packed so that a hit costs one lookup.
     """
 
     mesh: trimesh.Trimesh
@@ -48,7 +45,6 @@ class Tile:
     z_top: float
     z_bottom: float
     scale: float
-    normals: np.ndarray
     planes: np.ndarray
 
     @property
@@ -92,9 +88,9 @@ def build_tile(hf: Heightfield) -> Tile:
     v0, v1, v2 = (vertices.take(faces[:, k], axis=0) for k in range(3))
     normals = np.cross(v1 - v0, v2 - v0)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    planes = np.empty((len(faces), 4), np.float32)
+    planes = np.empty((len(faces), 4))
     planes[:, :3] = normals
-    planes[:, 3] = np.einsum("ij,ij->i", planes[:, :3].astype(float), v0)
+    planes[:, 3] = np.einsum("ij,ij->i", normals, v0)
     mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
     z_lo, z_hi = vertices[:, 2].min(), vertices[:, 2].max()
     margin = 2.0**-16 * max(1.0, z_hi - z_lo)
@@ -104,6 +100,5 @@ def build_tile(hf: Heightfield) -> Tile:
         z_top=float(z_hi + margin),
         z_bottom=float(z_lo - margin),
         scale=float(scale),
-        normals=normals,
         planes=planes,
     )

@@ -72,8 +72,8 @@ _BUCKETS = _bucket_corners(ORIGIN_GRID)
 def uniform_origins(period: tuple[float, float], n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` independent uniform points over the period, listed in spatial order.
 
-    Bucket counts on a ``ORIGIN_GRID`` x ``ORIGIN_GRID`` grid are drawn from the
-    multinomial distribution and each point is uniform in its bucket: as a set
+    Bucket counts on a ``ORIGIN_GRID`` x ``ORIGIN_GRID`` grid are drawn (those of
+    n uniform bucket choices: multinomial) and each point is uniform in its bucket: as a set
     these are exactly ``n`` iid uniform points, but neighbours in the list are
     neighbours on the surface, which keeps Embree's traversal coherent.
 
@@ -82,7 +82,7 @@ def uniform_origins(period: tuple[float, float], n: int, rng: np.random.Generato
     (n, 2) float
     """
     g = ORIGIN_GRID
-    counts = rng.multinomial(n, np.full(g * g, 1.0 / (g * g)))
+    counts = np.bincount(rng.integers(0, g * g, n), minlength=g * g)  # multinomial bucket counts
     xy = rng.random((n, 2))
     xy[:, 0] += np.repeat(_BUCKETS[0], counts)
     xy[:, 1] += np.repeat(_BUCKETS[1], counts)
@@ -257,7 +257,7 @@ def simulate(
             writer.finish()
     finally:
         if writer is not None:
-            writer.__exit__()
+            writer.close()
     return table
 
 

@@ -331,9 +331,13 @@ class TableWriter:
         self.file.close()
         os.replace(self.tmp, self.path)
 
+    def close(self) -> None:
+        """Close the file if still open; an unfinished file stays as ``NAME.partial``."""
+        if self.file.id.valid:
+            self.file.close()
+
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
-        if self.file.id.valid:
-            self.file.close()
+        self.close()

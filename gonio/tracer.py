@@ -95,6 +95,7 @@ class Tracer:
         """
         tile = self.tile
         period = np.array(tile.period)
+        px, py = tile.period
         eps = tile.epsilon
         n = len(origins)
         o = np.asarray(origins, dtype=float)
@@ -119,7 +120,7 @@ class Tracer:
             i_hit = np.flatnonzero(got)
             all_hit = len(i_hit) == m
             f = prim if all_hit else prim.take(i_hit)
-            plane = tile.planes.take(f, axis=0).astype(float)
+            plane = tile.planes.take(f, axis=0)
             nf = plane[:, :3]
             oh, dh = (o, da) if all_hit else (o.take(i_hit, axis=0), da.take(i_hit, axis=0))
             cos_in = dot(nf, dh)
@@ -140,28 +141,31 @@ class Tracer:
                 points.append(point.compress(front, axis=0))
                 normals.append(nf.compress(front, axis=0))
 
-            # Misses leave the tile through the top (escape), a side (wrap) or
-            # the bottom (lost under the surface).
+            # Misses leave the tile through the top (escape), the bottom (lost
+            # under the surface) or a side (wrap). Test the likely exit first:
+            # where the ray meets the top (rising) or bottom (falling) plane.
             i_miss = np.flatnonzero(~got)
             om, dm = (o, da) if len(i_miss) == m else (o.take(i_miss, axis=0), da.take(i_miss, axis=0))
-            dxy, dz = dm[:, :2], dm[:, 2]
+            dz = dm[:, 2]
             with np.errstate(divide="ignore", invalid="ignore"):
-                t_xy = ((dxy > 0) * period - om[:, :2]) / dxy  # +-inf or nan where d = 0
-                t_xy[dxy == 0] = np.inf
-                t_side = np.maximum(np.minimum(t_xy[:, 0], t_xy[:, 1]), 0.0)  # (not .min(axis=1): 40x slower)
-                t_z = (np.where(dz > 0, tile.z_top, tile.z_bottom) - om[:, 2]) / dz  # inf or nan where dz = 0
-            up = (dz > 0) & (t_z <= t_side)
+                t_z = ((dz > 0) * (tile.z_top - tile.z_bottom) + (tile.z_bottom - om[:, 2])) / dz  # +-inf if dz = 0
+                exit_xy = om[:, :2] + t_z[:, None] * dm[:, :2]  # nan or inf when dz = 0: not inside
+            inside = (exit_xy[:, 0] >= 0) & (exit_xy[:, 0] <= px) & (exit_xy[:, 1] >= 0) & (exit_xy[:, 1] <= py)
+            up = inside & (dz > 0)
             escaped.append(active.take(i_miss.compress(up)))
-            wrap = ~up & ~((dz < 0) & (t_z <= t_side)) & (t_side < np.inf)
+            i_wrap = np.flatnonzero(~inside)  # (inside & falling: lost)
 
             # Wrapped rays re-enter through the opposite side, a hair outside
             # it, so the boundary edge is crossed inside the query, not at tnear.
-            i_wrap = np.flatnonzero(wrap)
-            dw = dm.take(i_wrap, axis=0)
-            ts = t_side.take(i_wrap)[:, None]
-            ow = om.take(i_wrap, axis=0) + ts * dw
-            leaving = t_xy.take(i_wrap, axis=0) <= ts
-            ow[:, :2] = np.where(leaving, np.where(dw[:, :2] > 0, 0.0, period), np.mod(ow[:, :2], period))
+            ow, dw = om.take(i_wrap, axis=0), dm.take(i_wrap, axis=0)
+            dxy = dw[:, :2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_xy = ((dxy > 0) * period - ow[:, :2]) / dxy  # +-inf or nan where d = 0
+            t_xy[dxy == 0] = np.inf
+            t_side = np.maximum(np.minimum(t_xy[:, 0], t_xy[:, 1]), 0.0)[:, None]  # (not .min(axis=1): 40x slower)
+            ow += t_side * dw
+            leaving = t_xy <= t_side
+            ow[:, :2] = np.where(leaving, np.where(dxy > 0, 0.0, period), np.mod(ow[:, :2], period))
             ow -= eps * dw
 
             # Self-hits: step off the facet again and retry from there.

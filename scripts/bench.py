@@ -31,14 +31,18 @@ from gonio.simulate import primary_rays, resolve_threads, trace_cell
 from gonio.tracer import Tracer
 
 
-def best_of(repeat, fn):
-    """Shortest wall time of ``repeat`` calls, and the last result."""
-    times, out = [], None
+def interleaved_best(repeat, *fns):
+    """Shortest wall time of each function over ``repeat`` rounds, run in turn, and their last results.
+
+    Interleaving keeps drift in the machine's speed out of the ratios.
+    """
+    best, out = [float("inf")] * len(fns), [None] * len(fns)
     for _ in range(repeat):
-        start = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - start)
-    return min(times), out
+        for k, fn in enumerate(fns):
+            start = time.perf_counter()
+            out[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - start)
+    return best, out
 
 
 def main() -> None:
@@ -53,8 +57,12 @@ def main() -> None:
     threads = resolve_threads(args.threads)
     scene = gonio.Scene.from_dict(
         {
-            "surface": {"generator": "gaussian", "resolution": args.resolution,
-                        "correlation_length": 8 / args.resolution, "alpha": 0.4},
+            "surface": {
+                "generator": "gaussian",
+                "resolution": args.resolution,
+                "correlation_length": 8 / args.resolution,
+                "alpha": 0.4,
+            },
             "incident": {"scheme": "shirley-chiu", "resolution": args.incident},
             "receiver": {"scheme": "shirley-chiu", "resolution": 32},
             "simulation": {"rays_per_cell": args.rays, "max_bounces": args.bounces, "threads": threads},
@@ -78,25 +86,30 @@ def main() -> None:
 
     def tracing():
         with ThreadPoolExecutor(threads) as pool:
-            return list(pool.map(
-                lambda i: trace_cell(tracer, incident, outgoing, i, args.rays, args.bounces, rng(i)), cells))
+            return list(
+                pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, args.rays, args.bounces, rng(i)), cells)
+            )
 
     n_primary = incident.n * args.rays
-    t_raw, _ = best_of(args.repeat, raw)
-    t_trace, results = best_of(args.repeat, tracing)
-    t_sim, table = best_of(args.repeat, lambda: gonio.simulate(scene))
+    (t_raw, t_trace, t_sim), (_, results, table) = interleaved_best(
+        args.repeat, raw, tracing, lambda: gonio.simulate(scene)
+    )
     segments = int(table.stats["segments"].sum())
     assert segments == sum(r.segments for r in results)
     raw_rate = n_primary / t_raw
 
     print(f"machine: {os.cpu_count()} cores; threads: {threads}")
     print(f"mesh: {len(tile.mesh.faces):,} triangles ({args.resolution}^2 heightfield); max_bounces: {args.bounces}")
-    print(f"primary rays: {n_primary:,} ({incident.n} cells x {args.rays:,}); segments: {segments:,} "
-          f"({segments / n_primary:.2f} per primary ray)")
+    print(
+        f"primary rays: {n_primary:,} ({incident.n} cells x {args.rays:,}); segments: {segments:,} "
+        f"({segments / n_primary:.2f} per primary ray)"
+    )
     print(f"raw embreex : {raw_rate / 1e6:7.3f} M rays/s     ({t_raw:.3f} s)")
     for name, t in (("tracing", t_trace), ("end to end", t_sim)):
-        print(f"{name:<12}: {segments / t / 1e6:7.3f} M segments/s ({t:.3f} s, {n_primary / t / 1e6:.3f} M primary "
-              f"rays/s)  ratio {segments / t / raw_rate:.3f}")
+        print(
+            f"{name:<12}: {segments / t / 1e6:7.3f} M segments/s ({t:.3f} s, {n_primary / t / 1e6:.3f} M primary "
+            f"rays/s)  ratio {segments / t / raw_rate:.3f}"
+        )
 
 
 if __name__ == "__main__":

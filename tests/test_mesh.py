@@ -14,10 +14,10 @@ def test_tile_topology_and_normalisation():
     assert len(tile.mesh.vertices) == 17 * 9
     assert tile.period == (1.0, 0.5)
     assert tile.scale == 2.0
-    assert np.all(tile.normals[:, 2] > 0)
-    np.testing.assert_allclose(np.linalg.norm(tile.normals, axis=1), 1, rtol=1e-12)
+    assert np.all(tile.planes[:, 2] > 0)
+    np.testing.assert_allclose(np.linalg.norm(tile.planes[:, :3], axis=1), 1, rtol=1e-12)
     # Projected area of the facets covers the period exactly once.
-    areas = tile.mesh.area_faces * tile.normals[:, 2]
+    areas = tile.mesh.area_faces * tile.planes[:, 2]
     assert areas.sum() == pytest.approx(0.5, rel=1e-6)
     assert tile.z_bottom < tile.mesh.vertices[:, 2].min() <= tile.mesh.vertices[:, 2].max() < tile.z_top
 
@@ -54,6 +54,6 @@ def test_height_offset_does_not_change_the_tile():
 def test_planes_hold_every_vertex_of_their_face():
     tile = build_tile(Heightfield.gaussian(resolution=32, correlation_length=0.1, alpha=0.8, seed=2))
     v = tile.mesh.vertices[tile.mesh.faces]  # (F, 3, 3)
-    n, c = tile.planes[:, :3].astype(float), tile.planes[:, 3].astype(float)
+    n, c = tile.planes[:, :3], tile.planes[:, 3]
     distance = np.einsum("fj,fkj->fk", n, v) - c[:, None]
-    assert np.abs(distance).max() < 1e-6 * tile.epsilon / 1e-6
+    assert np.abs(distance).max() < 1e-12
