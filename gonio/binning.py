@@ -305,9 +305,10 @@ class Directions(Partition):
         if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(phi))) or np.any((theta < 0) | (theta >= np.pi / 2)):
             raise GonioError(f"incident directions theta = {np.degrees(theta).tolist()} deg: each must be in [0, 90)")
         self.resolution = [len(theta)]
-        self.theta_lo = self.theta_hi = self.theta_center = theta
-        self.phi_lo = self.phi_hi = self.phi_center = np.mod(phi, 2 * np.pi)
-        self.solid_angle = self.projected_solid_angle = np.zeros(len(theta))
+        phi = np.mod(phi, 2 * np.pi)
+        self.theta_lo, self.theta_hi, self.theta_center = theta.copy(), theta.copy(), theta.copy()
+        self.phi_lo, self.phi_hi, self.phi_center = phi.copy(), phi.copy(), phi.copy()
+        self.solid_angle, self.projected_solid_angle = np.zeros(len(theta)), np.zeros(len(theta))
 
     @classmethod
     def from_degrees(cls, pairs) -> Directions:

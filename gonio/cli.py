@@ -41,7 +41,7 @@ def _direction(text: str) -> np.ndarray:
     return spherical(np.radians(theta), np.radians(phi))
 
 
-def _positive_int(text: str) -> int:
+def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
@@ -58,9 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="trace a scene and write its BRDF table")
     p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
     p.add_argument("-o", "--output", help="output HDF5 file (default: outputs/<scene name>.h5)")
-    p.add_argument("--rays", type=_positive_int, help="rays per incident cell (overrides the scene)")
-    p.add_argument("--threads", type=_positive_int, help="worker threads, 0 = all cores (overrides the scene)")
-    p.add_argument("--seed", type=_positive_int, help="random seed of the rays (overrides the scene)")
+    p.add_argument("--rays", type=_non_negative_int, help="rays per incident cell (overrides the scene)")
+    p.add_argument("--threads", type=_non_negative_int, help="worker threads, 0 = all cores (overrides the scene)")
+    p.add_argument("--seed", type=_non_negative_int, help="random seed of the rays (overrides the scene)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run of the same scene")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -119,8 +119,9 @@ class Heightfield:
             Target Beckmann roughness; sets ``rms_height = alpha * l / 2``. A
             pair sets the anisotropy through the correlation lengths: with a
             scalar ``l`` they become ``l * sqrt(alpha_y / alpha_x)`` and
-            ``l * sqrt(alpha_x / alpha_y)``, with a pair they must satisfy
-            ``alpha_x * lx == alpha_y * ly``. Default 0.4 when neither
+            ``l * sqrt(alpha_x / alpha_y)``. With a pair ``(lx, ly)`` they must
+            satisfy ``alpha_x * lx == alpha_y * ly`` (a scalar alpha then needs
+            ``lx == ly``; use ``rms_height`` for anisotropic lengths). Default 0.4 when neither
             ``alpha`` nor ``rms_height`` is given.
         rms_height : float, optional
             Standard deviation of the heights, instead of ``alpha``.
@@ -136,15 +137,15 @@ class Heightfield:
             raise GonioError("give either alpha or rms_height for a gaussian surface, not both")
         if rms_height is None:
             alpha_x, alpha_y = _pair(0.4 if alpha is None else alpha, "alpha")
-            if alpha_x != alpha_y:
-                if np.ndim(correlation_length) == 0:
+            if np.ndim(correlation_length) == 0:
+                if alpha_x != alpha_y:
                     lx, ly = lx * np.sqrt(alpha_y / alpha_x), lx * np.sqrt(alpha_x / alpha_y)
-                elif not np.isclose(alpha_x * lx, alpha_y * ly, rtol=1e-9):
-                    raise GonioError(
-                        f"alpha = {alpha!r} with correlation_length = {correlation_length!r}: one rms "
-                        "height serves both axes, so alpha_x * lx must equal alpha_y * ly; "
-                        "give a scalar correlation_length to let it follow from alpha"
-                    )
+            elif not np.isclose(alpha_x * lx, alpha_y * ly, rtol=1e-9):
+                raise GonioError(
+                    f"alpha = {alpha!r} with correlation_length = {correlation_length!r}: one rms "
+                    "height serves both axes, so alpha_x * lx must equal alpha_y * ly; give a scalar "
+                    "correlation_length to let it follow from alpha, or give rms_height"
+                )
             rms_height = alpha_x * lx / 2
         elif not (np.isscalar(rms_height) and np.isfinite(rms_height) and rms_height >= 0):
             raise GonioError(f"rms_height = {rms_height!r}: must be a non-negative number")

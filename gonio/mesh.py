@@ -16,6 +16,7 @@ import numpy as np
 import trimesh
 
 from .heightfield import Heightfield
+from .vec import dot
 
 _embree_dtype = np.float32  # Embree stores vertices in float32
 
@@ -86,11 +87,14 @@ def build_tile(hf: Heightfield) -> Tile:
     vertices = np.stack([x, y, z], -1).reshape(-1, 3).astype(_embree_dtype).astype(float)
     faces = grid_faces(nx, ny)
     v0, v1, v2 = (vertices.take(faces[:, k], axis=0) for k in range(3))
-    normals = np.cross(v1 - v0, v2 - v0)
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    e1, e2 = v1 - v0, v2 - v0
     planes = np.empty((len(faces), 4))
-    planes[:, :3] = normals
-    planes[:, 3] = np.einsum("ij,ij->i", normals, v0)
+    planes[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]  # e1 x e2, by components (np.cross is 3x slower)
+    planes[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    planes[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    normals = planes[:, :3]
+    normals /= np.sqrt(dot(normals, normals))[:, None]
+    planes[:, 3] = dot(normals, v0)
     mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
     z_lo, z_hi = vertices[:, 2].min(), vertices[:, 2].max()
     margin = 2.0**-16 * max(1.0, z_hi - z_lo)

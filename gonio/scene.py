@@ -115,7 +115,15 @@ _SURFACE = {
         "height_scale": (_float(), 1.0),
     },
 }
-_PLANNED_GENERATORS = ("brushed", "sinusoid", "image")
+_PLANNED_GENERATORS = ("brushed", "sinusoid", "fbm", "image")
+# Recognised names of later versions: refused as "not available", not as unknown.
+_PLANNED = {
+    "incident.scheme": ("klems",),
+    "receiver.scheme": ("klems",),
+    "effects.fresnel": ("schlick", "dielectric", "conductor"),
+    "effects": ("ior", "material", "channels", "facet", "albedo", "transmission", "symmetry"),
+    "simulation": ("target_error", "sampler"),
+}
 _SECTIONS = {
     "incident": {
         "scheme": (_choice("shirley-chiu", "uniform", "directions"), "shirley-chiu"),
@@ -139,6 +147,15 @@ _DEFAULT_RESOLUTION = {"incident": 8, "receiver": 32}
 
 def _check_table(path: str, raw: Mapping, spec: Mapping) -> dict:
     unknown = sorted(set(raw) - set(spec))
+    planned = [k for k in unknown if k in _PLANNED.get(path, ())]
+    if planned:
+        raise GonioError(
+            f"scene key {path}.{planned[0]} is not available in this version; "
+            f"allowed keys in [{path}]: {', '.join(sorted(spec))}"
+        )
+    for key in set(raw) & set(spec):
+        if isinstance(raw[key], str) and raw[key] in _PLANNED.get(f"{path}.{key}", ()):
+            raise GonioError(f"scene key {path}.{key} = {raw[key]!r} is not available in this version")
     if unknown:
         raise GonioError(f"unknown scene key {path}.{unknown[0]}; allowed keys in [{path}]: {', '.join(sorted(spec))}")
     out = {}
@@ -155,6 +172,10 @@ def _check_table(path: str, raw: Mapping, spec: Mapping) -> dict:
 
 def _check_surface(raw: Mapping, base_dir: Path) -> dict:
     generator = raw.get("generator", "gaussian")
+    if not isinstance(generator, str):
+        raise GonioError(
+            f"scene key surface.generator = {generator!r}: must be a string, one of {', '.join(map(repr, _SURFACE))}"
+        )
     if generator in _PLANNED_GENERATORS:
         raise GonioError(
             f"scene key surface.generator = {generator!r} is not available in this version; "
@@ -187,7 +208,8 @@ def _check_partition(name: str, section: dict) -> None:
     if scheme == "directions":
         if "directions" not in section:
             raise GonioError(f"scene key {name}.directions is required with scheme = 'directions'")
-        section.pop("resolution", None)
+        if "resolution" in section:
+            raise GonioError(f"scene key {name}.resolution does not apply with scheme = 'directions'")
         return
     if "directions" in section:
         raise GonioError(f"scene key {name}.directions applies only with scheme = 'directions'")

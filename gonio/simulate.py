@@ -25,6 +25,7 @@ depend on the thread count or on the order in which cells finish.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -109,6 +110,10 @@ def primary_rays(tile: Tile, incident: Partition, cell: int, n: int, rng: np.ran
     return origins, directions
 
 
+class Cancelled(Exception):
+    """A cell stopped early because the run is being interrupted."""
+
+
 def trace_cell(
     tracer: Tracer,
     incident: Partition,
@@ -117,8 +122,12 @@ def trace_cell(
     rays: int,
     max_bounces: int,
     rng: np.random.Generator,
+    stop: threading.Event | None = None,
 ) -> CellResult:
-    """Simulate one incident cell (see the module docstring)."""
+    """Simulate one incident cell (see the module docstring).
+
+    ``stop``, when set, ends the cell at its next batch with :class:`Cancelled`.
+    """
     start = time.perf_counter()
     tile = tracer.tile
     n_out = outgoing.n
@@ -127,6 +136,8 @@ def trace_cell(
     trapped = unresolved = 0
     segments = 0
     for first in range(0, rays, BATCH):
+        if stop is not None and stop.is_set():
+            raise Cancelled
         n = min(BATCH, rays - first)
         o, d = primary_rays(tile, incident, cell, n, rng)
         exclude = None
@@ -147,11 +158,8 @@ def trace_cell(
             d = reflect(d.take(tr.hit, axis=0), tr.normal)
             o = tr.point + tile.epsilon * tr.normal
             exclude = tr.prim
-    fraction = counts / rays
-    P = outgoing.projected_solid_angle
-    brdf = fraction / P
-    # Standard error of a mean of independent 0/1 ray scores.
-    stderr = np.sqrt(np.maximum(fraction - fraction**2, 0.0) / max(rays - 1, 1)) / P
+    # Unit weights (every ray keeps its power): sum w = sum w^2 = the count.
+    brdf, stderr = bin_estimate(counts[:, None], counts[:, None], rays, outgoing.projected_solid_angle)
     energy = {
         "reflected": np.array([by_bounce.sum() / rays]),
         "absorbed": np.zeros(1),
@@ -159,7 +167,30 @@ def trace_cell(
         "unresolved": np.array([unresolved / rays]),
         "by_bounce": (by_bounce / rays)[:, None],
     }
-    return CellResult(cell, brdf[:, None], stderr[:, None], energy, rays, segments, time.perf_counter() - start)
+    return CellResult(cell, brdf, stderr, energy, rays, segments, time.perf_counter() - start)
+
+
+def bin_estimate(sum_w: np.ndarray, sum_w2: np.ndarray, rays: int, P: np.ndarray):
+    """f_ij and its standard error from per-bin sums of the ray weights (DESIGN §3).
+
+    Each of the ``rays`` launched rays scores its weight w (power fraction
+    carried, per channel) in the bin it leaves through and 0 elsewhere, so
+    ``f_j = mean score / P_j`` and the standard error is that of a mean of
+    independent scores: ``sqrt((mean(w^2) - mean(w)^2) / (rays - 1)) / P_j``.
+
+    Parameters
+    ----------
+    sum_w, sum_w2 : (n_out, C) float   sums of w and w^2 of the rays in each bin
+    rays : int                         rays launched
+    P : (n_out,) float                 projected solid angle of each bin
+
+    Returns
+    -------
+    brdf, stderr : (n_out, C) float
+    """
+    mean = sum_w / rays
+    var = np.maximum(sum_w2 / rays - mean**2, 0.0) / max(rays - 1, 1)
+    return mean / P[:, None], np.sqrt(var) / P[:, None]
 
 
 def _store(table: BRDFTable, r: CellResult) -> None:
@@ -209,6 +240,8 @@ def simulate(
     sim = scene.simulation
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     table = BRDFTable.empty(incident, outgoing, CHANNELS, sim["max_bounces"], scene.to_toml())
+    if resume and output is None:
+        raise GonioError("resume needs the output file of the interrupted run")
     if output is not None:
         _check_output(Path(output), scene, resume, overwrite)
     # Build (and so validate) the surface before any file is created.
@@ -228,6 +261,7 @@ def simulate(
             desc="incident cells",
             leave=False,
         )
+        stop = threading.Event()
         with bar, ThreadPoolExecutor(max_workers=resolve_threads(sim["threads"])) as pool:
             futures = [
                 pool.submit(
@@ -239,6 +273,7 @@ def simulate(
                     sim["rays_per_cell"],
                     sim["max_bounces"],
                     np.random.default_rng(streams[i]),
+                    stop,
                 )
                 for i in todo
             ]
@@ -250,6 +285,7 @@ def simulate(
                         writer.write_cell(table, result.cell)
                     bar.update()
             except BaseException:
+                stop.set()  # cells in flight end at their next batch
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
         table.complete = True

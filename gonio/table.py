@@ -148,15 +148,21 @@ class BRDFTable:
         out = np.where(inside, rel, -np.inf).max(axis=1)
         return np.where(np.isfinite(out), out, np.nan)
 
-    def reciprocity_error(self) -> Reciprocity:
-        """Compare f_ij with f_ji; needs equal incident and outgoing partitions."""
+    def reciprocity_error(self, min_rays: int = 20) -> Reciprocity:
+        """Compare f_ij with f_ji; needs equal incident and outgoing partitions.
+
+        The chi-square uses the pairs of bins that at least ``min_rays`` rays
+        reached on both sides (``f_ij P_j x rays_i``), where the error bars
+        are close to Gaussian.
+        """
         if not self.incident.same_as(self.outgoing) or isinstance(self.incident, Directions):
             raise GonioError("reciprocity needs the same partition on the incident and outgoing side")
         f, s = self.brdf, self.stderr
         ft, st = f.transpose(1, 0, 2), s.transpose(1, 0, 2)
         upper = np.triu(np.ones(f.shape[:2], bool), k=1)[..., None]
         var = s**2 + st**2
-        use = upper & (var > 0) & (f > 0) & (ft > 0)
+        reached = f * self.outgoing.projected_solid_angle[None, :, None] * self.stats["rays"][:, None, None]
+        use = upper & (var > 0) & (reached >= min_rays) & (reached.transpose(1, 0, 2) >= min_rays)
         z = (f - ft)[use] / np.sqrt(var[use])
         chi2 = float(np.sum(z**2))
         return Reciprocity(
@@ -172,7 +178,8 @@ class BRDFTable:
 
         No interpolation: the answer is piecewise constant over the cells (the
         nearest tabulated direction for a ``directions`` incident side).
-        Directions below the horizon (z < 0) give 0.
+        Directions below the horizon (z < 0) give 0; zero-length or
+        non-finite directions give nan.
 
         Parameters
         ----------
@@ -183,17 +190,21 @@ class BRDFTable:
         -------
         (..., n_channels) float
         """
-        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
-        i = self.incident.cell_of(wi)
-        j = self.outgoing.cell_of(wo)
-        above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
-        return np.where(above[..., None], self.brdf[i, j], 0.0)
+        return self._lookup(self.brdf, wi, wo)
 
     def stderr_at(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """The standard error of :meth:`eval` at the same directions."""
+        return self._lookup(self.stderr, wi, wo)
+
+    def _lookup(self, values: np.ndarray, wi, wo) -> np.ndarray:
         wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
+        valid = np.all(np.isfinite(wi) & np.isfinite(wo), axis=-1)
+        valid &= np.any(wi != 0, axis=-1) & np.any(wo != 0, axis=-1)
+        up = np.array([0.0, 0.0, 1.0])
+        i = self.incident.cell_of(np.where(valid[..., None], wi, up))
+        j = self.outgoing.cell_of(np.where(valid[..., None], wo, up))
         above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
-        return np.where(above[..., None], self.stderr[self.incident.cell_of(wi), self.outgoing.cell_of(wo)], 0.0)
+        return np.where(valid[..., None], np.where(above[..., None], values[i, j], 0.0), np.nan)
 
     # -- files ------------------------------------------------------------------
 
@@ -295,7 +306,9 @@ class TableWriter:
             for key, values in part.arrays().items():
                 g[key] = values
         for term, values in table.energy.items():
-            f.create_dataset(f"energy/{term}", shape=values.shape, dtype="f8", fillvalue=0.0)
+            # Per-cell rows of by_bounce are chunked like /brdf; the (n_in, C) books are small.
+            extra = dict(chunks=(1, *values.shape[1:]), compression="gzip", shuffle=True) if values.ndim == 3 else {}
+            f.create_dataset(f"energy/{term}", shape=values.shape, dtype="f8", fillvalue=0.0, **extra)
         for name, values in table.stats.items():
             f.create_dataset(f"stats/{name}", shape=values.shape, dtype=values.dtype)
         f.flush()

@@ -107,11 +107,11 @@ class Tracer:
         segments = self_hits = 0
         # Row selection below uses take/compress: 3-8x faster than fancy indexing.
         # A for loop, not a while: every ray ends within MAX_WRAPS crossings.
-        for _ in range(MAX_WRAPS):
+        for crossing in range(MAX_WRAPS):
             m = len(active)
             if m == 0:
                 break
-            da = d if m == n else d.take(active, axis=0)
+            da = d if crossing == 0 else d.take(active, axis=0)  # later passes hold a reordered subset
             prim = self.intersect(o, da)
             segments += m
             got = prim >= 0
@@ -162,9 +162,13 @@ class Tracer:
             with np.errstate(divide="ignore", invalid="ignore"):
                 t_xy = ((dxy > 0) * period - ow[:, :2]) / dxy  # +-inf or nan where d = 0
             t_xy[dxy == 0] = np.inf
-            t_side = np.maximum(np.minimum(t_xy[:, 0], t_xy[:, 1]), 0.0)[:, None]  # (not .min(axis=1): 40x slower)
+            t_side = np.maximum(np.minimum(t_xy[:, 0], t_xy[:, 1]), 0.0)  # (not .min(axis=1): 40x slower)
+            # A vertical ray that started outside the tile (an offset origin at an
+            # edge) never reaches a side: it only needs its x, y folded back.
+            t_side[np.isinf(t_side)] = 0.0
+            t_side = t_side[:, None]
             ow += t_side * dw
-            leaving = t_xy <= t_side
+            leaving = (t_xy <= t_side) & (dxy != 0)
             ow[:, :2] = np.where(leaving, np.where(dxy > 0, 0.0, period), np.mod(ow[:, :2], period))
             ow -= eps * dw
 

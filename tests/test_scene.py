@@ -74,8 +74,13 @@ def test_relative_surface_path_is_relative_to_the_scene_file(tmp_path):
         ({"incident": {"resolution": [8, 8]}}, "shirley-chiu needs one integer"),
         ({"receiver": {"scheme": "uniform"}}, "uniform needs"),
         ({"receiver": {"scheme": "directions"}}, "receiver.scheme = 'directions'"),
-        ({"effects": {"fresnel": "schlick"}}, "effects.fresnel = 'schlick'"),
+        ({"effects": {"fresnel": "schlick"}}, "effects.fresnel = 'schlick' is not available"),
+        ({"effects": {"fresnel": "fresnell"}}, "effects.fresnel = 'fresnell': must be one of"),
         ({"surface": []}, "must be a table"),
+        ({"surface": {"generator": ["gaussian"]}}, "must be a string"),
+        ({"incident": {"scheme": "klems"}}, "not available in this version"),
+        ({"effects": {"ior": 1.5}}, "effects.ior is not available"),
+        ({"incident": {"scheme": "directions", "directions": [[30, 0]], "resolution": 4}}, "does not apply"),
     ],
 )
 def test_bad_scenes_name_the_key(raw, message):

@@ -79,17 +79,20 @@ def test_energy_closes_on_a_rough_surface(max_bounces):
         "receiver": {"resolution": 8},
         "simulation": {"rays_per_cell": 20000, "max_bounces": max_bounces},
     }
+    rings = run({**scene, "incident": {"scheme": "uniform", "resolution": [9, 2]}})  # 10 deg rings
     cells = run({**scene, "incident": {"scheme": "shirley-chiu", "resolution": 6}})
     directions = run(
         {**scene, "incident": {"scheme": "directions", "directions": [[0, 0], [45, 10], [70, 100], [80, 0], [80, 225]]}}
     )
-    for t in (cells, directions):
+    for t in (rings, cells, directions):
         assert np.abs(t.energy_closure()).max() < 1e-12
         np.testing.assert_allclose(t.energy["by_bounce"].sum(axis=1), t.energy["reflected"], rtol=1e-12)
         np.testing.assert_allclose(t.albedo(), t.energy["reflected"], rtol=1e-12)
-    up_to_80 = cells.incident.theta_hi <= np.radians(80)
-    assert cells.energy["unresolved"][up_to_80].max() < 1e-4
+    up_to_80 = rings.incident.theta_hi <= np.radians(80) + 1e-12
+    assert up_to_80.sum() == 16
+    assert rings.energy["unresolved"][up_to_80].max() < 1e-4
     assert directions.energy["unresolved"].max() < 1e-4
+    assert cells.energy["unresolved"].max() < 1e-3  # the outer ring reaches the horizon
     if max_bounces == 4:  # interreflection returns the masked light: far less is trapped
         assert directions.energy["trapped"].max() < 0.01
 
@@ -279,3 +282,19 @@ def test_v_grooves_follow_torrance_sparrow_masking():
         np.testing.assert_allclose(np.degrees(np.arccos([once[2], twice[2]])), [80, 20], atol=1e-9)
         expected |= {int(multiple.outgoing.cell_of(once)), int(multiple.outgoing.cell_of(twice))}
     assert fraction[sorted(expected)].sum() == pytest.approx(1, rel=1e-12)
+
+
+def test_bin_estimate_is_the_mean_and_standard_error_of_ray_scores(rng):
+    """With weights: f_j = mean score / P_j, stderr = std(score, ddof=1) / sqrt(R) / P_j."""
+    from gonio.simulate import bin_estimate
+
+    rays, n_out = 5000, 7
+    bins, w = rng.integers(0, n_out, rays), rng.uniform(0.2, 1.0, (rays, 2))
+    P = rng.uniform(0.1, 0.5, n_out)
+    sum_w = np.stack([np.bincount(bins, w[:, c], n_out) for c in range(2)], -1)
+    sum_w2 = np.stack([np.bincount(bins, w[:, c] ** 2, n_out) for c in range(2)], -1)
+    f, s = bin_estimate(sum_w, sum_w2, rays, P)
+    for j in range(n_out):
+        score = np.where((bins == j)[:, None], w, 0.0)  # (rays, 2)
+        np.testing.assert_allclose(f[j], score.mean(0) / P[j], rtol=1e-12)
+        np.testing.assert_allclose(s[j], score.std(0, ddof=1) / np.sqrt(rays) / P[j], rtol=1e-9)

@@ -96,6 +96,8 @@ def test_eval_is_the_value_of_the_cells_holding_the_directions(table):
     )
     below = np.array([0.3, 0.0, -0.95])
     np.testing.assert_array_equal(table.eval(wi[0], below), [0.0])
+    assert np.isnan(table.eval(wi[0], [0.0, 0.0, 0.0])).all()
+    assert np.isnan(table.eval([np.nan, 0.0, 1.0], wo[0])).all()
     assert table.eval(spherical(0.3, 1.0), spherical(0.5, 4.0)).shape == (1,)
 
 

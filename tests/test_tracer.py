@@ -87,3 +87,26 @@ def test_v_groove_second_bounce_geometry():
     second = tracer.trace(first.point + tracer.tile.epsilon * first.normal, r[None], exclude=first.prim)
     assert len(second.hit) == 1
     np.testing.assert_allclose(second.normal[0], [0, np.sin(beta), np.cos(beta)], atol=1e-7)
+
+
+def test_rays_keep_their_own_directions_when_some_wrap_and_some_retry(flat):
+    """A pass where one ray is retried after a self-hit and another wraps: each keeps its direction."""
+    tile = flat.tile
+    # Ray 0 sits on facet 0 pointing down into it (a forced self-hit); ray 1 leaves the tile sideways.
+    v = tile.mesh.vertices[tile.mesh.faces[0]].mean(axis=0)
+    o = np.array([v, [1 - 1e-6, 0.5, 0.5 * tile.z_top]])  # ray 1 lands ~5e-6 past the edge
+    d = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, -0.8]])
+    together = flat.trace(o, d, exclude=np.array([0, -1]))
+    alone = flat.trace(o[1:], d[1:])
+    assert 1 in together.hit
+    k = list(together.hit).index(1)
+    np.testing.assert_allclose(together.point[k], alone.point[0], atol=1e-12)
+
+
+def test_a_vertical_ray_starting_just_outside_the_tile_is_folded_back(flat):
+    o = np.array([[-1e-6, 0.3, flat.tile.z_top], [1.0 + 1e-6, 0.7, flat.tile.z_top]])
+    d = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    tr = flat.trace(o, d)
+    assert sorted(tr.hit) == [0, 1]
+    assert np.all(np.isfinite(tr.point))
+    assert tr.segments <= 4
