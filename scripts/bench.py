@@ -11,7 +11,9 @@ primary rays (drawn from the streams gonio.simulate uses):
                  and uploads it to Embree.
 
 Throughput is segments per second: every query sent to Embree (primary,
-wrapped and reflected rays). The ratios are pipeline segments/s over raw rays/s.
+wrapped and reflected rays). The ratios are pipeline segments/s over raw rays/s on the same rays in the
+same (spatially coherent) order; the rate on the same rays shuffled is printed
+for context only.
 
     python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0] [--bounces 1]
 """
@@ -80,9 +82,13 @@ def main() -> None:
     rays = [primary_rays(tile, incident, i, args.rays, rng(i)) for i in cells]
     rays = [(o.astype(np.float32), d.astype(np.float32)) for o, d in rays]
 
-    def raw():
+    def raw(ray_sets=rays):
         with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(lambda od: tracer.scene.run(*od), rays))
+            list(pool.map(lambda od: tracer.scene.run(*od), ray_sets))
+
+    # The same rays in random order: what the spatial ordering of origins buys Embree.
+    order = [np.random.default_rng(i).permutation(args.rays) for i in cells]
+    shuffled = [(o[p], d[p]) for (o, d), p in zip(rays, order, strict=True)]
 
     def tracing():
         with ThreadPoolExecutor(threads) as pool:
@@ -91,8 +97,8 @@ def main() -> None:
             )
 
     n_primary = incident.n * args.rays
-    (t_raw, t_trace, t_sim), (_, results, table) = interleaved_best(
-        args.repeat, raw, tracing, lambda: gonio.simulate(scene)
+    (t_raw, t_shuffled, t_trace, t_sim), (_, _, results, table) = interleaved_best(
+        args.repeat, raw, lambda: raw(shuffled), tracing, lambda: gonio.simulate(scene)
     )
     segments = int(table.stats["segments"].sum())
     assert segments == sum(r.segments for r in results)
@@ -105,6 +111,7 @@ def main() -> None:
         f"({segments / n_primary:.2f} per primary ray)"
     )
     print(f"raw embreex : {raw_rate / 1e6:7.3f} M rays/s     ({t_raw:.3f} s)")
+    print(f"  (same rays shuffled: {n_primary / t_shuffled / 1e6:.3f} M rays/s; not the baseline)")
     for name, t in (("tracing", t_trace), ("end to end", t_sim)):
         print(
             f"{name:<12}: {segments / t / 1e6:7.3f} M segments/s ({t:.3f} s, {n_primary / t / 1e6:.3f} M primary "
