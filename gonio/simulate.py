@@ -131,7 +131,7 @@ def trace_cell(
     start = time.perf_counter()
     tile = tracer.tile
     n_out = outgoing.n
-    counts = np.zeros(n_out)  # unit weights: sum w = sum w^2 = number of rays
+    counts = np.zeros(n_out)
     by_bounce = np.zeros(max_bounces)
     trapped = unresolved = 0
     segments = 0
