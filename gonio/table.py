@@ -148,6 +148,10 @@ class BRDFTable:
         out = np.where(inside, rel, -np.inf).max(axis=1)
         return np.where(np.isfinite(out), out, np.nan)
 
+    def rays_per_bin(self) -> np.ndarray:
+        """Rays that reached each bin, ``f_ij P_j x rays_i`` (exact for unit weights). ``(n_in, n_out, C)``"""
+        return self.brdf * self.outgoing.projected_solid_angle[None, :, None] * self.stats["rays"][:, None, None]
+
     def reciprocity_error(self, min_rays: int = 20) -> Reciprocity:
         """Compare f_ij with f_ji; needs equal incident and outgoing partitions.
 
@@ -161,7 +165,7 @@ class BRDFTable:
         ft, st = f.transpose(1, 0, 2), s.transpose(1, 0, 2)
         upper = np.triu(np.ones(f.shape[:2], bool), k=1)[..., None]
         var = s**2 + st**2
-        reached = f * self.outgoing.projected_solid_angle[None, :, None] * self.stats["rays"][:, None, None]
+        reached = self.rays_per_bin()
         use = upper & (var > 0) & (reached >= min_rays) & (reached.transpose(1, 0, 2) >= min_rays)
         z = (f - ft)[use] / np.sqrt(var[use])
         chi2 = float(np.sum(z**2))

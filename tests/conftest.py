@@ -38,12 +38,3 @@ def shirley_chiu_cell_points(N: int, cell: int, m: int = 24):
     A, B = np.meshgrid(-1 + (ia + u) * 2 / N, -1 + (ib + u) * 2 / N)
     x, y = concentric(A, B)
     return np.stack([x, y, np.sqrt(np.maximum(0, 1 - x**2 - y**2))], -1).reshape(-1, 3)
-
-
-def chi2_pvalue(a, sa, b, sb, min_count_sigma=None):
-    """p-value of sum z^2, z = (a - b) / sqrt(sa^2 + sb^2), over entries where both are nonzero."""
-    from scipy import stats
-
-    use = (sa > 0) & (sb > 0) & (a > 0) & (b > 0)
-    z = (a - b)[use] / np.sqrt(sa[use] ** 2 + sb[use] ** 2)
-    return stats.chi2.sf(np.sum(z**2), use.sum()), use.sum()

@@ -15,9 +15,7 @@ def chi2_test(a, b):
 
     Uses bins that at least 20 rays reached in both (where the normal approximation holds).
     """
-    n_a = a.brdf * a.outgoing.projected_solid_angle[None, :, None] * a.stats["rays"][:, None, None]
-    n_b = b.brdf * b.outgoing.projected_solid_angle[None, :, None] * b.stats["rays"][:, None, None]
-    use = (n_a >= 20) & (n_b >= 20)
+    use = (a.rays_per_bin() >= 20) & (b.rays_per_bin() >= 20)
     z = (a.brdf - b.brdf)[use] / np.hypot(a.stderr, b.stderr)[use]
     return stats.chi2.sf(np.sum(z**2), use.sum()), int(use.sum())
 
@@ -167,8 +165,7 @@ def test_error_bars_match_the_spread_between_seeds():
     runs = [run({**scene, "simulation": {"rays_per_cell": 4000, "seed": s}}) for s in range(12)]
     f = np.array([t.brdf for t in runs])
     s = np.array([t.stderr for t in runs])
-    counts = f.mean(0) * runs[0].outgoing.projected_solid_angle[None, :, None] * 4000
-    use = counts > 30
+    use = np.mean([t.rays_per_bin() for t in runs], axis=0) > 30
     ratio = f.std(0, ddof=1)[use] / s.mean(0)[use]
     assert 0.8 < np.median(ratio) < 1.1, np.median(ratio)
 

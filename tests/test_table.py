@@ -123,3 +123,9 @@ def test_loading_foreign_or_broken_files_fails_cleanly(tmp_path):
         BRDFTable.load(tmp_path / "foreign.h5")
     with pytest.raises(GonioError, match="does not exist"):
         BRDFTable.load(tmp_path / "missing.h5")
+
+
+def test_rays_per_bin_sum_to_the_reflected_rays(table):
+    reached = table.rays_per_bin()
+    np.testing.assert_allclose(reached.sum(axis=1), table.energy["reflected"] * table.stats["rays"][:, None], rtol=1e-9)
+    np.testing.assert_allclose(reached, np.round(reached), atol=1e-6)  # whole rays with unit weights
