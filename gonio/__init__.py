@@ -5,10 +5,25 @@ tracing from binned incident cells -> binned receiving hemisphere ->
 tabulated BRDF in HDF5.
 """
 
-from .errors import GonioError
-from .heightfield import Heightfield
+from . import models
+from .errors import GonioError, GonioWarning
+from .heightfield import Heightfield, SeamWarning
 from .scene import Scene
 from .simulate import simulate
+from .surface import analyse, measure_masking, measure_ndf, surface_stats
 from .table import BRDFTable
 
-__all__ = ["BRDFTable", "GonioError", "Heightfield", "Scene", "simulate"]
+__all__ = [
+    "BRDFTable",
+    "GonioError",
+    "GonioWarning",
+    "Heightfield",
+    "Scene",
+    "SeamWarning",
+    "analyse",
+    "measure_masking",
+    "measure_ndf",
+    "models",
+    "simulate",
+    "surface_stats",
+]

@@ -169,6 +169,27 @@ class Partition:
         """
         raise NotImplementedError
 
+    def at(self, cell, uv: np.ndarray, wedge: str | None = None) -> np.ndarray:
+        """Directions at coordinates ``uv`` in [0, 1)^2 of cells ``cell``. ``(m,) or int, (m, 2) -> (m, 3)``
+
+        The map from uv to the cell carries uniform uv to directions of
+        density proportional to cos(theta): equal uv areas are equal
+        projected solid angles.
+        """
+        raise NotImplementedError(f"{self.scheme} cells have no extent to map into")
+
+    def quadrature(self, k: int = 8) -> np.ndarray:
+        """``(n, k*k, 3)`` midpoint-rule nodes of every cell, in equal projected solid angle.
+
+        The plain mean of ``g`` over a cell's nodes approximates the
+        projected-solid-angle average ``(1 / P_j) int_j g cos(theta) dw`` of
+        DESIGN §3, with an error of order ``1 / k^2`` for smooth ``g``.
+        """
+        u = (np.arange(k) + 0.5) / k
+        uv = np.stack(np.meshgrid(u, u), -1).reshape(-1, 2)
+        cells = np.repeat(np.arange(self.n), k * k)
+        return self.at(cells, np.tile(uv, (self.n, 1))).reshape(self.n, k * k, 3)
+
     def same_as(self, other: Partition) -> bool:
         """True when both partitions have the same cells."""
         return (
@@ -248,12 +269,14 @@ class ShirleyChiu(Partition):
         ib = np.minimum(((b + 1) * (0.5 * self.N)).astype(np.int64), self.N - 1)
         return ib * self.N + ia
 
-    def sample(self, cell, n, rng):
-        ib, ia = divmod(int(cell), self.N)
-        uv = _stratified_unit_square(n, rng)
+    def at(self, cell, uv, wedge=None):
+        ib, ia = np.divmod(cell, self.N)
         a = -1 + (ia + uv[:, 0]) * (2 / self.N)
         b = -1 + (ib + uv[:, 1]) * (2 / self.N)
-        return square_to_hemisphere(a, b, self._wedge[cell])
+        return square_to_hemisphere(a, b, wedge)
+
+    def sample(self, cell, n, rng):
+        return self.at(int(cell), _stratified_unit_square(n, rng), self._wedge[cell])
 
 
 class Uniform(Partition):
@@ -281,12 +304,14 @@ class Uniform(Partition):
         ip = np.clip((phi * (self.n_phi / (2 * np.pi))).astype(np.int64), 0, self.n_phi - 1)
         return it * self.n_phi + ip
 
-    def sample(self, cell, n, rng):
-        uv = _stratified_unit_square(n, rng)
+    def at(self, cell, uv, wedge=None):
         s2_lo, s2_hi = np.sin(self.theta_lo[cell]) ** 2, np.sin(self.theta_hi[cell]) ** 2
         sin_theta = np.sqrt(s2_lo + uv[:, 0] * (s2_hi - s2_lo))
         phi = self.phi_lo[cell] + uv[:, 1] * (self.phi_hi[cell] - self.phi_lo[cell])
         return lift(sin_theta[:, None] * np.stack([np.cos(phi), np.sin(phi)], -1))
+
+    def sample(self, cell, n, rng):
+        return self.at(cell, _stratified_unit_square(n, rng))
 
 
 class Directions(Partition):

@@ -1,4 +1,4 @@
-"""Command line: ``gonio simulate | info | lookup`` (DESIGN §9). No physics here.
+"""Command line: ``gonio simulate | info | lookup | surface`` (DESIGN §9). No physics here.
 
 Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 1 internal error, 130 interrupted (finished cells kept for ``--resume``).
@@ -11,13 +11,18 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .errors import GonioError
+from .errors import GonioError, GonioWarning
+from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, SEAM_LIMIT, Heightfield
+from .mesh import build_tile
+from .plot import save, surface_figure
 from .scene import Scene
 from .simulate import resolve_threads, simulate
+from .surface import analyse
 from .table import BRDFTable, partial_path
 from .vec import spherical
 
@@ -69,12 +74,141 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("table", help="HDF5 table written by gonio")
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
+    p = sub.add_parser("surface", help="microfacet statistics of a surface: stats, or a figure with show")
+    surface = p.add_subparsers(dest="surface_command", required=True, parser_class=_Parser)
+    for name, text in (
+        ("stats", "height and slope statistics, measured D and G1 against Beckmann, GGX and Smith"),
+        ("show", "a figure: height map, slope histogram, measured D and G1 next to the models"),
+    ):
+        q = surface.add_parser(name, help=text)
+        q.add_argument("surface", help="scene TOML, grey-scale bump-map image, or height file (.npy .npz .h5 text)")
+        q.add_argument("--pixel-size", type=_positive_float, help="image/file: sample spacing (default: longer side 1)")
+        q.add_argument("--height-scale", type=float, help="image/file: height of full white, or factor on the heights")
+        q.add_argument("--dataset", help="file: name of the array in a .npz or .h5 file")
+        q.add_argument("--boundary", choices=BOUNDARIES, help="image/file: periodic (default), mirror or finite")
+        q.add_argument("--rays", type=_non_negative_int, default=20_000, help="rays per direction for G1; 0 skips it")
+        q.add_argument("--threads", type=_non_negative_int, default=0, help="threads for G1, 0 = all cores")
+        if name == "stats":
+            q.add_argument("--json", action="store_true", help="machine-readable output")
+        else:
+            q.add_argument("-o", "--output", required=True, help="figure file (.png, .pdf, .svg)")
+
     p = sub.add_parser("lookup", help="evaluate a BRDF table at one pair of directions")
     p.add_argument("table", help="HDF5 table written by gonio")
     p.add_argument("--wi", type=_direction, required=True, metavar="THETA,PHI", help="toward the light, degrees")
     p.add_argument("--wo", type=_direction, required=True, metavar="THETA,PHI", help="toward the viewer, degrees")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     return parser
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return value
+
+
+def _load_surface(args) -> tuple[Heightfield, str]:
+    """The heightfield named on the command line, and a one-line description of it."""
+    path = Path(args.surface)
+    options = {
+        "pixel_size": args.pixel_size,
+        "height_scale": args.height_scale,
+        "dataset": args.dataset,
+        "boundary": args.boundary,
+    }
+    given = {k: v for k, v in options.items() if v is not None}
+    if path.suffix.lower() == ".toml":
+        if given:
+            raise GonioError(
+                f"--{next(iter(given)).replace('_', '-')} applies to image and height files; "
+                "a scene file sets its [surface] keys itself"
+            )
+        scene = Scene.from_toml(path)
+        return scene.heightfield(), f"{path} ({scene.surface['generator']})"
+    if path.suffix.lower() in IMAGE_SUFFIXES:
+        if "dataset" in given:
+            raise GonioError("--dataset applies to .npz and .h5 files, not to images")
+        return Heightfield.from_image(path, **given), f"{path} (image)"
+    return Heightfield.from_file(path, **given), f"{path} (height file)"
+
+
+def _cmd_surface(args) -> int:
+    hf, what = _load_surface(args)
+    report = analyse(hf, rays=args.rays, threads=args.threads)
+    if args.surface_command == "show":
+        fig = surface_figure(hf, build_tile(hf), report.stats, report.ndf, report.masking, report.models, what)
+        save(fig, args.output)
+        print(f"wrote {args.output}")
+        return 0
+    if args.json:
+        print(json.dumps({"surface": what, **report.to_dict()}, indent=2, default=_json_default))
+        return 0
+    _print_surface(report, what)
+    return 0
+
+
+def _json_default(value):
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def _print_surface(report, what: str) -> None:
+    st = report.stats
+    (ny, nx), (Lx, Ly) = st.shape, st.size
+    dx, dy = Lx / nx, Ly / ny
+    print(f"surface: {what}")
+    print(f"  samples {nx} x {ny}, size {Lx:g} x {Ly:g}, {'periodic' if st.periodic else 'finite patch'}")
+    print(f"  rms height          {st.rms_height:.4g}")
+    cxy = st.slope_covariance[0][1]
+    print(f"  rms slope           x {st.rms_slope[0]:.4f}  y {st.rms_slope[1]:.4f}  (covariance xy {cxy:.3g})")
+    print(f"  alpha (Beckmann)    x {st.alpha[0]:.4f}  y {st.alpha[1]:.4f}")
+    print(
+        f"  principal alphas    {st.alpha_principal[0]:.4f}, {st.alpha_principal[1]:.4f} "
+        f"(first axis at {st.rotation_deg:.1f} deg from x); ratio x/y {_ratio(*st.alpha)}"
+    )
+    lx, ly = st.correlation_length
+    print(f"  correlation length  x {lx:.4g} ({lx / dx:.1f} samples)  y {ly:.4g} ({ly / dy:.1f} samples)  (1/e)")
+    if st.seam_jump is not None:
+        flag = "  <- a cliff at the edges" if max(st.seam_jump) > SEAM_LIMIT else ""
+        print(f"  seam jump           x {st.seam_jump[0]:.2f}  y {st.seam_jump[1]:.2f}  (x the RMS step inside){flag}")
+    print(f"  facets              {st.facets:,}; area {st.facet_area / st.projected_area:.4f} x projected")
+    ndf = report.ndf
+    print(f"normal distribution D ({ndf.partition.scheme} {ndf.partition.resolution[0]}):")
+    print(f"  int D cos dw        {ndf.normalisation():.9f}")
+    for name, err in report.ndf_errors().items():
+        dist = report.models[name]
+        print(
+            f"  vs {name:<8} alpha {dist.alpha_x:.4f} x {dist.alpha_y:.4f}: relative L2 {err['relative_l2']:.2%}, "
+            f"misplaced projected area {err['total_variation']:.2%}"
+        )
+    if not report.models:
+        print("  (no model comparison: the surface has no slope along one axis, D is a delta there)")
+    m = report.masking
+    if m is None:
+        return
+    closure = report.closure()
+    print(f"masking G1 ({m.rays:,} rays per direction, {m.G1.size} directions, theta {_span(m.theta)} deg):")
+    print(
+        f"  traced vs area identity: max |difference| {closure['max_abs_difference']:.4f}, "
+        f"{closure['max_abs_z']:.1f} standard errors; lost rays {m.unresolved.max():.2%}"
+    )
+    print(f"  {'theta_o (deg)':<15}" + " ".join(f"{np.degrees(t):7.0f}" for t in m.theta))
+    print(f"  {'G1 traced':<15}" + " ".join(f"{g:7.4f}" for g in m.G1.mean(axis=1)))
+    for name, err in report.masking_errors().items():
+        print(f"  {'Smith-' + name:<15}" + " ".join(f"{e:+7.2%}" for e in err["by_theta"].values()))
+
+
+def _ratio(a: float, b: float) -> str:
+    return f"{a / b:.3f}" if b > 0 else "inf"
+
+
+def _span(theta: np.ndarray) -> str:
+    return f"{np.degrees(theta.min()):g}-{np.degrees(theta.max()):g}"
 
 
 def _cmd_simulate(args) -> int:
@@ -204,7 +338,11 @@ def _cmd_lookup(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return {"simulate": _cmd_simulate, "info": _cmd_info, "lookup": _cmd_lookup}[args.command](args)
+        commands = {"simulate": _cmd_simulate, "info": _cmd_info, "lookup": _cmd_lookup, "surface": _cmd_surface}
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", GonioWarning)
+            warnings.showwarning = _show_warning
+            return commands[args.command](args)
     except GonioError as err:
         print(f"gonio: error: {err}", file=sys.stderr)
         return 2
@@ -214,6 +352,11 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into `head` and the like
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keep the interpreter's final flush quiet
         return 0
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line on stderr, without the source location."""
+    print(f"gonio: warning: {message}", file=sys.stderr)
 
 
 def entry_point() -> None:

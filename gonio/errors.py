@@ -6,3 +6,7 @@ class GonioError(ValueError):
 
     The command line prints the message as one line and exits with code 2.
     """
+
+
+class GonioWarning(UserWarning):
+    """Something the user should know, though the run can go on (the CLI prints it as one line)."""

@@ -2,6 +2,7 @@
 
 The tile covers one period. Its border row and column repeat the first, so
 the tile closes exactly against its translated copies: no seam and no skirt.
+A finite heightfield (a patch that is not tiled) spans its samples only.
 Each grid cell holds two triangles; the diagonal alternates in a
 checkerboard so that no diagonal direction is preferred. Coordinates are
 normalised (longer period = 1, heights centred on zero) so that float32, which
@@ -28,14 +29,17 @@ class Tile:
     Attributes
     ----------
     mesh : trimesh.Trimesh
-        ``(nx+1)(ny+1)`` vertices and ``2 nx ny`` faces, counter-clockwise
-        seen from +z. Vertex coordinates are exactly float32 values.
+        ``(nx+1)(ny+1)`` vertices and ``2 nx ny`` faces (a finite patch:
+        ``nx ny`` and ``2 (nx-1)(ny-1)``), counter-clockwise seen from +z.
+        Vertex coordinates are exactly float32 values.
     period : (px, py) float
         Period lengths in normalised units; the longer one is 1.
     z_top, z_bottom : float
         Planes strictly above and below every vertex.
     scale : float
         Physical length of one normalised unit.
+    periodic : bool
+        Whether the surface is the tiling of this tile (else the tile alone).
     planes : (F, 4) float64
         ``(n, c)`` per face: unit normal n (n_z > 0) and the plane ``n . x = c``,
         packed so that a hit costs one lookup.
@@ -47,6 +51,7 @@ class Tile:
     z_bottom: float
     scale: float
     planes: np.ndarray
+    periodic: bool = True
 
     @property
     def epsilon(self) -> float:
@@ -78,12 +83,13 @@ def grid_faces(nx: int, ny: int) -> np.ndarray:
 
 def build_tile(hf: Heightfield) -> Tile:
     """The periodic mesh tile of a heightfield (see the module docstring)."""
-    ny, nx = hf.shape
     scale = max(hf.size)
-    px, py = hf.size[0] / scale, hf.size[1] / scale
-    height = hf.height - 0.5 * (hf.height.max() + hf.height.min())
-    z = np.pad(height, ((0, 1), (0, 1)), mode="wrap") / scale
-    y, x = np.meshgrid(np.linspace(0.0, py, ny + 1), np.linspace(0.0, px, nx + 1), indexing="ij")
+    dx, dy = hf.spacing[0] / scale, hf.spacing[1] / scale
+    z = (hf.height - 0.5 * (hf.height.max() + hf.height.min())) / scale
+    if hf.periodic:
+        z = np.pad(z, ((0, 1), (0, 1)), mode="wrap")
+    ny, nx = z.shape[0] - 1, z.shape[1] - 1  # cells
+    y, x = np.meshgrid(np.arange(ny + 1) * dy, np.arange(nx + 1) * dx, indexing="ij")
     vertices = np.stack([x, y, z], -1).reshape(-1, 3).astype(_embree_dtype).astype(float)
     faces = grid_faces(nx, ny)
     v0, v1, v2 = (vertices.take(faces[:, k], axis=0) for k in range(3))
@@ -105,4 +111,5 @@ def build_tile(hf: Heightfield) -> Tile:
         z_bottom=float(z_lo - margin),
         scale=float(scale),
         planes=planes,
+        periodic=hf.periodic,
     )

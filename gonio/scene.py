@@ -21,7 +21,7 @@ import tomli_w
 
 from .binning import Partition, make_partition
 from .errors import GonioError
-from .heightfield import Heightfield
+from .heightfield import BOUNDARIES, Heightfield
 
 # -- value checks: each returns the clean value or raises ValueError("must be ...")
 
@@ -90,33 +90,64 @@ def _direction_list(v):
 _positive = _float(0.0, lo_open=True)
 _positive_or_pair = _one_or_pair(_positive, "a positive number")
 _resolution = _one_or_pair(_int(1, 1 << 16), "a positive integer")
+_grid = _one_or_pair(_int(2, 1 << 16), "an integer >= 2")
+_degrees = _float(-360.0, 360.0)
+_facet_angle = _one_or_pair(_float(0.0, 90.0, hi_open=True), "degrees in [0, 90)")
 
+_GRID = {"resolution": (_grid, 512), "size": (_positive_or_pair, 1.0)}
+_MEASURED = {
+    "path": (_string, None),
+    "height_scale": (_float(), 1.0),
+    "pixel_size": (_positive_or_pair, None),
+    "size": (_positive_or_pair, None),
+}
 # key -> (check, default); a default of None means the key is optional.
 _SURFACE = {
-    "flat": {"resolution": (_resolution, 1), "size": (_positive_or_pair, 1.0)},
+    "flat": {"resolution": (_grid, 2), "size": (_positive_or_pair, 1.0)},
     "gaussian": {
-        "resolution": (_resolution, 512),
-        "size": (_positive_or_pair, 1.0),
+        **_GRID,
         "correlation_length": (_positive_or_pair, 0.015625),
         "alpha": (_positive_or_pair, None),
         "rms_height": (_float(0.0), None),
+        "rotation": (_degrees, 0.0),
+        "seed": (_int(0), 0),
+    },
+    "brushed": {
+        **_GRID,
+        "correlation_length": (_positive, 0.015625),
+        "along_length": (_positive, 0.25),
+        "alpha": (_positive, 0.2),
+        "noise_alpha": (_float(0.0), 0.0),
+        "noise_correlation_length": (_positive, None),
         "seed": (_int(0), 0),
     },
     "v_grooves": {
-        "facet_angle": (_float(0.0, 90.0, hi_open=True), 45.0),
+        "facet_angle": (_facet_angle, 45.0),
         "grooves": (_int(1, 1 << 15), 1),
-        "resolution": (_resolution, None),
+        "resolution": (_grid, None),
         "size": (_positive_or_pair, 1.0),
         "orientation": (_choice("x", "y"), "x"),
     },
-    "file": {
-        "path": (_string, None),
+    "sinusoid": {
+        "amplitude": (_one_or_pair(_float(0.0), "a non-negative number"), 0.01),
+        "cycles": (_one_or_pair(_int(0, 1 << 15), "a non-negative integer"), 4),
+        "resolution": (_grid, 256),
         "size": (_positive_or_pair, 1.0),
-        "height_scale": (_float(), 1.0),
     },
+    "fbm": {
+        **_GRID,
+        "hurst": (_float(0.0, 1.0, lo_open=True), 0.8),
+        "alpha": (_positive, None),
+        "rms_height": (_float(0.0), None),
+        "long_cutoff": (_positive, None),
+        "short_cutoff": (_positive, None),
+        "seed": (_int(0), 0),
+    },
+    "image": dict(_MEASURED),
+    "file": {**_MEASURED, "dataset": (_string, None)},
 }
-_PLANNED_GENERATORS = ("brushed", "sinusoid", "fbm", "image")
-# Recognised names of later versions: refused as "not available", not as unknown.
+_MEASURED_GENERATORS = ("image", "file")
+FINITE_MARGIN = 0.25  # default share of each side of a finite patch kept free of launched rays
 _PLANNED = {
     "incident.scheme": ("klems",),
     "receiver.scheme": ("klems",),
@@ -172,34 +203,31 @@ def _check_table(path: str, raw: Mapping, spec: Mapping) -> dict:
 
 def _check_surface(raw: Mapping, base_dir: Path) -> dict:
     generator = raw.get("generator", "gaussian")
-    if not isinstance(generator, str):
-        raise GonioError(
-            f"scene key surface.generator = {generator!r}: must be a string, one of {', '.join(map(repr, _SURFACE))}"
-        )
-    if generator in _PLANNED_GENERATORS:
-        raise GonioError(
-            f"scene key surface.generator = {generator!r} is not available in this version; "
-            f"allowed: {', '.join(map(repr, _SURFACE))}"
-        )
-    if generator not in _SURFACE:
+    if not isinstance(generator, str) or generator not in _SURFACE:
         raise GonioError(
             f"scene key surface.generator = {generator!r}: must be one of {', '.join(map(repr, _SURFACE))}"
         )
-    rest = {k: v for k, v in raw.items() if k not in ("generator", "boundary")}
-    boundary = raw.get("boundary", "periodic")
-    if boundary != "periodic":
-        raise GonioError(f"scene key surface.boundary = {boundary!r}: only 'periodic' is available in this version")
-    surface = {"generator": generator, **_check_table("surface", rest, _SURFACE[generator])}
-    if generator == "gaussian":
-        if "alpha" in surface and "rms_height" in surface:
-            raise GonioError("scene keys surface.alpha and surface.rms_height: give one of them, not both")
-        if "rms_height" not in surface:
-            surface.setdefault("alpha", 0.4)
-    if generator == "file":
+    spec = dict(_SURFACE[generator])
+    if generator in _MEASURED_GENERATORS:
+        spec["boundary"] = (_choice(*BOUNDARIES), "periodic")
+        if raw.get("boundary") == "finite":
+            spec["margin"] = (_float(0.0, 0.5, hi_open=True), FINITE_MARGIN)
+    elif raw.get("boundary", "periodic") != "periodic":
+        raise GonioError(
+            f"scene key surface.boundary = {raw['boundary']!r}: a {generator!r} surface is periodic by "
+            "construction; boundary applies to generator = 'image' or 'file'"
+        )
+    rest = {k: v for k, v in raw.items() if k != "generator" and not (k == "boundary" and "boundary" not in spec)}
+    surface = {"generator": generator, **_check_table("surface", rest, spec)}
+    for a, b in (("alpha", "rms_height"), ("pixel_size", "size")):
+        if a in surface and b in surface:
+            raise GonioError(f"scene keys surface.{a} and surface.{b}: give one of them, not both")
+    if generator == "gaussian" and "rms_height" not in surface:
+        surface.setdefault("alpha", 0.4)
+    if generator in _MEASURED_GENERATORS:
         if "path" not in surface:
-            raise GonioError("scene key surface.path is required with generator = 'file'")
+            raise GonioError(f"scene key surface.path is required with generator = {generator!r}")
         surface["path"] = str((base_dir / surface["path"]).resolve())
-    surface["boundary"] = boundary
     return surface
 
 
@@ -307,23 +335,28 @@ class Scene:
 
     def heightfield(self) -> Heightfield:
         """Build the surface the scene names."""
-        s = dict(self.surface)
+        s = {k: list(v) if isinstance(v, tuple) else v for k, v in self.surface.items()}
         generator = s.pop("generator")
-        s.pop("boundary")
-        s = {k: list(v) if isinstance(v, tuple) else v for k, v in s.items()}
-        if generator == "flat":
-            return Heightfield.flat(**s)
-        if generator == "gaussian":
-            return Heightfield.gaussian(**s)
-        if generator == "v_grooves":
-            return Heightfield.v_grooves(**s)
-        return Heightfield.from_file(**s)
+        s.pop("margin", None)
+        return _GENERATORS[generator](**s)
 
     def incident_partition(self) -> Partition:
         return _partition(self.incident)
 
     def receiver_partition(self) -> Partition:
         return _partition(self.receiver)
+
+
+_GENERATORS = {
+    "flat": Heightfield.flat,
+    "gaussian": Heightfield.gaussian,
+    "brushed": Heightfield.brushed,
+    "v_grooves": Heightfield.v_grooves,
+    "sinusoid": Heightfield.sinusoid,
+    "fbm": Heightfield.fbm,
+    "image": Heightfield.from_image,
+    "file": Heightfield.from_file,
+}
 
 
 def _partition(section: Mapping) -> Partition:

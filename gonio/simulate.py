@@ -15,7 +15,8 @@ directions only lowers the true error, so the bars err on the safe side.
 
 A ray still bouncing after ``max_bounces`` reflections is `trapped`
 (with ``max_bounces = 1`` that is exactly the masking of microfacet theory);
-one lost in a crack or stopped by a bounded loop is `unresolved`.
+one lost in a crack or stopped by a bounded loop is `unresolved`, and so is
+one that leaves a finite patch (``boundary = "finite"``) sideways.
 
 Incident cells run in parallel threads (Embree and numpy release the GIL);
 each has its own random stream spawned from the scene seed, so results do not
@@ -24,7 +25,6 @@ depend on the thread count or on the order in which cells finish.
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -40,7 +40,7 @@ from .errors import GonioError
 from .mesh import Tile, build_tile
 from .scene import Scene
 from .table import BRDFTable, TableWriter, partial_path
-from .tracer import Tracer
+from .tracer import Tracer, resolve_threads
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
 ORIGIN_GRID = 64  # origins come bucket by bucket on a 64 x 64 grid: coherent rays, ~2x Embree speed
@@ -91,22 +91,32 @@ def uniform_origins(period: tuple[float, float], n: int, rng: np.random.Generato
     return xy
 
 
-def primary_rays(tile: Tile, incident: Partition, cell: int, n: int, rng: np.random.Generator):
+def primary_rays(tile: Tile, incident: Partition, cell: int, n: int, rng: np.random.Generator, margin: float = 0.25):
     """Rays launched for an incident cell: origins on the top plane, travelling along ``-wi``.
 
     Origins and directions are independent: the directions come in random
     stratum order, the origins in spatial order (:func:`uniform_origins`).
+    On a finite patch the rays are aimed at points uniform over the patch
+    without a ``margin`` (fraction of each side) at mid height, so that the
+    beam's footprint stays inside the patch; each starts on the top plane
+    above its aim point.
 
     Returns
     -------
-    origins : (n, 3) float, uniform over the period at z = ``tile.z_top``
+    origins : (n, 3) float, on the plane z = ``tile.z_top``; uniform over the period if periodic
     directions : (n, 3) float, unit, pointing down
     """
     directions = incident.sample(cell, n, rng)
     np.negative(directions, out=directions)
     origins = np.empty((n, 3))
-    origins[:, :2] = uniform_origins(tile.period, n, rng)
     origins[:, 2] = tile.z_top
+    if tile.periodic:
+        origins[:, :2] = uniform_origins(tile.period, n, rng)
+        return origins, directions
+    period = np.array(tile.period)
+    origins[:, :2] = uniform_origins(tuple((1 - 2 * margin) * period), n, rng) + margin * period
+    # Mesh heights are centred on z = 0: step back from the aim point to the top plane.
+    origins[:, :2] -= directions[:, :2] * (tile.z_top / -directions[:, 2])[:, None]
     return origins, directions
 
 
@@ -123,10 +133,12 @@ def trace_cell(
     max_bounces: int,
     rng: np.random.Generator,
     stop: threading.Event | None = None,
+    margin: float = 0.25,
 ) -> CellResult:
     """Simulate one incident cell (see the module docstring).
 
     ``stop``, when set, ends the cell at its next batch with :class:`Cancelled`.
+    ``margin`` applies to finite patches (:func:`primary_rays`).
     """
     start = time.perf_counter()
     tile = tracer.tile
@@ -139,7 +151,7 @@ def trace_cell(
         if stop is not None and stop.is_set():
             raise Cancelled
         n = min(BATCH, rays - first)
-        o, d = primary_rays(tile, incident, cell, n, rng)
+        o, d = primary_rays(tile, incident, cell, n, rng, margin)
         exclude = None
         for bounce in range(max_bounces + 1):
             tr = tracer.trace(o, d, exclude)
@@ -200,16 +212,6 @@ def _store(table: BRDFTable, r: CellResult) -> None:
         table.energy[term][i] = values
     table.stats["rays"][i], table.stats["segments"][i] = r.rays, r.segments
     table.stats["seconds"][i], table.stats["done"][i] = r.seconds, True
-
-
-def resolve_threads(threads: int) -> int:
-    """``threads = 0`` means every core this process may use."""
-    if threads > 0:
-        return threads
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 def simulate(
@@ -274,6 +276,7 @@ def simulate(
                     sim["max_bounces"],
                     np.random.default_rng(streams[i]),
                     stop,
+                    scene.surface.get("margin", 0.25),
                 )
                 for i in todo
             ]

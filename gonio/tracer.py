@@ -5,6 +5,7 @@ opposite side (the surface is the periodic tiling of the tile) and is traced
 on, inside a bounded loop. A ray that reaches the top plane has escaped. One
 that reaches the bottom plane, or hits a facet from behind, got under the
 surface through a crack; it is reported as lost and counted as `unresolved`.
+On a finite patch (not tiled) a ray that leaves sideways is lost as well.
 
 Hit points are recomputed in float64 on the plane of the facet Embree names,
 so that the offset of a secondary origin along the facet normal is measured
@@ -18,6 +19,7 @@ coordinates and the offset); rays may report a hit twice on a shared edge
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,6 +156,8 @@ class Tracer:
             up = inside & (dz > 0)
             escaped.append(active.take(i_miss.compress(up)))
             i_wrap = np.flatnonzero(~inside)  # (inside & falling: lost)
+            if not tile.periodic:
+                i_wrap = i_wrap[:0]  # nothing to wrap into: the ray left the patch and is lost
 
             # Wrapped rays re-enter through the opposite side, a hair outside
             # it, so the boundary edge is crossed inside the query, not at tnear.
@@ -196,3 +200,13 @@ class Tracer:
             segments=segments,
             self_hits=self_hits,
         )
+
+
+def resolve_threads(threads: int) -> int:
+    """``threads = 0`` means every core this process may use."""
+    if threads > 0:
+        return threads
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1

@@ -213,3 +213,77 @@ def test_simulate_api_without_output():
     )
     assert t.complete
     assert t.brdf.shape == (4, 4, 1)
+
+
+def test_surface_stats_json_reports_what_the_issue_asks(in_tmp, capsys):
+    scene = small_scene(in_tmp / "s.toml", generator="gaussian", resolution=64, correlation_length=0.125, alpha=0.3)
+    assert main(["surface", "stats", str(scene), "--json", "--rays", "500"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    stats = report["stats"]
+    for key in (
+        "rms_height",
+        "rms_slope",
+        "slope_covariance",
+        "alpha",
+        "alpha_principal",
+        "rotation_deg",
+        "correlation_length",
+        "seam_jump",
+        "facets",
+        "facet_area",
+    ):
+        assert key in stats
+    assert stats["facets"] == 2 * 64 * 64
+    assert report["ndf"]["normalisation"] == pytest.approx(1.0, abs=1e-12)
+    assert set(report["ndf"]["errors"]) == {"Beckmann", "GGX"}
+    assert len(report["masking"]["G1_mean_over_phi"]) == 18
+
+
+def test_surface_stats_text_and_show_figure_for_an_image(in_tmp, capsys):
+    from skimage import io
+
+    h = np.random.default_rng(0).random((24, 32))
+    io.imsave(in_tmp / "bump.png", (h * 255).astype(np.uint8), check_contrast=False)
+    code = main(["surface", "stats", "bump.png", "--pixel-size", "0.01", "--height-scale", "0.002", "--rays", "200"])
+    out, _err = capsys.readouterr()
+    assert code == 0
+    assert "alpha (Beckmann)" in out
+    assert "masking G1" in out
+    assert main(["surface", "show", "bump.png", "--boundary", "mirror", "--rays", "200", "-o", "fig.png"]) == 0
+    assert (in_tmp / "fig.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(in_tmp.glob("*.partial*"))
+
+
+def test_surface_seam_warning_is_one_line(in_tmp, capsys):
+    y = np.linspace(0, 1, 32)
+    np.save(in_tmp / "ramp.npy", np.repeat(y[:, None], 32, axis=1))  # a ramp: a cliff where it wraps
+    assert main(["surface", "stats", "ramp.npy", "--rays", "0"]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("gonio: warning: ")
+    assert "edges do not meet" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("make", "args", "message"),
+    [
+        (lambda p: np.save(p / "h.npy", np.full((4, 4), np.nan)), ["h.npy"], "non-finite"),
+        (lambda p: np.save(p / "h.npy", np.zeros((1, 9))), ["h.npy"], "at least 2 x 2"),
+        (lambda p: (p / "h.png").write_text("not an image"), ["h.png"], "cannot be read as an image"),
+        (lambda p: np.savez(p / "h.npz", a=np.zeros((4, 4))), ["h.npz", "--dataset", "b"], "no array named 'b'"),
+        (lambda p: np.save(p / "h.npy", np.zeros((4, 4))), ["h.npy", "--pixel-size", "-1"], "must be a positive"),
+        (lambda p: None, ["missing.npy"], "does not exist"),
+        (lambda p: small_scene(p / "s.toml"), ["s.toml", "--height-scale", "2"], "applies to image and height files"),
+        (lambda p: small_scene(p / "s.toml", generator="gaussian", alpha=0.0), ["s.toml"], "surface.alpha = 0.0"),
+        (
+            lambda p: small_scene(p / "s.toml", generator="gaussian", correlation_length=-0.1),
+            ["s.toml"],
+            "correlation_length",
+        ),
+        (lambda p: small_scene(p / "s.toml", generator="gaussian", size=0.0), ["s.toml"], "surface.size"),
+    ],
+)
+def test_bad_surfaces_exit_2_with_one_line(in_tmp, capsys, make, args, message):
+    make(in_tmp)
+    err = one_line_error(capsys, main(["surface", "stats", *args, "--rays", "0"]))
+    assert message in err

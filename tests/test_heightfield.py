@@ -96,7 +96,7 @@ def test_from_file_round_trip(tmp_path):
         (lambda: Heightfield.gaussian(resolution=8, correlation_length=[0.1, 0.1], alpha=[0.1, 0.2]), "alpha_x"),
         (lambda: Heightfield.gaussian(resolution=8, correlation_length=[0.1, 0.4], alpha=0.3), "alpha_x"),
         (lambda: Heightfield.v_grooves(90.0), "facet_angle"),
-        (lambda: Heightfield.v_grooves(30.0, grooves=3, resolution=[1, 8]), "multiple"),
+        (lambda: Heightfield.v_grooves(30.0, grooves=3, resolution=[2, 8]), "multiple"),
         (lambda: Heightfield.from_file("/nonexistent/h.npy"), "does not exist"),
     ],
 )

@@ -1,9 +1,11 @@
 """Scene files: validation that names the key, the value and what is allowed."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from gonio import GonioError, Scene
+from gonio import GonioError, Heightfield, Scene
 
 
 def test_defaults_fill_every_key():
@@ -77,7 +79,7 @@ def test_relative_surface_path_is_relative_to_the_scene_file(tmp_path):
         ({"effects": {"fresnel": "schlick"}}, "effects.fresnel = 'schlick' is not available"),
         ({"effects": {"fresnel": "fresnell"}}, "effects.fresnel = 'fresnell': must be one of"),
         ({"surface": []}, "must be a table"),
-        ({"surface": {"generator": ["gaussian"]}}, "must be a string"),
+        ({"surface": {"generator": ["gaussian"]}}, "surface.generator = .*must be one of"),
         ({"incident": {"scheme": "klems"}}, "not available in this version"),
         ({"effects": {"ior": 1.5}}, "effects.ior is not available"),
         ({"incident": {"scheme": "directions", "directions": [[30, 0]], "resolution": 4}}, "does not apply"),
@@ -101,3 +103,98 @@ def test_overrides_are_validated():
     assert s.replace(rays_per_cell=10, seed=3).simulation["rays_per_cell"] == 10
     with pytest.raises(GonioError, match="rays_per_cell"):
         s.replace(rays_per_cell=0)
+
+
+@pytest.mark.parametrize(
+    "surface",
+    [
+        {"generator": "gaussian", "resolution": 32, "alpha": [0.1, 0.3], "rotation": 30.0},
+        {
+            "generator": "brushed",
+            "resolution": 32,
+            "correlation_length": 0.125,
+            "along_length": 0.5,
+            "noise_alpha": 0.05,
+        },
+        {"generator": "v_grooves", "facet_angle": [30.0, 60.0], "grooves": 2},
+        {"generator": "sinusoid", "amplitude": [0.01, 0.0], "cycles": [2, 0], "resolution": 32},
+        {"generator": "fbm", "resolution": 32, "hurst": 0.5, "alpha": 0.2},
+    ],
+)
+def test_every_generator_builds_from_a_scene_and_round_trips(surface):
+    scene = Scene.from_dict({"surface": surface})
+    hf = scene.heightfield()
+    assert hf.periodic
+    assert min(hf.shape) >= 2
+    again = Scene.from_toml_text(scene.to_toml())
+    assert again == scene
+    np.testing.assert_array_equal(again.heightfield().height, hf.height)
+
+
+def test_measured_surfaces_take_boundary_and_margin(tmp_path):
+    np.save(tmp_path / "h.npy", np.zeros((8, 8)))
+    (tmp_path / "scene.toml").write_text('[surface]\ngenerator = "file"\npath = "h.npy"\nboundary = "finite"\n')
+    scene = Scene.from_toml(tmp_path / "scene.toml")
+    assert scene.surface["margin"] == 0.25
+    assert scene.surface["path"] == str(tmp_path / "h.npy")
+    assert not scene.heightfield().periodic
+
+
+@pytest.mark.parametrize(
+    ("surface", "message"),
+    [
+        ({"generator": "gaussian", "boundary": "mirror"}, "periodic by construction"),
+        ({"generator": "file", "path": "h.npy", "margin": 0.1}, "unknown scene key surface.margin"),
+        ({"generator": "file", "path": "h.npy", "boundary": "finite", "margin": 0.5}, r"surface.margin = 0.5"),
+        ({"generator": "image", "path": "a.png", "boundary": "tiled"}, "surface.boundary = 'tiled': must be one of"),
+        ({"generator": "image", "path": "a.png", "pixel_size": 0.1, "size": 1.0}, "give one of them"),
+        ({"generator": "image", "path": "a.png", "dataset": "x"}, "unknown scene key surface.dataset"),
+        ({"generator": "gaussian", "correlation_length": 0.0}, "surface.correlation_length = 0.0"),
+        ({"generator": "gaussian", "correlation_length": -1.0}, "surface.correlation_length = -1.0"),
+        ({"generator": "gaussian", "alpha": 0.0}, "surface.alpha = 0.0"),
+        ({"generator": "gaussian", "size": [1.0, 0.0]}, "surface.size"),
+        ({"generator": "gaussian", "resolution": [1, 64]}, "surface.resolution"),
+        ({"generator": "fbm", "hurst": 1.5}, "surface.hurst = 1.5"),
+        ({"generator": "v_grooves", "facet_angle": [30.0, 95.0]}, "surface.facet_angle"),
+        ({"generator": "sinusoid", "cycles": -1}, "surface.cycles = -1"),
+    ],
+)
+def test_bad_surfaces_name_the_key(surface, message):
+    with pytest.raises(GonioError, match=message):
+        Scene.from_dict({"surface": surface})
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: Heightfield.brushed(correlation_length=0.1, along_length=0.05), "along_length"),
+        (lambda: Heightfield.fbm(resolution=64, short_cutoff=1 / 128), "cut-offs"),
+        (lambda: Heightfield.gaussian(resolution=64, rotation=float("nan")), "rotation"),
+        (lambda: Heightfield.sinusoid(amplitude=-0.1), "amplitude"),
+        (lambda: Heightfield(np.zeros((1, 8))), "at least 2 x 2"),
+        (lambda: Heightfield(np.zeros((4, 4)), size=(1.0, -1.0)), "size"),
+    ],
+)
+def test_bad_generator_arguments_are_refused(make, message):
+    with pytest.raises(GonioError, match=message):
+        make()
+
+
+PRESETS = sorted((Path(__file__).parent.parent / "heightfields").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.name)
+def test_every_preset_loads_and_builds_its_surface(path):
+    """Presets are valid scenes; none warns (the sample bump map is mirrored)."""
+    hf = Scene.from_toml(path).heightfield()
+    assert min(hf.shape) >= 2
+    assert np.all(np.isfinite(hf.height))
+
+
+def test_presets_hold_what_their_comments_promise():
+    from gonio.surface import surface_stats
+
+    brushed = surface_stats(Scene.from_toml(PRESETS[0].parent / "brushed_aluminium.toml").heightfield())
+    assert brushed.alpha[0] / brushed.alpha[1] == pytest.approx(0.205, rel=0.05)
+    aniso = surface_stats(Scene.from_toml(PRESETS[0].parent / "anisotropic_gaussian.toml").heightfield())
+    np.testing.assert_allclose(aniso.alpha, (0.1, 0.4), rtol=0.06)

@@ -79,7 +79,7 @@ def test_the_facet_just_left_is_rejected(rng):
 def test_v_groove_second_bounce_geometry():
     """A vertical ray on a 40 deg groove facet reflects to the opposite facet (2 beta + beta > 90)."""
     beta = np.radians(40)
-    tracer = Tracer(build_tile(Heightfield.v_grooves(40.0, grooves=1, resolution=[1, 2])))
+    tracer = Tracer(build_tile(Heightfield.v_grooves(40.0, grooves=1, resolution=[2, 2])))
     o = np.array([[0.5, 0.1, tracer.tile.z_top]])  # over the facet rising from the valley at y = 0
     first = tracer.trace(o, np.array([[0.0, 0.0, -1.0]]))
     np.testing.assert_allclose(first.normal[0], [0, -np.sin(beta), np.cos(beta)], atol=1e-7)
