@@ -138,9 +138,10 @@ def _load_surface(args) -> tuple[Heightfield, str]:
 
 def _cmd_surface(args) -> int:
     hf, what = _load_surface(args)
-    report = analyse(hf, rays=args.rays, threads=args.threads)
+    tile = build_tile(hf)
+    report = analyse(hf, rays=args.rays, threads=args.threads, tile=tile)
     if args.surface_command == "show":
-        fig = surface_figure(hf, build_tile(hf), report.stats, report.ndf, report.masking, report.models, what)
+        fig = surface_figure(hf, tile, report, what)
         save(fig, args.output)
         print(f"wrote {args.output}")
         return 0

@@ -10,24 +10,18 @@ from matplotlib.figure import Figure
 
 from .heightfield import Heightfield
 from .mesh import Tile
-from .surface import MeasuredMasking, MeasuredNDF, SurfaceStats, project
+from .surface import SurfaceReport, project
 from .vec import spherical
 
 
-def surface_figure(
-    hf: Heightfield,
-    tile: Tile,
-    stats: SurfaceStats,
-    ndf: MeasuredNDF,
-    masking: MeasuredMasking,
-    models: dict,
-    title: str = "",
-) -> Figure:
-    """Height map, slope histograms, measured D and G1 next to the ``models`` (name -> distribution).
+def surface_figure(hf: Heightfield, tile: Tile, report: SurfaceReport, title: str = "") -> Figure:
+    """Height map, slope histograms, measured D and G1 next to the report's models.
 
     Analytic D is shown projected on the same cells as the measurement, so
     the two are the same quantity (the projected-solid-angle cell average).
+    Without a masking measurement the G1 panel shows the models alone.
     """
+    stats, ndf, masking, models = report.stats, report.ndf, report.masking, report.models
     fig = Figure(figsize=(11, 8.5), layout="constrained")
     (ax_h, ax_s), (ax_d, ax_g) = fig.subplots(2, 2)
     if title:
@@ -62,8 +56,9 @@ def surface_figure(
     ax_d.set_title(f"normal distribution, {part.scheme} {part.resolution[0]}: int D cos = {ndf.normalisation():.6f}")
     ax_d.legend(fontsize=8)
 
-    theta_o = np.degrees(masking.theta)
-    for j in range(len(masking.phi)):
+    theta_o = np.degrees(masking.theta) if masking is not None else np.arange(0, 90, 5.0)
+    phi = masking.phi if masking is not None else np.radians(np.arange(0, 360, 45.0))
+    for j in range(0 if masking is None else len(masking.phi)):
         ax_g.errorbar(
             theta_o,
             masking.G1[:, j],
@@ -76,15 +71,12 @@ def surface_figure(
         )
     t = np.linspace(0, min(89.9, theta_o.max() + 2), 300)
     for (name, dist), ls in zip(models.items(), ("-", "--", ":"), strict=False):
-        w = spherical(np.radians(t)[:, None], masking.phi[None, :])
+        w = spherical(np.radians(t)[:, None], phi[None, :])
         ax_g.plot(t, dist.G1(w).mean(axis=1), ls=ls, label=f"Smith-{name}, mean over phi")
-    ax_g.set(
-        xlabel="theta_o (deg)",
-        ylabel="G1(wo)",
-        ylim=(0, 1.05),
-        title=f"masking, {masking.rays:,} rays per direction x {masking.G1.size} directions",
-    )
-    ax_g.legend(fontsize=8)
+    traced = "not traced" if masking is None else f"{masking.rays:,} rays per direction x {masking.G1.size} directions"
+    ax_g.set(xlabel="theta_o (deg)", ylabel="G1(wo)", ylim=(0, 1.05), title=f"masking, {traced}")
+    if models or masking is not None:
+        ax_g.legend(fontsize=8)
     return fig
 
 

@@ -38,7 +38,7 @@ from .binning import Partition
 from .effects import reflect
 from .errors import GonioError
 from .mesh import Tile, build_tile
-from .scene import Scene
+from .scene import FINITE_MARGIN, Scene
 from .table import BRDFTable, TableWriter, partial_path
 from .tracer import Tracer, resolve_threads
 
@@ -91,7 +91,9 @@ def uniform_origins(period: tuple[float, float], n: int, rng: np.random.Generato
     return xy
 
 
-def primary_rays(tile: Tile, incident: Partition, cell: int, n: int, rng: np.random.Generator, margin: float = 0.25):
+def primary_rays(
+    tile: Tile, incident: Partition, cell: int, n: int, rng: np.random.Generator, margin: float = FINITE_MARGIN
+):
     """Rays launched for an incident cell: origins on the top plane, travelling along ``-wi``.
 
     Origins and directions are independent: the directions come in random
@@ -133,7 +135,7 @@ def trace_cell(
     max_bounces: int,
     rng: np.random.Generator,
     stop: threading.Event | None = None,
-    margin: float = 0.25,
+    margin: float = FINITE_MARGIN,
 ) -> CellResult:
     """Simulate one incident cell (see the module docstring).
 
@@ -276,7 +278,7 @@ def simulate(
                     sim["max_bounces"],
                     np.random.default_rng(streams[i]),
                     stop,
-                    scene.surface.get("margin", 0.25),
+                    scene.surface.get("margin", FINITE_MARGIN),
                 )
                 for i in todo
             ]
