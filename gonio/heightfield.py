@@ -303,7 +303,7 @@ class Heightfield:
         grooves = _gaussian_field(rng, shape, size, (along, across))
         # Few grooves fit along x, so the realised slopes scatter widely about
         # 2 rms / l: scale the grooves to exactly alpha across instead.
-        _, sy = forward_slopes(grooves, (size[0] / shape[1], size[1] / shape[0]))
+        _, sy = forward_slopes(grooves, _spacing(shape, None, size))
         height = grooves * (alpha / np.sqrt(2 * np.mean(sy**2)))
         if noise_alpha > 0:
             l_noise = across / 2 if noise_correlation_length is None else noise_correlation_length
@@ -436,7 +436,7 @@ class Heightfield:
             raise GonioError(f"hurst = {hurst!r}: the Hurst exponent must be a number in (0, 1]")
         if alpha is not None and rms_height is not None:
             raise GonioError("give either alpha or rms_height for an fbm surface, not both")
-        spacing = max(size[0] / shape[1], size[1] / shape[0])
+        spacing = max(_spacing(shape, None, size))
         long_cutoff = _positive(max(size) if long_cutoff is None else long_cutoff, "long_cutoff")
         short_cutoff = _positive(8 * spacing if short_cutoff is None else short_cutoff, "short_cutoff")
         if not 2 * spacing <= short_cutoff < long_cutoff:
@@ -455,7 +455,7 @@ class Heightfield:
         if rms_height is not None:
             return cls(_non_negative(rms_height, "rms_height") * field, size)
         alpha = _positive(0.3 if alpha is None else alpha, "alpha")
-        sx, sy = forward_slopes(field, (size[0] / shape[1], size[1] / shape[0]))
+        sx, sy = forward_slopes(field, _spacing(shape, None, size))
         return cls(field * (alpha / np.sqrt(np.mean(sx**2) + np.mean(sy**2))), size)
 
     # -- measured surfaces --------------------------------------------------
