@@ -5,7 +5,8 @@ tracing from binned incident cells -> binned receiving hemisphere ->
 tabulated BRDF in HDF5.
 """
 
-from . import models
+from . import compare, models
+from .compare import fit
 from .errors import GonioError, GonioWarning
 from .heightfield import Heightfield, SeamWarning
 from .scene import Scene
@@ -21,6 +22,8 @@ __all__ = [
     "Scene",
     "SeamWarning",
     "analyse",
+    "compare",
+    "fit",
     "measure_masking",
     "measure_ndf",
     "models",

@@ -1,4 +1,4 @@
-"""Command line: ``gonio simulate | info | lookup | surface`` (DESIGN §9). No physics here.
+"""Command line: ``gonio simulate | info | lookup | surface | plot | compare | fit`` (DESIGN §9). No physics here.
 
 Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 1 internal error, 130 interrupted (finished cells kept for ``--resume``).
@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from . import compare as cmp
 from .errors import GonioError, GonioWarning
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, SEAM_LIMIT, Heightfield
 from .mesh import build_tile
-from .plot import save, surface_figure
+from .plot import brdf_figure, save, surface_figure
 from .scene import Scene
 from .simulate import resolve_threads, simulate
 from .surface import analyse
@@ -44,6 +45,18 @@ def _direction(text: str) -> np.ndarray:
     if not (0 <= theta <= 90 and np.isfinite(phi)):
         raise argparse.ArgumentTypeError(f"{text!r}: theta must be in [0, 90] degrees")
     return spherical(np.radians(theta), np.radians(phi))
+
+
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def _figure_file(text: str) -> Path:
+    path = Path(text)
+    if path.suffix.lower() not in FIGURE_SUFFIXES:
+        raise argparse.ArgumentTypeError(f"{text!r}: a figure file must end in {', '.join(FIGURE_SUFFIXES)}")
+    if not path.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r}: directory {str(path.parent)!r} does not exist")
+    return path
 
 
 def _non_negative_int(text: str) -> int:
@@ -91,13 +104,45 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "stats":
             q.add_argument("--json", action="store_true", help="machine-readable output")
         else:
-            q.add_argument("-o", "--output", required=True, help="figure file (.png, .pdf, .svg)")
+            q.add_argument("-o", "--output", type=_figure_file, required=True, help="figure file (.png, .pdf, .svg)")
 
     p = sub.add_parser("lookup", help="evaluate a BRDF table at one pair of directions")
     p.add_argument("table", help="HDF5 table written by gonio")
     p.add_argument("--wi", type=_direction, required=True, metavar="THETA,PHI", help="toward the light, degrees")
     p.add_argument("--wo", type=_direction, required=True, metavar="THETA,PHI", help="toward the viewer, degrees")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+
+    for name, text in (
+        ("plot", "figure of one incident cell: hemisphere, slices, lobe, albedo (and a model if given)"),
+        ("compare", "an analytic model against a table, projected onto its cells"),
+        ("fit", "least-squares fit of a model family to a table"),
+    ):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("table", help="HDF5 table written by gonio")
+        p.add_argument("--model", required=name == "fit", choices=list(cmp.FAMILIES), help="model family")
+        p.add_argument("--incident", type=_direction, metavar="THETA,PHI", help="incident direction of the figure")
+        p.add_argument("--theta-max", type=_positive_float, metavar="DEG", help="leave out cells beyond this theta")
+        p.add_argument("--threads", type=_non_negative_int, default=0, help="threads, 0 = all cores")
+        group = p.add_argument_group("model parameters (angles in degrees)")
+        for param in sorted({q for f in cmp.FAMILIES.values() for q in f.parameters}):
+            group.add_argument(f"--{param.replace('_', '-')}", dest=f"param_{param}", type=float, metavar="X")
+        if name == "plot":
+            p.add_argument("-o", "--output", type=_figure_file, required=True, help="figure file (.png, .pdf, .svg)")
+            continue
+        p.add_argument("-o", "--output", type=_figure_file, help="figure file (.png, .pdf, .svg)")
+        p.add_argument("--json", action="store_true", help="machine-readable output")
+        if name == "fit":
+            p.add_argument("--anisotropic", action="store_true", help="fit the anisotropic form (beckmann, ggx, ward)")
+            p.add_argument(
+                "--fix",
+                action="append",
+                default=[],
+                metavar="NAME",
+                help="hold a parameter at its given (or default) value; repeatable. Given values start the others",
+            )
+            p.add_argument(
+                "--weight", choices=("projected", "stderr"), default="projected", help="least-squares weights"
+            )
     return parser
 
 
@@ -146,16 +191,27 @@ def _cmd_surface(args) -> int:
         print(f"wrote {args.output}")
         return 0
     if args.json:
-        print(json.dumps({"surface": what, **report.to_dict()}, indent=2, default=_json_default))
+        print(_json({"surface": what, **report.to_dict()}, indent=2))
         return 0
     _print_surface(report, what)
     return 0
 
 
-def _json_default(value):
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+def _json(value, indent=None) -> str:
+    """Strict JSON: nan and infinities (undefined metrics) become null."""
+
+    def finite(v):
+        if isinstance(v, dict):
+            return {k: finite(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple, np.ndarray)):
+            return [finite(x) for x in v]
+        if isinstance(v, (float, np.floating)):
+            return float(v) if np.isfinite(v) else None
+        if isinstance(v, np.generic):
+            return v.item()
+        return v
+
+    return json.dumps(finite(value), indent=indent, allow_nan=False)
 
 
 def _print_surface(report, what: str) -> None:
@@ -303,7 +359,7 @@ def table_info(table: BRDFTable) -> dict:
 def _cmd_info(args) -> int:
     info = table_info(BRDFTable.load(args.table))
     if args.json:
-        print(json.dumps(info, indent=2))
+        print(_json(info, indent=2))
         return 0
     for key, value in info.items():
         if key == "scene":
@@ -319,7 +375,7 @@ def _cmd_lookup(args) -> int:
     i, j = int(table.incident.cell_of(args.wi)), int(table.outgoing.cell_of(args.wo))
     if args.json:
         print(
-            json.dumps(
+            _json(
                 {
                     "incident_cell": i,
                     "outgoing_cell": j,
@@ -336,10 +392,119 @@ def _cmd_lookup(args) -> int:
     return 0
 
 
+def _model_params(args) -> dict:
+    """Model parameters given on the command line, angles converted to radians."""
+    params = {k.removeprefix("param_"): v for k, v in vars(args).items() if k.startswith("param_") and v is not None}
+    return {k: (np.radians(v) if k in cmp.ANGLES else v) for k, v in params.items()}
+
+
+def _show_params(params: dict, errors: dict | None = None) -> str:
+    def one(k, v):
+        scale = np.degrees(1) if k in cmp.ANGLES else 1
+        err = f" +- {errors[k] * scale:.2g}" if errors and k in errors else ""
+        return f"{k} = {v * scale:.5g}{err}{' deg' if k in cmp.ANGLES else ''}"
+
+    return ", ".join(one(k, v) for k, v in params.items())
+
+
+def _figure_cell(table: BRDFTable, args) -> int:
+    """The incident cell of the figure: ``--incident``, or the done cell nearest 30 deg."""
+    done = cmp.done_cells(table)
+    if args.incident is not None:
+        return int(table.incident.cell_of(args.incident))
+    return int(done[np.argmin(np.abs(table.incident.theta_center[done] - np.radians(30)))])
+
+
+def _theta_max(args):
+    return None if args.theta_max is None else np.radians(args.theta_max)
+
+
+def _cmd_plot(args) -> int:
+    table = BRDFTable.load(args.table)
+    comparison = None
+    if args.model is not None:
+        model = cmp.build(args.model, _model_params(args))
+        comparison = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads)
+    elif _model_params(args):
+        raise GonioError("model parameters need --model")
+    save(brdf_figure(table, _figure_cell(table, args), comparison, title=str(args.table)), args.output)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _print_comparison(c, table: BRDFTable, seconds: float) -> None:
+    o = c.overall
+    print(f"relative L2 error {o['relative_l2']:.4g} (noise alone {o['noise_l2']:.3g}) over {o['bins']:,} bins")
+    print(f"chi2/dof {o['chi2_per_dof']:.4g} ({o['dof']:,} bins with enough rays), max |z| {o['max_abs_z']:.3g}")
+    print(f"max |model - table| {o['max_abs']:.4g} 1/sr, max |albedo difference| {o['max_albedo_difference']:.4g}")
+    print("cell  theta_i  phi_i   rel.L2   albedo table +- stderr   model")
+    for i in np.flatnonzero(c.mask.any(axis=1)):
+        print(
+            f"{i:4d}  {np.degrees(table.incident.theta_center[i]):7.1f}"
+            f"  {np.degrees(table.incident.phi_center[i]):5.1f}  {c.relative_l2[i]:7.4f}"
+            f"   {c.albedo_table[i]:.4f} +- {c.albedo_stderr[i]:.1e}   {c.albedo_model[i]:.4f}"
+        )
+    print(f"{seconds:.2f} s")
+
+
+def _cmd_compare(args) -> int:
+    if args.model is None:
+        raise GonioError("compare needs --model")
+    table = BRDFTable.load(args.table)
+    params = cmp.resolve(args.model, _model_params(args))
+    model = cmp.build(args.model, params)
+    began = time.perf_counter()
+    c = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads)
+    seconds = time.perf_counter() - began
+    if args.output:
+        save(brdf_figure(table, _figure_cell(table, args), c, title=f"{args.table} vs {args.model}"), args.output)
+    if args.json:
+        print(_json(c.to_dict() | {"seconds": seconds}))
+        return 0
+    print(f"{args.model}: {_show_params(params)}")
+    _print_comparison(c, table, seconds)
+    return 0
+
+
+def _cmd_fit(args) -> int:
+    table = BRDFTable.load(args.table)
+    family = cmp.ANISOTROPIC.get(args.model, args.model) if args.anisotropic else args.model
+    if args.anisotropic and family == args.model:
+        raise GonioError(f"--anisotropic applies to {', '.join(cmp.ANISOTROPIC)}, not to {args.model}")
+    given = _model_params(args)
+    values = cmp.resolve(family, given)
+    unknown = [name for name in args.fix if name not in values]
+    if unknown:
+        raise GonioError(f"--fix {unknown[0]}: {family} takes {', '.join(values)}")
+    fixed = {name: values[name] for name in args.fix}
+    start = {k: v for k, v in given.items() if k not in fixed}
+    result = cmp.fit(
+        table, family, start=start, fixed=fixed, weight=args.weight, theta_max=_theta_max(args), threads=args.threads
+    )
+    if args.output:
+        cell = _figure_cell(table, args)
+        save(brdf_figure(table, cell, result.comparison, title=f"{args.table}: fitted {family}"), args.output)
+    if args.json:
+        print(_json(result.to_dict()))
+        return 0
+    print(f"{family}: {_show_params(result.params, result.stderr)}")
+    print(f"(+- statistical: the table's noise; {result.nfev} evaluations, {result.seconds:.1f} s, {result.message})")
+    _print_comparison(result.comparison, table, result.seconds)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        commands = {"simulate": _cmd_simulate, "info": _cmd_info, "lookup": _cmd_lookup, "surface": _cmd_surface}
+        commands = {
+            "simulate": _cmd_simulate,
+            "info": _cmd_info,
+            "lookup": _cmd_lookup,
+            "surface": _cmd_surface,
+            "plot": _cmd_plot,
+            "compare": _cmd_compare,
+            "fit": _cmd_fit,
+        }
         with warnings.catch_warnings():
             warnings.simplefilter("always", GonioWarning)
             warnings.showwarning = _show_warning

@@ -258,8 +258,9 @@ class Heightfield:
         noise_correlation_length=None,
         size=1.0,
         seed=0,
+        rotation=0.0,
     ) -> Heightfield:
-        """Brushed metal: random grooves along x, plus optional fine isotropic noise.
+        """Brushed metal: random grooves along x (or turned by ``rotation``), plus optional fine isotropic noise.
 
         The grooves are a Gaussian field (as :meth:`gaussian`) with the short
         correlation length ``correlation_length`` across them (along y) and
@@ -287,9 +288,15 @@ class Heightfield:
             Of the noise; default ``correlation_length / 2``.
         size : float or (Lx, Ly)
         seed : int
+        rotation : float
+            Brushing direction, degrees counter-clockwise from x. On a square
+            periodic grid the grooves stay periodic at any angle (the field is
+            filtered in Fourier space); "across" then means perpendicular to it.
         """
         shape = _shape(resolution)
         size = _pair(size, "size")
+        if not np.isfinite(rotation):
+            raise GonioError(f"rotation = {rotation!r}: must be a finite number of degrees")
         across, along = _positive(correlation_length, "correlation_length"), _positive(along_length, "along_length")
         if along < across:
             raise GonioError(
@@ -300,11 +307,12 @@ class Heightfield:
         if not (np.isscalar(noise_alpha) and np.isfinite(noise_alpha) and noise_alpha >= 0):
             raise GonioError(f"noise_alpha = {noise_alpha!r}: must be a non-negative number (0 for no noise)")
         rng = np.random.default_rng(seed)
-        grooves = _gaussian_field(rng, shape, size, (along, across))
+        grooves = _gaussian_field(rng, shape, size, (along, across), rotation)
         # Few grooves fit along x, so the realised slopes scatter widely about
         # 2 rms / l: scale the grooves to exactly alpha across instead.
-        _, sy = forward_slopes(grooves, _spacing(shape, None, size))
-        height = grooves * (alpha / np.sqrt(2 * np.mean(sy**2)))
+        sx, sy = forward_slopes(grooves, _spacing(shape, None, size))
+        c, s = np.cos(np.radians(rotation)), np.sin(np.radians(rotation))
+        height = grooves * (alpha / np.sqrt(2 * np.mean((c * sy - s * sx) ** 2)))
         if noise_alpha > 0:
             l_noise = across / 2 if noise_correlation_length is None else noise_correlation_length
             l_noise = _positive(l_noise, "noise_correlation_length")

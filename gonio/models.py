@@ -1,120 +1,349 @@
-"""Analytic microfacet distributions, in the local frame of the macro-surface (normal +z).
+"""Analytic BRDFs, in the local frame of the macro-surface (normal +z).
 
-A distribution is a small value type holding its roughness; its methods are
-named after the mathematics: ``D(wm)``, ``Lambda(w)``, ``G1(w)``. Directions
-are ``(..., 3)`` arrays, unit or not (they are normalised), pointing away
-from the surface; results are ``(...)``.
+Every model is a small value type with ``eval(wi, wo)``: ``(..., 3)``
+directions (broadcast together, unit or not) pointing away from the
+surface, ``wi`` toward the light and ``wo`` toward the viewer, to f_r in
+1/sr without the cosine factor, ``(...)``. f_r is 0 when either direction
+is at or below the horizon. Each model says whether it is ``reciprocal``
+(``f(wi, wo) = f(wo, wi)``) and ``energy_conserving`` (directional albedo
+``int f cos(theta_o) dwo <= 1`` for every ``wi`` over its documented
+parameter range); the tests hold them to it, and prove the ``False`` ones.
 
-Both distributions are anisotropic: ``alpha_x`` and ``alpha_y`` are the
-roughnesses along the axes (u, v) turned by ``rotation`` (radians,
-counter-clockwise from x). For Beckmann, ``alpha^2 / 2`` is the mean square
-slope along each axis; GGX has no finite slope variance.
+The microfacet distributions, masking functions and Fresnel terms they use
+live in :mod:`gonio.microfacet` and :mod:`gonio.fresnel` and are available
+here too.
 
 References
 ----------
-- Beckmann, P. and Spizzichino, A. (1963). The Scattering of
-  Electromagnetic Waves from Rough Surfaces.
+- Lambert, J. H. (1760). Photometria.
+- Phong, B. T. (1975). Illumination for computer generated pictures. CACM 18(6).
+- Blinn, J. F. (1977). Models of light reflection for computer synthesized
+  pictures. SIGGRAPH.
+- Cook, R. L. and Torrance, K. E. (1982). A reflectance model for computer
+  graphics. ACM TOG 1(1).
+- Ward, G. J. (1992). Measuring and modeling anisotropic reflection. SIGGRAPH.
+- Oren, M. and Nayar, S. K. (1994). Generalization of Lambert's reflectance
+  model. SIGGRAPH. (The qualitative model, their eq. 30.)
 - Walter, B., Marschner, S., Li, H. and Torrance, K. (2007). Microfacet
-  models for refraction through rough surfaces. EGSR. (GGX, the Smith G1
-  of Beckmann and GGX.)
-- Heitz, E. (2014). Understanding the masking-shadowing function in
-  microfacet-based BRDFs. JCGT 3(2). (Lambda, anisotropy by projected
-  roughness; ``int D cos = 1`` and ``int G1 <w.wm> D dwm = cos theta``.)
+  models for refraction through rough surfaces. EGSR.
+- Akenine-Moller, T., Haines, E. and Hoffman, N. (2008). Real-Time
+  Rendering, 3rd ed., §7.6. (The ``(n + 8) / (8 pi)`` normalisation.)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
-from scipy.special import erfc
 
 from .errors import GonioError
+from .fresnel import Conductor, Dielectric, Schlick
+from .microfacet import GGX, MASKING, Beckmann, Gaussian, smith, smith_height_correlated, v_groove
+from .vec import dot, unit
+
+__all__ = [
+    "BRDF",
+    "GGX",
+    "MASKING",
+    "Beckmann",
+    "BlinnPhong",
+    "Conductor",
+    "CookTorrance",
+    "Dielectric",
+    "Gaussian",
+    "Lambert",
+    "MicrofacetBRDF",
+    "ModifiedBlinnPhong",
+    "OrenNayar",
+    "Phong",
+    "Schlick",
+    "Ward",
+    "smith",
+    "smith_height_correlated",
+    "v_groove",
+]
 
 
-def _unit(w) -> np.ndarray:
-    w = np.asarray(w, dtype=float)
-    norm = np.sqrt(np.sum(w * w, axis=-1, keepdims=True))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return w / norm
+def _geometry(wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Unit ``wi``, ``wo``, their cosines with the normal, and where both are above the horizon."""
+    wi, wo = np.broadcast_arrays(unit(wi), unit(wo))
+    ci, co = wi[..., 2], wo[..., 2]
+    return wi, wo, ci, co, (ci > 0) & (co > 0)
+
+
+def _check(owner, **values) -> None:
+    for name, (value, lo) in values.items():
+        if not (np.isscalar(value) and np.isfinite(value) and value >= lo):
+            raise GonioError(f"{type(owner).__name__} {name} = {value!r}: must be a number >= {lo}")
+
+
+class BRDF:
+    """Base of the analytic models: ``eval(wi, wo) -> f_r``."""
+
+    reciprocal: ClassVar[bool]
+    energy_conserving: ClassVar[bool]
+
+    def eval(self, wi, wo) -> np.ndarray:
+        raise NotImplementedError
+
+    def __call__(self, wi, wo) -> np.ndarray:
+        return self.eval(wi, wo)
 
 
 @dataclass(frozen=True)
-class _Microfacet:
-    alpha_x: float
-    alpha_y: float | None = None  # None: isotropic, = alpha_x
-    rotation: float = 0.0  # radians
+class Lambert(BRDF):
+    """Ideal diffuse ``albedo / pi``. Reciprocal; conserves energy for albedo <= 1 (albedo is exactly ``albedo``)."""
+
+    albedo: float = 1.0
+    reciprocal: ClassVar[bool] = True
+    energy_conserving: ClassVar[bool] = True
 
     def __post_init__(self):
-        if self.alpha_y is None:
-            object.__setattr__(self, "alpha_y", self.alpha_x)
-        for name in ("alpha_x", "alpha_y"):
-            value = getattr(self, name)
-            if not (np.isscalar(value) and np.isfinite(value) and value > 0):
-                raise GonioError(f"{type(self).__name__} {name} = {value!r}: must be a positive number")
-            object.__setattr__(self, name, float(value))
-        object.__setattr__(self, "rotation", float(self.rotation))
+        _check(self, albedo=(self.albedo, 0))
 
-    def _local(self, w) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Components of the unit direction along u, v and z."""
-        w = _unit(w)
-        c, s = np.cos(self.rotation), np.sin(self.rotation)
-        x, y = w[..., 0], w[..., 1]
-        return c * x + s * y, -s * x + c * y, w[..., 2]
-
-    def _stretched_tan2(self, w) -> tuple[np.ndarray, np.ndarray]:
-        """``(u^2 / ax^2 + v^2 / ay^2) / z^2`` of a normal, and z."""
-        u, v, z = self._local(w)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return ((u / self.alpha_x) ** 2 + (v / self.alpha_y) ** 2) / (z * z), z
-
-    def _a(self, w) -> tuple[np.ndarray, np.ndarray]:
-        """``1 / (alpha_o tan theta)`` of a direction (alpha_o: projected roughness), and z."""
-        u, v, z = self._local(w)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return z / np.sqrt((self.alpha_x * u) ** 2 + (self.alpha_y * v) ** 2), z
-
-    def G1(self, w) -> np.ndarray:
-        """Smith masking ``1 / (1 + Lambda(w))``; 0 at and below the horizon."""
-        lam = self.Lambda(w)
-        z = _unit(w)[..., 2]
-        with np.errstate(invalid="ignore"):
-            return np.where(z > 0, 1.0 / (1.0 + lam), 0.0)
+    def eval(self, wi, wo):
+        *_, above = _geometry(wi, wo)
+        return np.where(above, self.albedo / np.pi, 0.0)
 
 
 @dataclass(frozen=True)
-class Beckmann(_Microfacet):
-    """Beckmann distribution: Gaussian slopes, ``alpha^2 / 2`` mean square slope per axis."""
+class Phong(BRDF):
+    """Phong's ``ks (R.wo)^n / (N.wi) + kd``, R the mirror direction of wi (kd in 1/sr).
 
-    def D(self, wm) -> np.ndarray:
-        """``exp(-tan^2 theta (cos^2 phi / ax^2 + sin^2 phi / ay^2)) / (pi ax ay cos^4 theta)``, 1/sr."""
-        t2, z = self._stretched_tan2(wm)
-        with np.errstate(invalid="ignore", over="ignore"):
-            d = np.exp(-t2) / (np.pi * self.alpha_x * self.alpha_y * z**4)
-        return np.where(z > 0, np.nan_to_num(d, nan=0.0, posinf=0.0), 0.0)
+    The ``1 / (N.wi)`` makes the reflected radiance ``ks (R.wo)^n`` of the
+    original shading model; it also makes the BRDF non-reciprocal and its
+    albedo grow without bound toward grazing incidence.
+    """
 
-    def Lambda(self, w) -> np.ndarray:
-        """Smith Lambda: ``(exp(-a^2) / (a sqrt(pi)) - erfc(a)) / 2``, a = 1/(alpha_o tan theta)."""
-        a, z = self._a(w)
+    ks: float
+    kd: float = 0.0
+    n: float = 1.0
+    reciprocal: ClassVar[bool] = False
+    energy_conserving: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check(self, ks=(self.ks, 0), kd=(self.kd, 0), n=(self.n, 0))
+
+    def eval(self, wi, wo):
+        wi, wo, ci, co, above = _geometry(wi, wo)
+        r_wo = 2 * ci * co - dot(wi, wo)  # R.wo, R = 2 (N.wi) N - wi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = self.ks * np.maximum(r_wo, 0.0) ** self.n / ci + self.kd
+        return np.where(above, f, 0.0)
+
+
+def _half(wi, wo) -> np.ndarray:
+    """Unit half vector ``(wi + wo) / |wi + wo|``; nan when they are opposite."""
+    return unit(wi + wo)
+
+
+@dataclass(frozen=True)
+class BlinnPhong(BRDF):
+    """Blinn-Phong ``ks (N.H)^n / (N.wi) + kd``, H the half vector (kd in 1/sr).
+
+    Non-reciprocal and not energy conserving, for the same ``1 / (N.wi)`` as :class:`Phong`.
+    """
+
+    ks: float
+    kd: float = 0.0
+    n: float = 1.0
+    reciprocal: ClassVar[bool] = False
+    energy_conserving: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check(self, ks=(self.ks, 0), kd=(self.kd, 0), n=(self.n, 0))
+
+    def eval(self, wi, wo):
+        wi, wo, ci, _co, above = _geometry(wi, wo)
+        nh = _half(wi, wo)[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = self.ks * np.maximum(nh, 0.0) ** self.n / ci + self.kd
+        return np.where(above, f, 0.0)
+
+
+@dataclass(frozen=True)
+class ModifiedBlinnPhong(BRDF):
+    """Modified Blinn-Phong ``ks (N.H)^n + kd``: reciprocal, as it drops the ``1 / (N.wi)``.
+
+    With ``normalised=True``, ``ks`` and ``kd`` are reflectances and the
+    model is ``ks (n + 8) / (8 pi) (N.H)^n + kd / pi`` (Akenine-Moller et al.
+    2008): the specular lobe then reflects about ``ks`` near normal incidence
+    whatever ``n``. Neither form conserves energy: the unnormalised lobe
+    reflects as much as ``ks`` makes it, and the normalisation is an
+    approximation that reflects a few per cent more than ``ks`` near normal
+    incidence (7% at n = 10; the tests show it) and much less at grazing.
+    """
+
+    ks: float
+    kd: float = 0.0
+    n: float = 1.0
+    normalised: bool = False
+    reciprocal: ClassVar[bool] = True
+    energy_conserving: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check(self, ks=(self.ks, 0), kd=(self.kd, 0), n=(self.n, 0))
+
+    def eval(self, wi, wo):
+        wi, wo, _, _, above = _geometry(wi, wo)
+        nh = np.maximum(_half(wi, wo)[..., 2], 0.0)
+        ks, kd = (self.ks * (self.n + 8) / (8 * np.pi), self.kd / np.pi) if self.normalised else (self.ks, self.kd)
+        return np.where(above, ks * nh**self.n + kd, 0.0)
+
+
+def _masking(name: str):
+    if name not in MASKING:
+        raise GonioError(f"masking = {name!r}: must be one of {', '.join(MASKING)}")
+    return MASKING[name]
+
+
+def _microfacet_specular(distribution, fresnel, masking, wi, wo) -> tuple[np.ndarray, np.ndarray]:
+    """``F(wi.h) D(h) G(wi, wo, h)``, 0 unless both directions are above the horizon, and ``cos_i cos_o``.
+
+    ``wi`` and ``wo`` are not broadcast before they meet in h, so terms of
+    one direction alone (Smith's Lambda) are computed once per direction.
+    """
+    wi, wo = unit(wi), unit(wo)
+    ci, co = wi[..., 2], wo[..., 2]
+    h = _half(wi, wo)
+    dgf = distribution.D(h) * _masking(masking)(distribution, wi, wo, h)
+    if fresnel is not None:
+        dgf = dgf * fresnel(dot(wi, h))
+    cc = ci * co
+    return np.where((ci > 0) & (co > 0), np.nan_to_num(dgf, nan=0.0), 0.0), cc
+
+
+@dataclass(frozen=True)
+class MicrofacetBRDF(BRDF):
+    """Single-scattering microfacet reflection ``F(wi.h) D(h) G(wi, wo, h) / (4 cos_i cos_o)`` (Walter et al. 2007).
+
+    ``fresnel=None`` is F = 1; ``masking`` is a name in :data:`MASKING`,
+    by default the uncorrelated Smith ``G1(wi) G1(wo)``. Reciprocal. With
+    Smith masking (either form) and F <= 1 it conserves energy: since
+    ``G <= G1(wi)`` and ``int G1(wi, wm) <wi.wm> D dwm = cos(theta_i)``, the
+    albedo is at most 1, and what it lacks is the light that single
+    scattering leaves trapped between facets. V-groove masking belongs to
+    no distribution but its own, and with others it reflects more than it
+    receives near grazing incidence (Beckmann 0.1: 1.09 at 89 deg).
+    """
+
+    distribution: object
+    fresnel: object = None
+    masking: str = "smith"
+    reciprocal: ClassVar[bool] = True
+
+    @property
+    def energy_conserving(self) -> bool:
+        return self.masking != "v-groove"
+
+    def __post_init__(self):
+        _masking(self.masking)
+
+    def eval(self, wi, wo):
+        dgf, cc = _microfacet_specular(self.distribution, self.fresnel, self.masking, wi, wo)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(dgf > 0, dgf / (4 * cc), 0.0)
+
+
+@dataclass(frozen=True)
+class CookTorrance(BRDF):
+    """Cook-Torrance ``s F / pi D G / ((N.wi)(N.wo)) + (1 - s) rho_d / pi``, as the lecture notes write it.
+
+    By default the V-groove masking of Torrance and Sparrow, as in the
+    paper, and F = 1. The specular and diffuse terms mix with ``s + d = 1``.
+    With a normalised D (``int D cos = 1``, as every distribution here is
+    unless given a ``k``) the specular term is ``4 / pi`` times
+    :class:`MicrofacetBRDF`'s: the paper's ``pi`` stands where the
+    microfacet derivation has 4 (Walter et al. 2007, §3), and the model
+    reflects up to 27% more than it receives near normal incidence.
+    Reciprocal; not energy conserving.
+    """
+
+    distribution: object
+    fresnel: object = None
+    masking: str = "v-groove"
+    s: float = 1.0
+    rho_d: float = 0.0
+    reciprocal: ClassVar[bool] = True
+    energy_conserving: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _masking(self.masking)
+        _check(self, rho_d=(self.rho_d, 0), s=(self.s, 0))
+        if self.s > 1:
+            raise GonioError(f"CookTorrance s = {self.s!r}: must be in [0, 1] (s + d = 1)")
+
+    def eval(self, wi, wo):
+        dgf, cc = _microfacet_specular(self.distribution, self.fresnel, self.masking, wi, wo)
+        *_, above = _geometry(wi, wo)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            specular = np.where(dgf > 0, dgf / (np.pi * cc), 0.0)
+        return self.s * specular + np.where(above, (1 - self.s) * self.rho_d / np.pi, 0.0)
+
+
+@dataclass(frozen=True)
+class Ward(BRDF):
+    """Ward's anisotropic Gaussian ``rho_d / pi + rho_s exp(-tan^2 theta_h (cos^2 phi_h / ax^2 + sin^2 phi_h / ay^2))
+    / (4 pi ax ay sqrt(cos_i cos_o))`` (Ward 1992, eq. 5).
+
+    ``rotation`` (radians) turns the x axis of the lobe. Reciprocal. Its
+    normalisation is exact only in the small-roughness limit; toward grazing
+    incidence the ``1 / sqrt(cos_i cos_o)`` makes the albedo grow without
+    bound (alpha 0.5, rho_s = 1: 1.5 at 89.9 deg), so not energy conserving.
+    """
+
+    alpha_x: float
+    alpha_y: float | None = None
+    rho_s: float = 1.0
+    rho_d: float = 0.0
+    rotation: float = 0.0
+    reciprocal: ClassVar[bool] = True
+    energy_conserving: ClassVar[bool] = False
+
+    def __post_init__(self):
+        lobe = Beckmann(self.alpha_x, self.alpha_y, self.rotation)  # checks the roughness
+        object.__setattr__(self, "alpha_y", lobe.alpha_y)
+        _check(self, rho_s=(self.rho_s, 0), rho_d=(self.rho_d, 0))
+
+    def eval(self, wi, wo):
+        wi, wo, ci, co, above = _geometry(wi, wo)
+        lobe = Beckmann(self.alpha_x, self.alpha_y, self.rotation)
+        t2, _ = lobe.stretched_tan2(_half(wi, wo))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            lam = 0.5 * (np.exp(-a * a) / (a * np.sqrt(np.pi)) - erfc(a))
-        # a -> inf (toward the normal): Lambda -> 0; a = 0 (horizon): Lambda = inf.
-        return np.where(np.isinf(a) & (z > 0), 0.0, np.where(a > 0, np.maximum(lam, 0.0), np.inf))
+            spec = np.exp(-t2) / (4 * np.pi * self.alpha_x * self.alpha_y * np.sqrt(ci * co))
+        return np.where(above, self.rho_s * np.nan_to_num(spec, nan=0.0) + self.rho_d / np.pi, 0.0)
 
 
 @dataclass(frozen=True)
-class GGX(_Microfacet):
-    """GGX (Trowbridge-Reitz) distribution: power-law tails, as Walter et al. 2007."""
+class OrenNayar(BRDF):
+    """Oren-Nayar rough diffuse ``albedo / pi (A + B max(0, cos(phi_i - phi_o)) sin(a) tan(b))`` (qualitative model).
 
-    def D(self, wm) -> np.ndarray:
-        """``1 / (pi ax ay cos^4 theta (1 + tan^2 theta (cos^2 phi / ax^2 + sin^2 phi / ay^2))^2)``, 1/sr."""
-        t2, z = self._stretched_tan2(wm)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            d = 1.0 / (np.pi * self.alpha_x * self.alpha_y * z**4 * (1.0 + t2) ** 2)
-        return np.where(z > 0, np.nan_to_num(d, nan=0.0, posinf=0.0), 0.0)
+    ``a = max(theta_i, theta_o)``, ``b = min``; ``A = 1 - 0.5 s^2 / (s^2 + 0.33)``,
+    ``B = 0.45 s^2 / (s^2 + 0.09)``, ``s = sigma``, the standard deviation of
+    the facet angle in radians. sigma = 0 is Lambert. Reciprocal. Not
+    energy conserving, narrowly: the qualitative fit to the full model lets
+    the albedo pass ``albedo`` toward grazing incidence for small sigma (by
+    1.4% at sigma = 0.2, 89 deg; the tests show it), and stay below it for
+    sigma >= 0.5.
+    """
 
-    def Lambda(self, w) -> np.ndarray:
-        """Smith Lambda: ``(sqrt(1 + 1 / a^2) - 1) / 2``."""
-        a, _ = self._a(w)
+    sigma: float
+    albedo: float = 1.0
+    reciprocal: ClassVar[bool] = True
+    energy_conserving: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check(self, sigma=(self.sigma, 0), albedo=(self.albedo, 0))
+
+    def eval(self, wi, wo):
+        wi, wo, ci, co, above = _geometry(wi, wo)
+        s2 = self.sigma**2
+        A, B = 1 - 0.5 * s2 / (s2 + 0.33), 0.45 * s2 / (s2 + 0.09)
+        si, so = np.sqrt(np.maximum(1 - ci * ci, 0)), np.sqrt(np.maximum(1 - co * co, 0))
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(a > 0, 0.5 * (np.sqrt(1.0 + 1.0 / (a * a)) - 1.0), np.inf)
+            cos_dphi = np.nan_to_num((wi[..., 0] * wo[..., 0] + wi[..., 1] * wo[..., 1]) / (si * so), nan=0.0)
+            sin_a = np.where(ci < co, si, so)  # the larger angle has the smaller cosine
+            tan_b = np.where(ci < co, so / co, si / ci)
+            f = self.albedo / np.pi * (A + B * np.maximum(cos_dphi, 0) * sin_a * np.nan_to_num(tan_b))
+        return np.where(above, f, 0.0)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from .binning import Partition, lift
 from .heightfield import Heightfield
 from .mesh import Tile
 from .surface import SurfaceReport, project
@@ -95,3 +96,166 @@ def save(fig: Figure, path: Path | str) -> None:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+# -- BRDF tables and models -----------------------------------------------------------------
+
+
+def _disk_image(values: np.ndarray, partition: Partition, n: int = 241) -> np.ndarray:
+    """Per-cell ``values`` drawn on the hemisphere seen from above (orthographic: x = sin theta cos phi).
+
+    Equal areas of the disk are equal projected solid angles, so every
+    Shirley-Chiu cell covers the same area of the picture. ``(n, n)``, nan outside.
+    """
+    x = np.linspace(-1, 1, n)
+    xy = np.stack(np.meshgrid(x, x), -1)
+    inside = np.sum(xy**2, axis=-1) < 1
+    out = np.full((n, n), np.nan)
+    out[inside] = values[partition.cell_of(lift(xy[inside]))]
+    return out
+
+
+def _show_disk(fig, ax, image, title, cmap="inferno", symmetric=False, label="f_r (1/sr)"):
+    limit = np.nanmax(np.abs(image)) if symmetric else None
+    shown = ax.imshow(
+        image,
+        origin="lower",
+        extent=(-1, 1, -1, 1),
+        cmap=cmap,
+        vmin=-limit if symmetric else 0,
+        vmax=limit,
+        interpolation="nearest",
+    )
+    fig.colorbar(shown, ax=ax, shrink=0.8, label=label)
+    ax.set(title=title, xlabel="sin(theta_o) cos(phi_o)", ylabel="sin(theta_o) sin(phi_o)", aspect="equal")
+
+
+def _slice(wi: np.ndarray, plane: str, steps: int = 721) -> tuple[np.ndarray, np.ndarray]:
+    """Signed angles (deg) and directions along a slice through the hemisphere. ``-> (m,), (m, 3)``
+
+    ``"in"``: the plane of incidence, positive toward the mirror direction;
+    ``"cross"``: through the mirror direction, perpendicular to that plane.
+    """
+    t = np.radians(np.linspace(-89.75, 89.75, steps))
+    phi_i = np.arctan2(wi[1], wi[0]) if np.hypot(wi[0], wi[1]) > 1e-9 else 0.0
+    forward = -np.array([np.cos(phi_i), np.sin(phi_i), 0.0])
+    side = np.array([-np.sin(phi_i), np.cos(phi_i), 0.0])
+    if plane == "in":
+        return np.degrees(t), np.sin(t)[:, None] * forward + np.cos(t)[:, None] * np.array([0, 0, 1.0])
+    mirror = np.array([-wi[0], -wi[1], wi[2]])
+    return np.degrees(t), np.cos(t)[:, None] * mirror + np.sin(t)[:, None] * side
+
+
+def _runs(cells: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cells a slice crosses, in order, and the mean slice angle inside each."""
+    starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
+    return cells[starts], np.add.reduceat(t, starts) / np.diff(np.r_[starts, len(t)])
+
+
+def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, lobe=False):
+    wi = table.incident.centers[cell]
+    t, wo = _slice(wi, plane)
+    cells, where = _runs(table.outgoing.cell_of(wo), t)
+    f, s = table.brdf[cell, cells, channel], table.stderr[cell, cells, channel]
+    cos_o = table.outgoing.centers[cells, 2] if lobe else 1.0
+    if lobe:
+        ax.plot(np.radians(where), f * cos_o, "k.", ms=4, label="table")
+    else:
+        ax.errorbar(where, f, yerr=s, fmt="k.", ms=4, capsize=1.5, lw=0.8, label="table +- stderr")
+    if model is not None:
+        curve = model.eval(wi, wo)
+        if lobe:
+            ax.plot(np.radians(t), curve * wo[:, 2], "C0-", lw=1, label="model at cell centre")
+        else:
+            ax.plot(t, curve, "C0-", lw=1, label="model at the incident cell's centre")
+            ax.plot(where, model_row[cells], "o", mfc="none", color="C3", ms=5, label="model, cell average")
+    if not lobe:
+        what = "plane of incidence (+: forward)" if plane == "in" else "cross-plane through the mirror direction"
+        ax.set(xlabel=f"signed theta along the {what} (deg)", ylabel="f_r (1/sr)", xlim=(-90, 90))
+        ax.legend(fontsize=7)
+
+
+def brdf_figure(table, cell: int, comparison=None, title: str = "", channel: int = 0) -> Figure:
+    """One incident cell of a table, next to a model if given.
+
+    Top: the outgoing hemisphere (table, model cell averages, their
+    difference) and the in-plane lobe ``f cos(theta_o)`` in polar form.
+    Bottom: in-plane and cross-plane slices with error bars, and the albedo
+    against theta_i over all incident cells. ``comparison`` (from
+    :func:`gonio.compare.compare`) supplies the model's cell averages;
+    without it only the table is drawn.
+    """
+    fig = Figure(figsize=(17, 8.5), layout="constrained")
+    grid = fig.add_gridspec(2, 4)
+    if title:
+        fig.suptitle(title)
+    part = table.outgoing
+    theta_i, phi_i = np.degrees(table.incident.theta_center[cell]), np.degrees(table.incident.phi_center[cell])
+    where = f"incident cell {cell} (theta {theta_i:.1f}, phi {phi_i:.1f} deg)"
+    row = comparison.model_values[cell] if comparison is not None else None
+    _show_disk(fig, fig.add_subplot(grid[0, 0]), _disk_image(table.brdf[cell, :, channel], part), f"table, {where}")
+    if row is not None:
+        _show_disk(fig, fig.add_subplot(grid[0, 1]), _disk_image(row, part), "model (cell averages)")
+        rel = comparison.relative_l2[cell]
+        _show_disk(
+            fig,
+            fig.add_subplot(grid[0, 2]),
+            _disk_image(row - table.brdf[cell, :, channel], part),
+            f"model - table (relative L2 {rel:.3g})",
+            cmap="RdBu_r",
+            symmetric=True,
+            label="difference (1/sr)",
+        )
+    else:
+        rel_err = np.divide(
+            table.stderr[cell, :, channel],
+            table.brdf[cell, :, channel],
+            out=np.full(part.n, np.nan),
+            where=table.brdf[cell, :, channel] > 0,
+        )
+        _show_disk(fig, fig.add_subplot(grid[0, 1]), _disk_image(rel_err, part), "relative stderr", "viridis", label="")
+    polar = fig.add_subplot(grid[0, 3], projection="polar")
+    polar.set_theta_zero_location("N")
+    polar.set_theta_direction(-1)  # forward scattering (positive angles) on the right
+    polar.tick_params(labelsize=7)
+    polar.set_thetamin(-90)
+    polar.set_thetamax(90)
+    _plot_slice(polar, table, cell, "in", comparison.model if comparison else None, row, channel, lobe=True)
+    polar.set_title("in-plane lobe f cos(theta_o)")
+    for k, plane in enumerate(("in", "cross")):
+        ax = fig.add_subplot(grid[1, 0:2] if k == 0 else grid[1, 2])
+        _plot_slice(ax, table, cell, plane, comparison.model if comparison else None, row, channel)
+    _plot_albedo(fig.add_subplot(grid[1, 3]), table, comparison, channel)
+    return fig
+
+
+def _plot_albedo(ax, table, comparison=None, channel=0):
+    theta = np.degrees(table.incident.theta_center)
+    albedo = table.albedo()[:, channel]
+    err = table.albedo_stderr()[:, channel]
+    done = table.stats["done"].astype(bool)
+    ax.errorbar(theta[done], albedo[done], yerr=err[done], fmt="k.", ms=4, label="table")
+    if comparison is not None:
+        ax.plot(theta[done], comparison.albedo_model[done], "o", mfc="none", color="C3", label="model")
+    ax.set(xlabel="theta_i of the incident cell (deg)", ylabel="directional albedo", title="albedo vs theta_i")
+    ax.legend(fontsize=7)
+
+
+def fit_figure(fits: list, table, title: str = "", channel: int = 0) -> Figure:
+    """Fitted models side by side: relative L2 error per incident cell against theta_i, and the albedo."""
+    fig = Figure(figsize=(12, 4.5), layout="constrained")
+    ax_e, ax_a = fig.subplots(1, 2)
+    if title:
+        fig.suptitle(title)
+    theta = np.degrees(table.incident.theta_center)
+    _plot_albedo(ax_a, table, None, channel)
+    for k, f in enumerate(fits):
+        c = f.comparison
+        label = f"{f.family} (residual {f.residual:.3g})"
+        ax_e.plot(theta, c.relative_l2, ".", color=f"C{k}", ms=5, label=label)
+        ax_a.plot(theta, c.albedo_model, "_", color=f"C{k}", ms=9, label=f.family)
+    ax_e.set(xlabel="theta_i of the incident cell (deg)", ylabel="relative L2 error", yscale="log")
+    ax_e.set_title("fit error per incident cell")
+    ax_e.legend(fontsize=7)
+    ax_a.legend(fontsize=7)
+    return fig

@@ -120,6 +120,7 @@ _SURFACE = {
         "noise_alpha": (_float(0.0), 0.0),
         "noise_correlation_length": (_positive, None),
         "seed": (_int(0), 0),
+        "rotation": (_degrees, 0.0),
     },
     "v_grooves": {
         "facet_angle": (_facet_angle, 45.0),

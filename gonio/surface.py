@@ -37,9 +37,9 @@ from scipy.optimize import minimize_scalar
 from .binning import Partition, ShirleyChiu
 from .heightfield import Heightfield, seam_jump
 from .mesh import Tile, build_tile
-from .models import GGX, Beckmann
+from .microfacet import GGX, Beckmann
 from .tracer import Tracer, resolve_threads
-from .vec import spherical
+from .vec import principal_axes, spherical
 
 
 def _tile(surface: Heightfield | Tile) -> Tile:
@@ -90,10 +90,7 @@ def surface_stats(hf: Heightfield, tile: Tile | None = None) -> SurfaceStats:
     mean = w @ slopes / w.sum()
     centred = slopes - mean
     cov = (centred * w[:, None]).T @ centred / w.sum()
-    values, vectors = np.linalg.eigh(cov)
-    near_x = int(np.argmax(np.abs(vectors[0])))  # the principal axis nearer x is u
-    u = vectors[:, near_x] * np.sign(vectors[0, near_x])
-    principal = (values[near_x], values[1 - near_x])
+    var_u, var_v, rotation = principal_axes(cov)
     h = hf.height - hf.height.mean()
     return SurfaceStats(
         shape=hf.shape,
@@ -104,8 +101,8 @@ def surface_stats(hf: Heightfield, tile: Tile | None = None) -> SurfaceStats:
         slope_covariance=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1]))),
         rms_slope=(float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))),
         alpha=(float(np.sqrt(2 * cov[0, 0])), float(np.sqrt(2 * cov[1, 1]))),
-        alpha_principal=(float(np.sqrt(2 * max(principal[0], 0))), float(np.sqrt(2 * max(principal[1], 0)))),
-        rotation_deg=float(np.degrees(np.arctan2(u[1], u[0]))),
+        alpha_principal=(float(np.sqrt(2 * max(var_u, 0))), float(np.sqrt(2 * max(var_v, 0)))),
+        rotation_deg=float(np.degrees(rotation)),
         correlation_length=_correlation_lengths(h, hf.spacing, hf.periodic),
         seam_jump=seam_jump(hf.height) if hf.periodic else None,
         facets=len(area),

@@ -12,6 +12,7 @@ cells in flight and can be resumed.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -43,6 +44,18 @@ def partial_path(path: Path | str) -> Path:
     """Where a table is written until it is complete."""
     path = Path(path)
     return path.with_name(path.name + ".partial")
+
+
+def chi_square(z: np.ndarray, fitted: int = 0) -> dict:
+    """Goodness of fit of standard scores ``z``: chi2, dof (less ``fitted`` parameters), chi2/dof, p-value, max |z|."""
+    chi2, dof = float(np.sum(z**2)), max(int(z.size) - fitted, 0)
+    return {
+        "chi2": chi2,
+        "dof": dof,
+        "chi2_per_dof": chi2 / dof if dof else math.nan,
+        "p_value": float(stats.chi2.sf(chi2, dof)) if dof else math.nan,
+        "max_abs_z": float(np.abs(z).max(initial=0.0)),
+    }
 
 
 @dataclass(frozen=True)
@@ -126,6 +139,14 @@ class BRDFTable:
         """Directional-hemispherical reflectance of each incident cell: ``sum_j f_ij P_j``. ``(n_in, n_channels)``"""
         return np.einsum("ijc,j->ic", self.brdf, self.outgoing.projected_solid_angle)
 
+    def albedo_stderr(self) -> np.ndarray:
+        """Standard error of :meth:`albedo`, ``sqrt(sum_j (s_ij P_j)^2)``. ``(n_in, n_channels)``
+
+        Conservative: the bins of one cell share its rays, and their negative
+        covariance (a ray in one bin is missing from the others) is left out.
+        """
+        return np.sqrt(np.einsum("ijc,j->ic", self.stderr**2, self.outgoing.projected_solid_angle**2))
+
     def energy_closure(self) -> np.ndarray:
         """``reflected + absorbed + trapped + unresolved (+ transmitted) - 1`` per cell. ``(n_in, n_channels)``"""
         return sum(self.energy[t] for t in self.energy if t != "by_bounce") - 1.0
@@ -167,14 +188,10 @@ class BRDFTable:
         var = s**2 + st**2
         reached = self.rays_per_bin()
         use = upper & (var > 0) & (reached >= min_rays) & (reached.transpose(1, 0, 2) >= min_rays)
-        z = (f - ft)[use] / np.sqrt(var[use])
-        chi2 = float(np.sum(z**2))
+        test = chi_square((f - ft)[use] / np.sqrt(var[use]))
         return Reciprocity(
             relative=float(np.linalg.norm(f - ft) / np.linalg.norm(f)),
-            chi2=chi2,
-            dof=int(use.sum()),
-            p_value=float(stats.chi2.sf(chi2, use.sum())),
-            max_abs_z=float(np.abs(z).max(initial=0.0)),
+            **{k: test[k] for k in ("chi2", "dof", "p_value", "max_abs_z")},
         )
 
     def eval(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:

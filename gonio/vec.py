@@ -1,4 +1,4 @@
-"""Small vector helpers shared by the modules: dot products and spherical angles."""
+"""Small vector helpers shared by the modules: dot products, normalisation and spherical angles."""
 
 from __future__ import annotations
 
@@ -6,8 +6,15 @@ import numpy as np
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise dot product. ``(k, 3), (k, 3) -> (k,)``; faster than einsum for three columns."""
-    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+    """Dot product along the last axis, broadcast. ``(..., 3), (..., 3) -> (...)``; faster than einsum."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def unit(w) -> np.ndarray:
+    """``w / |w|`` along the last axis. ``(..., 3) -> (..., 3)``; nan for zero vectors."""
+    w = np.asarray(w, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return w / np.sqrt(dot(w, w))[..., None]
 
 
 def spherical(theta, phi) -> np.ndarray:
@@ -24,3 +31,14 @@ def angles(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     theta = np.arctan2(np.sqrt(x * x + y * y), z)
     phi = np.mod(np.arctan2(y, x), 2 * np.pi)
     return theta, phi
+
+
+def principal_axes(cov: np.ndarray) -> tuple[float, float, float]:
+    """Variances along the principal axes (u, v) of a 2 x 2 covariance, and the angle of u from x.
+
+    u is the principal axis nearer x, so the angle is in [-pi/4, pi/4].
+    """
+    values, vectors = np.linalg.eigh(cov)
+    near_x = int(np.argmax(np.abs(vectors[0])))
+    u = vectors[:, near_x] * np.sign(vectors[0, near_x])
+    return float(values[near_x]), float(values[1 - near_x]), float(np.arctan2(u[1], u[0]))

@@ -2,6 +2,24 @@ import numpy as np
 import pytest
 
 import gonio
+from gonio.compare import project
+from gonio.table import BRDFTable
+
+
+@pytest.fixture
+def in_tmp(tmp_path, monkeypatch):
+    """Run in a fresh temporary directory."""
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def one_line_error(capsys, code, expected_code=2):
+    """The command failed with ``expected_code`` and one line on stderr, no traceback; that line."""
+    _out, err = capsys.readouterr()
+    assert code == expected_code
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1, err
+    return err
 
 
 @pytest.fixture
@@ -38,3 +56,19 @@ def shirley_chiu_cell_points(N: int, cell: int, m: int = 24):
     A, B = np.meshgrid(-1 + (ia + u) * 2 / N, -1 + (ib + u) * 2 / N)
     x, y = concentric(A, B)
     return np.stack([x, y, np.sqrt(np.maximum(0, 1 - x**2 - y**2))], -1).reshape(-1, 3)
+
+
+def synthetic_table(model, incident, outgoing, rays=200_000, noise=0.0, seed=0, k=8):
+    """A table holding a model's cell averages (k x k nodes), with Gaussian noise of Poisson size if asked."""
+    table = BRDFTable.empty(incident, outgoing, ["1"], 1, scene="")
+    f = project(model, incident, outgoing, k, k)
+    s = np.sqrt(f / (rays * outgoing.projected_solid_angle[None, :]))  # one-ray-per-bin Poisson scale
+    rng = np.random.default_rng(seed)
+    table.brdf[..., 0] = f + noise * s * rng.standard_normal(f.shape)
+    table.stderr[..., 0] = s
+    table.stats["rays"][:] = rays
+    table.stats["done"][:] = True
+    table.energy["reflected"][:, 0] = table.albedo()[:, 0]
+    table.energy["trapped"][:, 0] = 1 - table.energy["reflected"][:, 0]
+    table.complete = True
+    return table

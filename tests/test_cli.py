@@ -11,11 +11,7 @@ import pytest
 from gonio import BRDFTable, simulate
 from gonio.cli import main
 
-
-@pytest.fixture
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
+from .conftest import one_line_error
 
 
 def small_scene(scene_path, rays=2000, **surface):
@@ -24,14 +20,6 @@ def small_scene(scene_path, rays=2000, **surface):
     lines += ["[incident]", "resolution = 3", "[receiver]", "resolution = 6", "[simulation]", f"rays_per_cell = {rays}"]
     scene_path.write_text("\n".join(lines) + "\n")
     return scene_path
-
-
-def one_line_error(capsys, code, expected_code=2):
-    _out, err = capsys.readouterr()
-    assert code == expected_code
-    assert "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1, err
-    return err
 
 
 def test_default_scene_writes_outputs_default(in_tmp, capsys):

@@ -85,6 +85,18 @@ def test_brushed_alpha_ratio_follows_the_brushing():
     assert st.correlation_length[0] > 8 * st.correlation_length[1]
 
 
+@pytest.mark.parametrize("rotation", [30.0, 60.0])
+def test_turned_brushing_keeps_its_roughness_and_turns_its_axes(rotation):
+    """Grooves turned by rotation: exactly alpha across them, principal axes at the brushing angle."""
+    hf = Heightfield.brushed(resolution=512, correlation_length=1 / 64, alpha=0.3, noise_alpha=0.1, rotation=rotation)
+    st = surface_stats(hf)
+    along, across = sorted(st.alpha_principal)
+    assert across == pytest.approx(np.hypot(0.3, 0.1), rel=0.03)
+    assert along == pytest.approx(np.hypot(0.3 * 4 / 64, 0.1), rel=0.1)
+    smooth_axis = st.rotation_deg if st.alpha_principal[0] < st.alpha_principal[1] else st.rotation_deg + 90
+    assert (smooth_axis - rotation + 90) % 180 - 90 == pytest.approx(0, abs=1.0)
+
+
 def test_fbm_targets_and_spectral_exponent():
     """alpha is exact; the radial power spectrum falls as k^-(2H+2) between the cut-offs."""
     for H in (0.5, 0.9):

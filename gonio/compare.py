@@ -1,0 +1,512 @@
+"""Analytic models against a table: projection onto its cells, metrics, fitting.
+
+A table entry is the projected-solid-angle average of f_r over an incident
+and an outgoing cell (DESIGN §3), so a model is compared after the same
+averaging, never at cell centres: :func:`project` integrates it over both
+cells with the midpoint rule of :meth:`Partition.quadrature` (k x k nodes of
+equal projected solid angle per cell; exact for a constant, error of order
+``1 / k^2`` for a smooth lobe). A ``directions`` incident side is collimated
+and projects at the direction itself.
+
+Metrics (:func:`compare`) weight every bin by ``P_i P_j``, the measure the
+table's entries average over, so they are energies: the relative L2 error
+``sqrt(sum P_i P_j (m - t)^2 / sum P_i P_j t^2)`` says what share of the
+reflected lobe the model misplaces. The same differences divided by the
+table's standard errors say whether the disagreement is real: a chi-square
+per degree of freedom near 1 means the model is within the noise.
+
+:func:`fit` adjusts a model family (:data:`FAMILIES`) to a table by least
+squares (scipy), minimising that relative L2 error (``weight="projected"``)
+or the chi-square (``weight="stderr"``). Parameter standard errors are
+statistical: how far the table's Monte Carlo noise moves the optimum
+(the sandwich estimator), not how well the family describes the table;
+that is the residual.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import models
+from .binning import Directions, Partition
+from .errors import GonioError
+from .table import BRDFTable, chi_square
+from .tracer import resolve_threads
+from .vec import principal_axes, unit
+
+
+def nodes(partition: Partition, k: int) -> np.ndarray:
+    """``(n, q, 3)`` quadrature directions of every cell: k x k, or the direction itself for ``directions``."""
+    if isinstance(partition, Directions):
+        return partition.centers[:, None, :]
+    return partition.quadrature(k)
+
+
+def project(model, incident: Partition, outgoing: Partition, k_in: int = 4, k_out: int = 4, threads: int = 0):
+    """Projected-solid-angle average of ``model(wi, wo)`` over every pair of cells. ``-> (n_in, n_out)``
+
+    ``model`` is a :class:`gonio.models.BRDF` or any ``f(wi, wo)`` on
+    broadcast ``(..., 3)`` arrays. Incident cells are spread over
+    ``threads`` threads (0: all cores); numpy releases the GIL in its loops.
+    """
+    f = model.eval if hasattr(model, "eval") else model
+    wi, wo = nodes(incident, k_in), nodes(outgoing, k_out)
+    flat_wo = wo.reshape(1, -1, 3)
+
+    def row(i: int) -> np.ndarray:
+        values = f(wi[i][:, None, :], flat_wo)  # (q_in, n_out * q_out)
+        return values.mean(axis=0).reshape(outgoing.n, -1).mean(axis=1)
+
+    with ThreadPoolExecutor(resolve_threads(threads)) as pool:
+        return np.stack(list(pool.map(row, range(incident.n))))
+
+
+def done_cells(table: BRDFTable) -> np.ndarray:
+    """Indices of the incident cells the table holds; refuses a table with none."""
+    done = np.flatnonzero(table.stats["done"])
+    if done.size == 0:
+        raise GonioError("the table has no finished incident cell (an interrupted run: finish it with --resume)")
+    return done
+
+
+def incident_weights(table: BRDFTable) -> np.ndarray:
+    """``P_i`` of each incident cell; 1 for collimated ``directions``, which have no extent. ``(n_in,)``"""
+    if isinstance(table.incident, Directions):
+        return np.ones(table.incident.n)
+    return table.incident.projected_solid_angle
+
+
+def lobe_moments(table: BRDFTable, channel: int = 0) -> tuple[float, float, float]:
+    """Beckmann roughness ``(alpha_u, alpha_v)`` of the lobe nearest normal incidence, and the angle of u.
+
+    Near normal incidence the reflected energy ``f_ij P_j`` over half vectors
+    is close to ``D(h) cos(theta_h) dh``, the distribution of facet slopes
+    (Heitz 2014, §2.3): the slopes of the half vectors, weighted by it, have
+    the surface's slope covariance, ``alpha^2 / 2`` per axis. A start for
+    fits, not a measurement: grazing cells and masking bias it.
+    """
+    done = done_cells(table)
+    i = done[np.argmax(table.incident.centers[done, 2])]
+    h = unit(table.incident.centers[i] + table.outgoing.centers)
+    slopes = -h[:, :2] / h[:, 2:]
+    energy = table.brdf[i, :, channel] * table.outgoing.projected_solid_angle
+    mean = energy @ slopes / energy.sum()
+    centred = slopes - mean
+    var_u, var_v, rotation = principal_axes((centred * energy[:, None]).T @ centred / energy.sum())
+    return float(np.sqrt(2 * max(var_u, 0))), float(np.sqrt(2 * max(var_v, 0))), rotation
+
+
+def _bin_mask(table: BRDFTable, theta_max: float | None) -> np.ndarray:
+    """``(n_in, n_out)`` bins kept: both cell centres within ``theta_max`` (radians); incident cells done."""
+    keep_in = np.zeros(table.incident.n, bool)
+    keep_in[done_cells(table)] = True
+    keep_out = np.ones(table.outgoing.n, bool)
+    if theta_max is not None:
+        keep_in &= table.incident.theta_center <= theta_max
+        keep_out &= table.outgoing.theta_center <= theta_max
+    if not keep_in.any() or not keep_out.any():
+        raise GonioError(f"theta_max = {np.degrees(theta_max):.4g} deg leaves no cell to compare")
+    return keep_in[:, None] & keep_out[None, :]
+
+
+@dataclass
+class Comparison:
+    """A model projected onto a table's cells, and how far apart they are.
+
+    Per incident cell (``(n_in,)``, nan for cells left out): ``relative_l2``,
+    ``max_abs`` (1/sr), ``albedo_table`` with ``albedo_stderr`` (a
+    conservative sum of the bins' variances), ``albedo_model`` (over the
+    whole outgoing hemisphere), ``chi2`` and ``dof`` (bins at least
+    ``min_rays`` rays reached, where the error bars are Gaussian).
+    Overall: the same over all kept bins, and ``noise_l2``, the relative L2
+    error that the table's noise alone gives (the floor of ``relative_l2``).
+    """
+
+    model: object
+    model_values: np.ndarray  # (n_in, n_out) projected model
+    table_values: np.ndarray  # (n_in, n_out) of the compared channel
+    table_stderr: np.ndarray  # (n_in, n_out)
+    mask: np.ndarray  # (n_in, n_out) bins in the metrics
+    relative_l2: np.ndarray
+    max_abs: np.ndarray
+    albedo_table: np.ndarray
+    albedo_stderr: np.ndarray
+    albedo_model: np.ndarray
+    chi2: np.ndarray
+    dof: np.ndarray
+    overall: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        cells = [
+            {
+                "cell": i,
+                "relative_l2": float(self.relative_l2[i]),
+                "max_abs": float(self.max_abs[i]),
+                "albedo_table": float(self.albedo_table[i]),
+                "albedo_stderr": float(self.albedo_stderr[i]),
+                "albedo_model": float(self.albedo_model[i]),
+                "chi2_per_dof": float(self.chi2[i] / self.dof[i]) if self.dof[i] else None,
+            }
+            for i in range(len(self.relative_l2))
+            if self.mask[i].any()
+        ]
+        return {"model": describe(self.model), **self.overall, "incident": cells}
+
+
+def compare(
+    table: BRDFTable,
+    model,
+    *,
+    values: np.ndarray | None = None,
+    channel: int = 0,
+    theta_max: float | None = None,
+    k_in: int = 4,
+    k_out: int = 4,
+    min_rays: int = 20,
+    threads: int = 0,
+    fitted: int = 0,
+) -> Comparison:
+    """Project ``model`` onto the table's cells (or take ``values``, already projected) and measure the difference.
+
+    ``theta_max`` (radians) leaves out cells whose centre lies beyond it on
+    either side, e.g. to see a model's error away from grazing angles.
+    ``fitted``: parameters fitted to this table, taken off the degrees of freedom.
+    """
+    if not 0 <= channel < len(table.channels):
+        raise GonioError(f"channel {channel}: the table has channels 0 to {len(table.channels) - 1}")
+    mv = project(model, table.incident, table.outgoing, k_in, k_out, threads) if values is None else values
+    t, s = table.brdf[..., channel], table.stderr[..., channel]
+    mask = _bin_mask(table, theta_max)
+    P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
+    d = np.where(mask, mv - t, 0.0)
+    t_in = np.where(mask, t, 0.0)
+    gaussian = mask & (s > 0) & (table.rays_per_bin()[..., channel] >= min_rays)
+    z2 = np.where(gaussian, d**2 / np.where(s > 0, s, 1) ** 2, 0.0)
+    dof = gaussian.sum(axis=1)
+    cell = mask.any(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.sqrt((d**2 @ P_out) / (t_in**2 @ P_out))
+    nan = np.full(table.incident.n, np.nan)
+    result = Comparison(
+        model=model,
+        model_values=mv,
+        table_values=t,
+        table_stderr=s,
+        mask=mask,
+        relative_l2=np.where(cell, rel, nan),
+        max_abs=np.where(cell, np.abs(d).max(axis=1), nan),
+        albedo_table=np.where(cell, t @ P_out, nan),
+        albedo_stderr=np.where(cell, table.albedo_stderr()[:, channel], nan),
+        albedo_model=np.where(cell, mv @ P_out, nan),
+        chi2=z2.sum(axis=1),
+        dof=dof,
+    )
+    w = P_in[:, None] * P_out[None, :]
+    result.overall = {
+        "relative_l2": float(np.sqrt(np.sum(w * d**2) / np.sum(w * t_in**2))),
+        "noise_l2": float(np.sqrt(np.sum(w * np.where(mask, s, 0.0) ** 2) / np.sum(w * t_in**2))),
+        "max_abs": float(np.abs(d).max()),
+        "max_albedo_difference": float(np.nanmax(np.abs(result.albedo_model - result.albedo_table))),
+        **chi_square(d[gaussian] / s[gaussian], fitted),
+        "bins": int(mask.sum()),
+        "theta_max_deg": None if theta_max is None else float(np.degrees(theta_max)),
+    }
+    return result
+
+
+def describe(model) -> dict:
+    """A model's type and parameters, JSON-ready (nested models and Fresnel terms included)."""
+    if model is None or isinstance(model, (int, float, str, bool)):
+        return model
+    fields = getattr(model, "__dataclass_fields__", None)
+    if fields is None:
+        return repr(model)
+    return {"type": type(model).__name__} | {
+        name: describe(getattr(model, name)) for name, f in fields.items() if f.init and not name.startswith("_")
+    }
+
+
+# -- fitting ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Family:
+    """A model family to fit: ``build(**params) -> BRDF`` and each parameter's ``(start, lower, upper)``."""
+
+    name: str
+    build: Callable[..., models.BRDF]
+    parameters: dict[str, tuple[float, float, float]]
+    free: tuple[str, ...] | None = None  # fitted by default; None: all
+
+    def __post_init__(self):
+        if self.free is None:
+            object.__setattr__(self, "free", tuple(self.parameters))
+
+
+_INF = np.inf
+_ALPHA = (0.3, 1e-3, 4.0)
+_ROTATION = (0.0, -np.pi, np.pi)
+_SPECULAR = {"ks": (0.2, 0.0, _INF), "kd": (0.0, 0.0, _INF)}
+
+FAMILIES = {
+    f.name: f
+    for f in (
+        Family("lambert", lambda albedo: models.Lambert(albedo), {"albedo": (0.8, 0.0, 10.0)}),
+        Family(
+            "oren-nayar",
+            lambda sigma, albedo: models.OrenNayar(sigma, albedo),
+            {"sigma": (0.3, 0, 2), "albedo": (0.8, 0, 10)},
+        ),
+        Family("phong", lambda ks, kd, n: models.Phong(ks, kd, n), _SPECULAR | {"n": (20.0, 0.0, 1e5)}),
+        Family("blinn-phong", lambda ks, kd, n: models.BlinnPhong(ks, kd, n), _SPECULAR | {"n": (50.0, 0.0, 1e5)}),
+        Family(
+            "modified-blinn-phong",
+            lambda ks, kd, n: models.ModifiedBlinnPhong(ks, kd, n, normalised=True),
+            {"ks": (0.8, 0.0, _INF), "kd": (0.0, 0.0, _INF), "n": (50.0, 0.0, 1e5)},
+        ),
+        Family("beckmann", lambda alpha: models.MicrofacetBRDF(models.Beckmann(alpha)), {"alpha": _ALPHA}),
+        Family("ggx", lambda alpha: models.MicrofacetBRDF(models.GGX(alpha)), {"alpha": _ALPHA}),
+        Family(
+            "beckmann-aniso",
+            lambda alpha_x, alpha_y, rotation: models.MicrofacetBRDF(models.Beckmann(alpha_x, alpha_y, rotation)),
+            {"alpha_x": _ALPHA, "alpha_y": _ALPHA, "rotation": _ROTATION},
+        ),
+        Family(
+            "ggx-aniso",
+            lambda alpha_x, alpha_y, rotation: models.MicrofacetBRDF(models.GGX(alpha_x, alpha_y, rotation)),
+            {"alpha_x": _ALPHA, "alpha_y": _ALPHA, "rotation": _ROTATION},
+        ),
+        Family(
+            "ward",
+            lambda alpha, rho_s, rho_d: models.Ward(alpha, alpha, rho_s, rho_d),
+            {"alpha": _ALPHA, "rho_s": (0.8, 0.0, _INF), "rho_d": (0.0, 0.0, _INF)},
+        ),
+        Family(
+            "ward-aniso",
+            lambda alpha_x, alpha_y, rotation, rho_s, rho_d: models.Ward(alpha_x, alpha_y, rho_s, rho_d, rotation),
+            {
+                "alpha_x": _ALPHA,
+                "alpha_y": _ALPHA,
+                "rotation": _ROTATION,
+                "rho_s": (0.8, 0.0, _INF),
+                "rho_d": (0.0, 0.0, _INF),
+            },
+        ),
+        Family(
+            "cook-torrance",
+            lambda m, s, rho_d: models.CookTorrance(models.Gaussian(m), s=s, rho_d=rho_d),
+            {"m": (0.3, 1e-3, 1.5), "s": (0.8, 0.0, 1.0), "rho_d": (0.0, 0.0, 10.0)},
+        ),
+    )
+}
+ANISOTROPIC = {"beckmann": "beckmann-aniso", "ggx": "ggx-aniso", "ward": "ward-aniso"}
+ANGLES = ("rotation", "sigma", "m")  # parameters that are angles: radians here, degrees on the command line
+
+
+def family(name: str) -> Family:
+    if name not in FAMILIES:
+        raise GonioError(f"model {name!r}: must be one of {', '.join(FAMILIES)}")
+    return FAMILIES[name]
+
+
+def resolve(name: str, params: dict | None = None) -> dict:
+    """All parameters of family ``name``: those given, the rest at the family's start values."""
+    fam = family(name)
+    params = dict(params or {})
+    unknown = set(params) - set(fam.parameters)
+    if unknown:
+        raise GonioError(
+            f"model {name!r} has no parameter {', '.join(sorted(unknown))}: it takes {', '.join(fam.parameters)}"
+        )
+    return {p: float(params.get(p, start)) for p, (start, _, _) in fam.parameters.items()}
+
+
+def build(name: str, params: dict | None = None):
+    """A model of family ``name``; parameters not given take the family's start values."""
+    return family(name).build(**resolve(name, params))
+
+
+@dataclass
+class Fit:
+    """A fitted model: parameters with statistical standard errors, and what is left over.
+
+    ``residual`` is the projected-weighted relative L2 error of the fitted
+    model (``comparison.overall["relative_l2"]``); ``stderr`` the
+    parameters' standard errors from the table's own error bars.
+    """
+
+    family: str
+    model: object
+    params: dict
+    stderr: dict
+    comparison: Comparison
+    weight: str
+    nfev: int
+    seconds: float
+    success: bool
+    message: str
+
+    @property
+    def residual(self) -> float:
+        return self.comparison.overall["relative_l2"]
+
+    def to_dict(self) -> dict:
+        return {
+            "family": self.family,
+            "params": self.params,
+            "stderr": self.stderr,
+            "residual": self.residual,
+            "chi2_per_dof": self.comparison.overall["chi2_per_dof"],
+            "weight": self.weight,
+            "nfev": self.nfev,
+            "seconds": self.seconds,
+            "success": self.success,
+            "message": self.message,
+            "comparison": self.comparison.to_dict(),
+        }
+
+
+def fit(
+    table: BRDFTable,
+    model_family: str,
+    params: dict | None = None,
+    *,
+    start: dict | None = None,
+    fixed: dict | None = None,
+    weight: str = "projected",
+    channel: int = 0,
+    theta_max: float | None = None,
+    k_in: int = 3,
+    k_out: int = 3,
+    threads: int = 0,
+) -> Fit:
+    """Least-squares fit of a model family to a table.
+
+    Parameters
+    ----------
+    model_family : str
+        A name in :data:`FAMILIES`.
+    params : dict, optional
+        Start values of the parameters to fit; if given, only these are
+        fitted and the others stay at their defaults. Default: the family's
+        free parameters from its start values.
+    start : dict, optional
+        Start values for some of the fitted parameters, without changing which are fitted.
+    fixed : dict, optional
+        Values of parameters held fixed.
+    weight : "projected" or "stderr"
+        Minimise the relative L2 error (``P_i P_j`` weights: the energy of
+        the lobe) or the chi-square (each bin by its standard error, floored
+        at the one-ray level ``1 / (rays P_j)`` so empty bins still count).
+    theta_max : float, optional
+        Fit only cells whose centres are within ``theta_max`` (radians).
+    k_in, k_out : int
+        Quadrature nodes per side of each cell during the fit; the final
+        comparison uses 4 x 4.
+    """
+    fam = family(model_family)
+    if weight not in ("projected", "stderr"):
+        raise GonioError(f"weight = {weight!r}: must be 'projected' or 'stderr'")
+    fixed = dict(fixed or {})
+    first = _data_start(fam, table, channel) | dict(start or {}) | fixed
+    free = tuple(params) if params else tuple(p for p in fam.free if p not in fixed)
+    unknown = (set(free) | set(fixed) | set(start or {})) - set(fam.parameters)
+    if unknown:
+        raise GonioError(
+            f"model {model_family!r} has no parameter {', '.join(sorted(unknown))}: "
+            f"it takes {', '.join(fam.parameters)}"
+        )
+    first = {p: float(v) for p, v in (first | (params or {})).items()}
+    lo = np.array([fam.parameters[p][1] for p in free])
+    hi = np.array([fam.parameters[p][2] for p in free])
+    x0 = np.clip([first[p] for p in free], lo, hi)
+
+    t, s = table.brdf[..., channel], table.stderr[..., channel]
+    mask = _bin_mask(table, theta_max)
+    P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
+    # an empty bin's error bar is 0; one ray more would make it 1 / (rays P_j)
+    one_ray = 1.0 / (np.maximum(table.stats["rays"], 1)[:, None] * P_out[None, :])
+    s_used = np.maximum(s, one_ray)[mask]
+    t_used = t[mask]
+    if weight == "projected":
+        w = np.sqrt(P_in[:, None] * P_out[None, :])[mask]
+        w = w / np.sqrt(np.sum((w * t_used) ** 2))
+    else:
+        w = 1.0 / s_used
+
+    def model_at(x):
+        return fam.build(**(first | dict(zip(free, map(float, x), strict=True))))
+
+    def residual(x):
+        values = project(model_at(x), table.incident, table.outgoing, k_in, k_out, threads)
+        return w * (values[mask] - t_used)
+
+    began = time.perf_counter()
+    result = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4)
+    J = result.jac
+    with np.errstate(invalid="ignore", divide="ignore"):
+        A = np.linalg.pinv(J.T @ J)
+        cov = A @ (J.T * (w * s_used) ** 2) @ J @ A
+    errors = {p: float(np.sqrt(max(cov[k, k], 0.0))) for k, p in enumerate(free)}
+    values, errors = _canonical(first | dict(zip(free, map(float, result.x), strict=True)), errors)
+    fitted = fam.build(**values)
+    comparison = compare(table, fitted, channel=channel, theta_max=theta_max, threads=threads, fitted=len(free))
+    return Fit(
+        family=fam.name,
+        model=fitted,
+        params=values,
+        stderr=errors,
+        comparison=comparison,
+        weight=weight,
+        nfev=int(result.nfev),
+        seconds=time.perf_counter() - began,
+        success=bool(result.success),
+        message=str(result.message),
+    )
+
+
+def _data_start(fam: Family, table: BRDFTable, channel: int) -> dict:
+    """Start values: the family's defaults, with the roughness-like ones read off the table's lobe.
+
+    From :func:`lobe_moments`: ``alpha`` (rms of the two axes) for Beckmann,
+    GGX, Ward and Cook-Torrance's ``m``; the axes and their angle for the
+    anisotropic forms; for the Phong family the exponent whose lobe has that
+    width, ``cos^n ~ exp(-n theta^2 / 2)`` against ``exp(-theta_h^2 / alpha^2)``:
+    ``n = 2 / alpha^2`` on the half vector, a quarter of it on the mirror
+    direction (which moves twice as fast).
+    """
+    a_u, a_v, rotation = lobe_moments(table, channel)
+    alpha = float(np.sqrt((a_u**2 + a_v**2) / 2))
+    n = 2 / max(alpha, 1e-3) ** 2
+    guess = {"alpha": alpha, "alpha_x": a_u, "alpha_y": a_v, "rotation": rotation, "m": alpha}
+    guess["n"] = n / 4 if fam.name == "phong" else n
+    values = {}
+    for p, (default, lo, hi) in fam.parameters.items():
+        value = guess.get(p, default)
+        values[p] = float(np.clip(value, lo, hi)) if np.isfinite(value) else default
+    return values
+
+
+def _canonical(values: dict, errors: dict) -> tuple[dict, dict]:
+    """Anisotropic roughness with its u axis the principal axis nearer x: rotation in [-pi/4, pi/4).
+
+    ``(alpha_x, alpha_y, rotation)`` describes the same lobe as
+    ``(alpha_y, alpha_x, rotation + pi/2)`` and as ``rotation + pi``; this
+    picks the representative :class:`gonio.surface.SurfaceStats` uses.
+    """
+    if not {"alpha_x", "alpha_y", "rotation"} <= set(values):
+        return values, errors
+    turns = math.floor((values["rotation"] + math.pi / 4) / (math.pi / 2))
+    values = dict(values, rotation=values["rotation"] - turns * math.pi / 2)
+    if turns % 2:
+        swap = {"alpha_x": "alpha_y", "alpha_y": "alpha_x"}
+        values = {swap.get(k, k): v for k, v in values.items()}
+        errors = {swap.get(k, k): v for k, v in errors.items()}
+    return values, errors

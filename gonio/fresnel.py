@@ -1,0 +1,110 @@
+"""Fresnel reflectance of a smooth interface, unpolarised light.
+
+Each Fresnel term is a small value type called with ``cos_theta``, the
+cosine between the incoming direction and the facet normal, ``(...)`` ->
+``(...)`` in [0, 1]. A negative cosine means light arriving from the inside
+of a dielectric (the index is inverted). ``None`` in place of a Fresnel
+term means F = 1 everywhere.
+
+References
+----------
+- Born, M. and Wolf, E. (1999). Principles of Optics, 7th ed., §1.5
+  (the Fresnel equations).
+- Cook, R. L. and Torrance, K. E. (1982). A reflectance model for computer
+  graphics. ACM TOG 1(1). (The form in ``g`` and ``c``, exact and stable at
+  normal incidence.)
+- Schlick, C. (1994). An inexpensive BRDF model for physically-based
+  rendering. Computer Graphics Forum 13(3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import GonioError
+
+
+def _cosine(cos_theta) -> np.ndarray:
+    return np.clip(np.asarray(cos_theta, dtype=float), -1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Schlick:
+    """Schlick's approximation ``F0 + (1 - F0) (1 - cos)^5``; ``F0`` is the reflectance at normal incidence."""
+
+    f0: float
+
+    def __post_init__(self):
+        if not (np.isscalar(self.f0) and 0 <= self.f0 <= 1):
+            raise GonioError(f"Schlick f0 = {self.f0!r}: must be a reflectance in [0, 1]")
+
+    @classmethod
+    def from_ior(cls, ior: float) -> Schlick:
+        """``F0 = ((n - 1) / (n + 1))^2`` of a dielectric of index ``ior``."""
+        return cls(((ior - 1) / (ior + 1)) ** 2)
+
+    def __call__(self, cos_theta) -> np.ndarray:
+        c = np.abs(_cosine(cos_theta))
+        return self.f0 + (1 - self.f0) * (1 - c) ** 5
+
+
+@dataclass(frozen=True)
+class Dielectric:
+    """Exact unpolarised reflectance of a dielectric of relative index ``ior`` (inside / outside).
+
+    ``F = (g - c)^2 / (2 (g + c)^2) (1 + ((c (g + c) - 1) / (c (g - c) + 1))^2)``,
+    ``g^2 = ior^2 - 1 + c^2`` (Cook & Torrance 1982): finite at c = 1 (where
+    it is ``((n - 1) / (n + 1))^2``) and 1 at grazing. When ``g^2 < 0`` the
+    light is totally internally reflected and F = 1.
+    """
+
+    ior: float
+
+    def __post_init__(self):
+        if not (np.isscalar(self.ior) and np.isfinite(self.ior) and self.ior > 0):
+            raise GonioError(f"Dielectric ior = {self.ior!r}: must be a positive number")
+
+    def __call__(self, cos_theta) -> np.ndarray:
+        c = _cosine(cos_theta)
+        eta = np.where(c < 0, 1 / self.ior, self.ior)
+        c = np.abs(c)
+        g2 = eta * eta - 1 + c * c
+        g = np.sqrt(np.maximum(g2, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (g - c) / (g + c)
+            b = (c * (g + c) - 1) / (c * (g - c) + 1)
+            f = 0.5 * a * a * (1 + b * b)
+        # 0 / 0 only for ior = 1 at grazing, where there is no interface to reflect.
+        return np.where(g2 < 0, 1.0, np.nan_to_num(f, nan=1.0 if self.ior != 1 else 0.0))
+
+
+@dataclass(frozen=True)
+class Conductor:
+    """Exact unpolarised reflectance of a conductor of complex index ``n + i k``.
+
+    ``r_s = (c - sqrt(eta^2 - s^2)) / (c + sqrt(eta^2 - s^2))``,
+    ``r_p = (eta^2 c - sqrt(eta^2 - s^2)) / (eta^2 c + sqrt(eta^2 - s^2))``,
+    ``F = (|r_s|^2 + |r_p|^2) / 2`` with ``eta = n + i k``, ``s = sin theta``
+    (Born & Wolf §13.2). With k = 0 it is :class:`Dielectric`.
+    """
+
+    n: float
+    k: float = 0.0
+
+    def __post_init__(self):
+        if not (np.isscalar(self.n) and np.isfinite(self.n) and self.n > 0):
+            raise GonioError(f"Conductor n = {self.n!r}: must be a positive number")
+        if not (np.isscalar(self.k) and np.isfinite(self.k) and self.k >= 0):
+            raise GonioError(f"Conductor k = {self.k!r}: must be a non-negative number")
+
+    def __call__(self, cos_theta) -> np.ndarray:
+        c = np.abs(_cosine(cos_theta))
+        eta2 = complex(self.n, self.k) ** 2
+        root = np.sqrt(eta2 - (1 - c * c) + 0j)  # eta cos(theta_t), principal branch
+        rs = (c - root) / (c + root)
+        rp = (eta2 * c - root) / (eta2 * c + root)
+        with np.errstate(invalid="ignore"):
+            f = 0.5 * (np.abs(rs) ** 2 + np.abs(rp) ** 2)
+        return np.nan_to_num(f, nan=1.0)

@@ -1,0 +1,41 @@
+"""What the studies share: simulate a scene once (reusing its table), and write CSV and Markdown."""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+
+import gonio
+
+OUT = Path(__file__).resolve().parents[1] / "outputs" / "studies"
+
+
+def table_for(name: str, raw: dict, fresh: bool = False) -> tuple[gonio.BRDFTable, float]:
+    """The table of scene ``raw`` in ``outputs/studies/<name>.h5``, simulated if missing; and its seconds."""
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / f"{name}.h5"
+    scene = gonio.Scene.from_dict(raw)
+    if path.exists() and not fresh:
+        table = gonio.BRDFTable.load(path)
+        if table.scene == scene.to_toml() and table.complete:
+            return table, float(table.stats["seconds"].sum())
+    began = time.perf_counter()
+    table = gonio.simulate(scene)
+    seconds = time.perf_counter() - began
+    table.save(path, overwrite=True)
+    return table, seconds
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def markdown_table(rows: list[dict], columns: dict) -> str:
+    """``columns``: header -> function of a row giving its cell text."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(str(f(r)) for f in columns.values()) + " |" for r in rows]
+    return "\n".join(lines)

@@ -1,0 +1,144 @@
+"""Anisotropy on brushed grooves: fitted alpha_x / alpha_y against the surface's slope statistics.
+
+Brushed surfaces (grooves of roughness 0.3 across, 16:1 correlation
+lengths, plus isotropic noise) at several noise levels set the anisotropy
+ratio alpha_x / alpha_y from about 0.3 to 0.7; two more turn the brushing
+direction by 30 and 60 degrees. For each simulated table (single
+scattering, F = 1) fit anisotropic Beckmann, GGX and Ward and set the fitted
+ratio and axis against the slope statistics of the mesh (moment-matched
+Beckmann roughness along the principal axes).
+
+    python scripts/anisotropy_study.py [--rays N] [--fresh]
+
+Writes outputs/studies/anisotropy_study.{csv,md} and elongation figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from _study import OUT, markdown_table, table_for, write_csv
+
+import gonio
+from gonio import compare
+from gonio.plot import brdf_figure, save
+
+CASES = [  # (noise_alpha, brushing direction in degrees)
+    (0.1, 0.0),
+    (0.15, 0.0),
+    (0.2, 0.0),
+    (0.3, 0.0),
+    (0.1, 30.0),
+    (0.1, 60.0),
+]
+FAMILIES = ("beckmann-aniso", "ggx-aniso", "ward-aniso")
+
+
+def scene(noise: float, rotation: float, rays: int) -> dict:
+    surface = {
+        "generator": "brushed",
+        "resolution": 512,
+        "correlation_length": 1 / 64,
+        "along_length": 1 / 4,
+        "alpha": 0.3,
+        "noise_alpha": noise,
+        "noise_correlation_length": 1 / 64,
+        "rotation": rotation,
+    }
+    return {
+        "surface": surface,
+        "incident": {"scheme": "shirley-chiu", "resolution": 8},
+        "receiver": {"scheme": "shirley-chiu", "resolution": 32},
+        "simulation": {"rays_per_cell": rays, "max_bounces": 1, "seed": 0},
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rays", type=int, default=200_000, help="rays per incident cell")
+    parser.add_argument("--fresh", action="store_true", help="simulate again even if a table exists")
+    args = parser.parse_args()
+    rows = []
+    for noise, rotation in CASES:
+        raw = scene(noise, rotation, args.rays)
+        name = f"brushed_n{noise:g}_r{rotation:g}"
+        table, sim_seconds = table_for(name, raw, args.fresh)
+        stats = gonio.surface_stats(gonio.Scene.from_dict(raw).heightfield())
+        ax, ay = stats.alpha_principal
+        for family in FAMILIES:
+            f = compare.fit(table, family)  # starts from the table's own lobe, not from the surface
+            p = f.params
+            ratio, fitted = ax / ay, p["alpha_x"] / p["alpha_y"]
+            rows.append(
+                {
+                    "noise_alpha": noise,
+                    "brushing_deg": rotation,
+                    "surface_alpha_x": round(ax, 5),
+                    "surface_alpha_y": round(ay, 5),
+                    "surface_axis_deg": round(stats.rotation_deg, 2),
+                    "surface_ratio": round(ratio, 4),
+                    "model": family,
+                    "alpha_x": round(p["alpha_x"], 5),
+                    "alpha_y": round(p["alpha_y"], 5),
+                    "axis_deg": round(float(np.degrees(p["rotation"])), 2),
+                    "ratio": round(fitted, 4),
+                    "ratio_error": round(fitted / ratio - 1, 4),
+                    "params": json.dumps({k: round(v, 5) for k, v in p.items()}),
+                    "residual": round(f.residual, 5),
+                    "noise_l2": round(f.comparison.overall["noise_l2"], 5),
+                    "chi2_per_dof": round(f.comparison.overall["chi2_per_dof"], 3),
+                    "fit_seconds": round(f.seconds, 1),
+                    "simulation_seconds": round(sim_seconds, 1),
+                }
+            )
+            print(
+                f"{name}: {family:15s} ratio {fitted:.4f} vs surface {ratio:.4f} ({100 * (fitted / ratio - 1):+.1f}%), "
+                f"axis {np.degrees(p['rotation']):.1f} vs {stats.rotation_deg:.1f} deg, residual {f.residual:.4f}",
+                flush=True,
+            )
+            if family == "beckmann-aniso" and (rotation != 0 or noise in (0.1, 0.3)):
+                cell = int(
+                    np.argmin(np.abs(table.incident.theta_center - np.radians(39)) + table.incident.phi_center / 100)
+                )
+                title = f"brushed (noise {noise}, brushing {rotation:g} deg) vs fitted {family}"
+                save(brdf_figure(table, cell, f.comparison, title), OUT / f"{name}_{family}.png")
+    write_csv(OUT / "anisotropy_study.csv", rows)
+    columns = {
+        "noise alpha": lambda r: r["noise_alpha"],
+        "brushing": lambda r: f"{r['brushing_deg']:g} deg",
+        "surface alpha_x/alpha_y": lambda r: r["surface_ratio"],
+        "surface axis": lambda r: f"{r['surface_axis_deg']:.1f} deg",
+        "model": lambda r: r["model"],
+        "fitted alpha_x, alpha_y": lambda r: f"{r['alpha_x']:.4f}, {r['alpha_y']:.4f}",
+        "fitted alpha_x/alpha_y": lambda r: r["ratio"],
+        "ratio error": lambda r: f"{100 * r['ratio_error']:+.1f}%",
+        "fitted axis": lambda r: f"{r['axis_deg']:.1f} deg",
+        "residual": lambda r: r["residual"],
+        "noise": lambda r: r["noise_l2"],
+    }
+    beck = [r for r in rows if r["model"] == "beckmann-aniso"]
+    worst = max(abs(r["ratio_error"]) for r in beck)
+    text = [
+        "# Anisotropy on brushed grooves",
+        "",
+        "Brushed surfaces 512 x 512: grooves of Beckmann roughness 0.3 across (correlation 8 samples across, "
+        "128 along) plus isotropic noise (correlation 8 samples); single scattering, F = 1; Shirley-Chiu 8 x 8 "
+        f"incident, 32 x 32 outgoing cells, {args.rays:,} rays per incident cell. Surface columns: moment-matched "
+        "Beckmann roughness of the mesh's facet slopes along its principal axes (u: the axis nearer x).",
+        "",
+        markdown_table(rows, columns),
+        "",
+        f"Anisotropic Beckmann: largest ratio error {100 * worst:.1f}% over the study.",
+        "",
+        "Figures `brushed_*_beckmann-aniso.png` show the elongated lobe (table, fitted model, difference).",
+        "",
+        "Produced by `python scripts/anisotropy_study.py`.",
+    ]
+    (OUT / "anisotropy_study.md").write_text("\n".join(text) + "\n")
+    print(f"wrote {OUT / 'anisotropy_study.md'}")
+
+
+if __name__ == "__main__":
+    main()

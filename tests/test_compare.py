@@ -1,0 +1,154 @@
+"""Projection of models onto a table's cells, the metrics, and fitting."""
+
+import numpy as np
+import pytest
+
+import gonio
+from gonio import compare as C
+from gonio import models as m
+from gonio.binning import Directions, ShirleyChiu, Uniform
+
+from .conftest import run, shirley_chiu_cell_points, synthetic_table
+
+
+def test_lambert_projects_exactly_on_every_partition():
+    for incident, outgoing in [(ShirleyChiu(4), ShirleyChiu(8)), (Uniform(3, 4), Uniform(5, 8))]:
+        f = C.project(m.Lambert(0.8), incident, outgoing, 2, 3)
+        np.testing.assert_allclose(f, 0.8 / np.pi, rtol=1e-14)
+    f = C.project(m.Lambert(0.8), Directions(np.array([0.1, 1.2]), np.array([0.0, 2.0])), ShirleyChiu(4))
+    np.testing.assert_allclose(f, 0.8 / np.pi, rtol=1e-14)
+
+
+def test_projection_is_the_projected_solid_angle_average_of_both_cells():
+    """Against the cell average written independently (conftest's concentric map, 48 x 48 nodes).
+
+    The midpoint rule converges as 1/k^2; slowest in cells the square-to-disk
+    map folds along a diagonal and at the rim, where the lift is not smooth.
+    """
+    model = m.MicrofacetBRDF(m.Beckmann(0.3))
+    inc, out = ShirleyChiu(4), ShirleyChiu(8)
+    coarse, fine = C.project(model, inc, out, 6, 6), C.project(model, inc, out, 12, 12)
+
+    def folded(N, cell):
+        ib, ia = divmod(cell, N)
+        return ia == ib or ia + ib == N - 1 or 0 in (ia, ib) or N - 1 in (ia, ib)
+
+    for i, j in [(1, 20), (7, 21), (2, 37), (9, 27), (0, 63), (15, 40)]:
+        wi, wo = shirley_chiu_cell_points(4, i, 48), shirley_chiu_cell_points(8, j, 48)
+        reference = model.eval(wi[:, None, :], wo[None, :, :]).mean()
+        error = abs(coarse[i, j] / reference - 1)
+        assert error < (2e-2 if folded(4, i) or folded(8, j) else 4e-3), (i, j, error)
+        assert abs(fine[i, j] / reference - 1) < error / 2.5
+
+
+def test_comparing_a_table_with_the_model_it_holds_gives_zero():
+    model = m.MicrofacetBRDF(m.GGX(0.25))
+    table = synthetic_table(model, ShirleyChiu(4), ShirleyChiu(12))
+    c = C.compare(table, model, k_in=8, k_out=8)
+    assert c.overall["relative_l2"] < 1e-12
+    assert c.overall["chi2"] < 1e-20
+    np.testing.assert_allclose(c.albedo_model, c.albedo_table, rtol=1e-12)
+    assert C.compare(table, m.MicrofacetBRDF(m.GGX(0.3))).overall["relative_l2"] > 0.05
+
+
+def test_chi_square_of_noise_alone_is_one_per_degree_of_freedom():
+    model = m.MicrofacetBRDF(m.Beckmann(0.4))
+    table = synthetic_table(model, ShirleyChiu(4), ShirleyChiu(16), noise=1.0, seed=3)
+    c = C.compare(table, model, k_in=8, k_out=8, min_rays=0)
+    dof = c.overall["dof"]
+    assert abs(c.overall["chi2_per_dof"] - 1) < 4 * np.sqrt(2 / dof)
+    assert c.overall["relative_l2"] == pytest.approx(c.overall["noise_l2"], rel=0.1)
+
+
+def test_theta_max_leaves_out_grazing_cells():
+    model = m.Lambert(0.5)
+    table = synthetic_table(model, ShirleyChiu(4), ShirleyChiu(8))
+    c = C.compare(table, model, theta_max=np.radians(60))
+    assert not c.mask[table.incident.theta_center > np.radians(60)].any()
+    assert not c.mask[:, table.outgoing.theta_center > np.radians(60)].any()
+    with pytest.raises(gonio.GonioError, match="theta_max"):
+        C.compare(table, model, theta_max=0.0)
+
+
+def test_fit_error_bars_are_the_spread_of_fits_to_independent_noise():
+    """The sandwich standard error of alpha matches the scatter of alpha over 12 noise realisations."""
+    truth = m.MicrofacetBRDF(m.Beckmann(0.35))
+    exact = C.project(truth, ShirleyChiu(3), ShirleyChiu(10), 3, 3)
+    fits = []
+    for seed in range(12):
+        table = synthetic_table(truth, ShirleyChiu(3), ShirleyChiu(10), rays=20_000, noise=1.0, seed=seed, k=3)
+        fits.append(C.fit(table, "beckmann", k_in=3, k_out=3))
+    assert np.allclose(exact, C.project(truth, ShirleyChiu(3), ShirleyChiu(10), 3, 3))
+    alphas = np.array([f.params["alpha"] for f in fits])
+    stderr = np.mean([f.stderr["alpha"] for f in fits])
+    assert abs(alphas.mean() - 0.35) < 3 * stderr / np.sqrt(len(fits))
+    assert 0.6 < alphas.std(ddof=1) / stderr < 1.5, (alphas.std(ddof=1), stderr)
+    last = fits[-1]
+    assert last.success
+    assert last.comparison.overall["dof"] == np.sum(last.comparison.dof) - 1  # one fitted parameter
+
+
+def test_anisotropic_fit_recovers_axes_and_rotation_in_canonical_form():
+    truth = m.MicrofacetBRDF(m.Beckmann(0.4, 0.15, np.radians(110)))  # = (0.15, 0.4) at 20 deg
+    table = synthetic_table(truth, ShirleyChiu(4), ShirleyChiu(16))
+    a_u, a_v, rotation = C.lobe_moments(table)  # the start, read off the lobe at normal incidence
+    assert a_u < a_v
+    assert abs(np.degrees(rotation) - 20) < 5
+    result = C.fit(table, "beckmann-aniso", k_in=4, k_out=4)
+    assert result.params["alpha_x"] == pytest.approx(0.15, rel=0.02)
+    assert result.params["alpha_y"] == pytest.approx(0.4, rel=0.02)
+    assert np.degrees(result.params["rotation"]) == pytest.approx(20, abs=1.0)
+
+
+def test_canonical_form_moves_errors_with_their_axes():
+    values, errors = C._canonical({"alpha_x": 0.2, "alpha_y": 0.5, "rotation": 2.0}, {"alpha_x": 0.01})
+    assert values["alpha_x"] == 0.5
+    assert values["alpha_y"] == 0.2
+    assert errors == {"alpha_y": 0.01}
+    assert values["rotation"] == pytest.approx(2.0 - np.pi / 2)
+
+
+def test_collimated_incidence_compares_and_fits():
+    """A directions table has no incident cells to weight by: each direction counts once."""
+    truth = m.MicrofacetBRDF(m.GGX(0.3))
+    table = synthetic_table(truth, Directions(np.radians([0.0, 30.0, 60.0]), np.zeros(3)), ShirleyChiu(16))
+    c = C.compare(table, m.MicrofacetBRDF(m.GGX(0.35)))
+    assert 0.01 < c.overall["relative_l2"] < 1
+    assert C.fit(table, "ggx").params["alpha"] == pytest.approx(0.3, rel=0.01)
+
+
+def test_a_table_with_no_finished_cell_is_refused():
+    table = synthetic_table(m.Lambert(0.5), ShirleyChiu(2), ShirleyChiu(4))
+    table.stats["done"][:] = False
+    with pytest.raises(gonio.GonioError, match="no finished incident cell"):
+        C.compare(table, m.Lambert(0.5))
+
+
+def test_fit_refuses_unknown_families_and_parameters():
+    table = synthetic_table(m.Lambert(0.5), ShirleyChiu(2), ShirleyChiu(4))
+    with pytest.raises(gonio.GonioError, match="must be one of"):
+        C.fit(table, "torrance")
+    with pytest.raises(gonio.GonioError, match="no parameter"):
+        C.fit(table, "beckmann", {"roughness": 0.2})
+    assert C.fit(table, "lambert").params["albedo"] == pytest.approx(0.5, rel=1e-6)
+
+
+def test_simulated_gaussian_surface_fits_beckmann_to_its_slope_alpha():
+    """Single scattering, F = 1: the fitted Beckmann alpha is the surface's measured slope alpha within 5%,
+    and Phong, which has no masking and no lobe that widens off the normal, fits worse."""
+    surface = {"generator": "gaussian", "resolution": 256, "correlation_length": 1 / 32, "alpha": 0.4, "seed": 2}
+    table = run(
+        {
+            "surface": surface,
+            "incident": {"scheme": "shirley-chiu", "resolution": 4},
+            "receiver": {"scheme": "shirley-chiu", "resolution": 16},
+            "simulation": {"rays_per_cell": 40_000, "seed": 1},
+        }
+    )
+    hf = gonio.Heightfield.gaussian(resolution=256, correlation_length=1 / 32, alpha=0.4, seed=2)
+    ax, ay = gonio.surface_stats(hf).alpha
+    alpha = np.sqrt((ax**2 + ay**2) / 2)
+    beckmann = C.fit(table, "beckmann")
+    assert beckmann.params["alpha"] == pytest.approx(alpha, rel=0.05)
+    phong = C.fit(table, "phong")
+    assert phong.residual > 2 * beckmann.residual
