@@ -59,6 +59,13 @@ def _figure_file(text: str) -> Path:
     return path
 
 
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
+    return value
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -123,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--incident", type=_direction, metavar="THETA,PHI", help="incident direction of the figure")
         p.add_argument("--theta-max", type=_positive_float, metavar="DEG", help="leave out cells beyond this theta")
         p.add_argument("--threads", type=_non_negative_int, default=0, help="threads, 0 = all cores")
+        p.add_argument(
+            "--grid",
+            type=_positive_int,
+            default=cmp.GRID,
+            help=f"quadrature nodes as fine as a GRID x GRID Shirley-Chiu partition (default {cmp.GRID})",
+        )
         group = p.add_argument_group("model parameters (angles in degrees)")
         for param in sorted({q for f in cmp.FAMILIES.values() for q in f.parameters}):
             group.add_argument(f"--{param.replace('_', '-')}", dest=f"param_{param}", type=float, metavar="X")
@@ -424,7 +437,7 @@ def _cmd_plot(args) -> int:
     comparison = None
     if args.model is not None:
         model = cmp.build(args.model, _model_params(args))
-        comparison = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads)
+        comparison = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads, grid=args.grid)
     elif _model_params(args):
         raise GonioError("model parameters need --model")
     save(brdf_figure(table, _figure_cell(table, args), comparison, title=str(args.table)), args.output)
@@ -454,7 +467,7 @@ def _cmd_compare(args) -> int:
     params = cmp.resolve(args.model, _model_params(args))
     model = cmp.build(args.model, params)
     began = time.perf_counter()
-    c = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads)
+    c = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads, grid=args.grid)
     seconds = time.perf_counter() - began
     if args.output:
         save(brdf_figure(table, _figure_cell(table, args), c, title=f"{args.table} vs {args.model}"), args.output)
@@ -479,7 +492,14 @@ def _cmd_fit(args) -> int:
     fixed = {name: values[name] for name in args.fix}
     start = {k: v for k, v in given.items() if k not in fixed}
     result = cmp.fit(
-        table, family, start=start, fixed=fixed, weight=args.weight, theta_max=_theta_max(args), threads=args.threads
+        table,
+        family,
+        start=start,
+        fixed=fixed,
+        weight=args.weight,
+        theta_max=_theta_max(args),
+        threads=args.threads,
+        grid=args.grid,
     )
     if args.output:
         cell = _figure_cell(table, args)

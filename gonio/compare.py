@@ -5,8 +5,13 @@ and an outgoing cell (DESIGN §3), so a model is compared after the same
 averaging, never at cell centres: :func:`project` integrates it over both
 cells with the midpoint rule of :meth:`Partition.quadrature` (k x k nodes of
 equal projected solid angle per cell; exact for a constant, error of order
-``1 / k^2`` for a smooth lobe). A ``directions`` incident side is collimated
-and projects at the direction itself.
+``1 / k^2`` for a smooth lobe). By default each side gets the k that spaces
+its nodes as a 48 x 48 Shirley-Chiu grid would: the large incident cells
+of a typical table need many nodes, its small outgoing cells few (8 x 8
+incident cells and 32 x 32 outgoing get k = 6 and 2, within 0.7% of the
+converged projection for a Beckmann lobe of alpha 0.1, where 3 and 3
+leave 3.2% at half the cost). A ``directions`` incident side is collimated and
+projects at the direction itself.
 
 Metrics (:func:`compare`) weight every bin by ``P_i P_j``, the measure the
 table's entries average over, so they are energies: the relative L2 error
@@ -41,6 +46,13 @@ from .table import BRDFTable, chi_square
 from .tracer import resolve_threads
 from .vec import principal_axes, unit
 
+GRID = 48  # node spacing of the projection: as a Shirley-Chiu grid of this size
+
+
+def nodes_per_side(partition: Partition, grid: int) -> int:
+    """k that spaces k x k nodes per cell as a ``grid`` x ``grid`` Shirley-Chiu partition would."""
+    return max(1, math.ceil(grid / math.sqrt(partition.n)))
+
 
 def nodes(partition: Partition, k: int) -> np.ndarray:
     """``(n, q, 3)`` quadrature directions of every cell: k x k, or the direction itself for ``directions``."""
@@ -49,14 +61,26 @@ def nodes(partition: Partition, k: int) -> np.ndarray:
     return partition.quadrature(k)
 
 
-def project(model, incident: Partition, outgoing: Partition, k_in: int = 4, k_out: int = 4, threads: int = 0):
+def project(
+    model,
+    incident: Partition,
+    outgoing: Partition,
+    k_in: int | None = None,
+    k_out: int | None = None,
+    threads: int = 0,
+    grid: int = GRID,
+):
     """Projected-solid-angle average of ``model(wi, wo)`` over every pair of cells. ``-> (n_in, n_out)``
 
     ``model`` is a :class:`gonio.models.BRDF` or any ``f(wi, wo)`` on
-    broadcast ``(..., 3)`` arrays. Incident cells are spread over
-    ``threads`` threads (0: all cores); numpy releases the GIL in its loops.
+    broadcast ``(..., 3)`` arrays. ``k_in``, ``k_out``: nodes per side of
+    each cell, by default from ``grid`` (:func:`nodes_per_side`). Incident
+    cells are spread over ``threads`` threads (0: all cores); numpy
+    releases the GIL in its loops.
     """
     f = model.eval if hasattr(model, "eval") else model
+    k_in = nodes_per_side(incident, grid) if k_in is None else k_in
+    k_out = nodes_per_side(outgoing, grid) if k_out is None else k_out
     wi, wo = nodes(incident, k_in), nodes(outgoing, k_out)
     flat_wo = wo.reshape(1, -1, 3)
 
@@ -167,21 +191,23 @@ def compare(
     values: np.ndarray | None = None,
     channel: int = 0,
     theta_max: float | None = None,
-    k_in: int = 4,
-    k_out: int = 4,
+    k_in: int | None = None,
+    k_out: int | None = None,
     min_rays: int = 20,
     threads: int = 0,
     fitted: int = 0,
+    grid: int = GRID,
 ) -> Comparison:
     """Project ``model`` onto the table's cells (or take ``values``, already projected) and measure the difference.
 
     ``theta_max`` (radians) leaves out cells whose centre lies beyond it on
     either side, e.g. to see a model's error away from grazing angles.
     ``fitted``: parameters fitted to this table, taken off the degrees of freedom.
+    ``k_in``, ``k_out``, ``grid``: the quadrature, as in :func:`project`.
     """
     if not 0 <= channel < len(table.channels):
         raise GonioError(f"channel {channel}: the table has channels 0 to {len(table.channels) - 1}")
-    mv = project(model, table.incident, table.outgoing, k_in, k_out, threads) if values is None else values
+    mv = project(model, table.incident, table.outgoing, k_in, k_out, threads, grid) if values is None else values
     t, s = table.brdf[..., channel], table.stderr[..., channel]
     mask = _bin_mask(table, theta_max)
     P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
@@ -383,9 +409,10 @@ def fit(
     weight: str = "projected",
     channel: int = 0,
     theta_max: float | None = None,
-    k_in: int = 3,
-    k_out: int = 3,
+    k_in: int | None = None,
+    k_out: int | None = None,
     threads: int = 0,
+    grid: int = GRID,
 ) -> Fit:
     """Least-squares fit of a model family to a table.
 
@@ -407,9 +434,10 @@ def fit(
         at the one-ray level ``1 / (rays P_j)`` so empty bins still count).
     theta_max : float, optional
         Fit only cells whose centres are within ``theta_max`` (radians).
-    k_in, k_out : int
-        Quadrature nodes per side of each cell during the fit; the final
-        comparison uses 4 x 4.
+    k_in, k_out, grid : int, optional
+        Quadrature nodes per side of each cell during the fit; by default
+        from ``grid`` (:func:`nodes_per_side`). The fit's comparison uses
+        the same, so its residual is the one the fit minimised.
     """
     fam = family(model_family)
     if weight not in ("projected", "stderr"):
@@ -445,7 +473,7 @@ def fit(
         return fam.build(**(first | dict(zip(free, map(float, x), strict=True))))
 
     def residual(x):
-        values = project(model_at(x), table.incident, table.outgoing, k_in, k_out, threads)
+        values = project(model_at(x), table.incident, table.outgoing, k_in, k_out, threads, grid)
         return w * (values[mask] - t_used)
 
     began = time.perf_counter()
@@ -457,7 +485,17 @@ def fit(
     errors = {p: float(np.sqrt(max(cov[k, k], 0.0))) for k, p in enumerate(free)}
     values, errors = _canonical(first | dict(zip(free, map(float, result.x), strict=True)), errors)
     fitted = fam.build(**values)
-    comparison = compare(table, fitted, channel=channel, theta_max=theta_max, threads=threads, fitted=len(free))
+    comparison = compare(
+        table,
+        fitted,
+        channel=channel,
+        theta_max=theta_max,
+        k_in=k_in,
+        k_out=k_out,
+        threads=threads,
+        fitted=len(free),
+        grid=grid,
+    )
     return Fit(
         family=fam.name,
         model=fitted,

@@ -1,4 +1,6 @@
-"""The one exception type users see for bad input."""
+"""The one exception type users see for bad input, and the checks of numbers that raise it."""
+
+import numpy as np
 
 
 class GonioError(ValueError):
@@ -10,3 +12,28 @@ class GonioError(ValueError):
 
 class GonioWarning(UserWarning):
     """Something the user should know, though the run can go on (the CLI prints it as one line)."""
+
+
+def _number(value) -> bool:
+    return not isinstance(value, bool) and np.isscalar(value) and bool(np.isfinite(value))
+
+
+def finite_number(value, name: str) -> float:
+    """``value`` as a float, or a GonioError naming ``name`` if it is not a finite number."""
+    if not _number(value):
+        raise GonioError(f"{name} = {value!r}: must be a finite number")
+    return float(value)
+
+
+def positive(value, name: str) -> float:
+    """``value`` as a float, or a GonioError naming ``name`` if it is not a finite number > 0."""
+    if not (_number(value) and value > 0):
+        raise GonioError(f"{name} = {value!r}: must be a positive number")
+    return float(value)
+
+
+def non_negative(value, name: str) -> float:
+    """``value`` as a float, or a GonioError naming ``name`` if it is not a finite number >= 0."""
+    if not (_number(value) and value >= 0):
+        raise GonioError(f"{name} = {value!r}: must be a non-negative number")
+    return float(value)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import GonioError
+from .errors import GonioError, non_negative, positive
 
 
 def _cosine(cos_theta) -> np.ndarray:
@@ -37,7 +37,7 @@ class Schlick:
     f0: float
 
     def __post_init__(self):
-        if not (np.isscalar(self.f0) and 0 <= self.f0 <= 1):
+        if non_negative(self.f0, "Schlick f0") > 1:
             raise GonioError(f"Schlick f0 = {self.f0!r}: must be a reflectance in [0, 1]")
 
     @classmethod
@@ -63,8 +63,7 @@ class Dielectric:
     ior: float
 
     def __post_init__(self):
-        if not (np.isscalar(self.ior) and np.isfinite(self.ior) and self.ior > 0):
-            raise GonioError(f"Dielectric ior = {self.ior!r}: must be a positive number")
+        positive(self.ior, "Dielectric ior")
 
     def __call__(self, cos_theta) -> np.ndarray:
         c = _cosine(cos_theta)
@@ -94,10 +93,8 @@ class Conductor:
     k: float = 0.0
 
     def __post_init__(self):
-        if not (np.isscalar(self.n) and np.isfinite(self.n) and self.n > 0):
-            raise GonioError(f"Conductor n = {self.n!r}: must be a positive number")
-        if not (np.isscalar(self.k) and np.isfinite(self.k) and self.k >= 0):
-            raise GonioError(f"Conductor k = {self.k!r}: must be a non-negative number")
+        positive(self.n, "Conductor n")
+        non_negative(self.k, "Conductor k")
 
     def __call__(self, cos_theta) -> np.ndarray:
         c = np.abs(_cosine(cos_theta))

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import GonioError, GonioWarning
+from .errors import GonioError, GonioWarning, finite_number, non_negative, positive
 
 BOUNDARIES = ("periodic", "mirror", "finite")
 SEAM_LIMIT = 3.0  # a seam jump this many times the RMS step inside is a cliff
@@ -295,17 +295,15 @@ class Heightfield:
         """
         shape = _shape(resolution)
         size = _pair(size, "size")
-        if not np.isfinite(rotation):
-            raise GonioError(f"rotation = {rotation!r}: must be a finite number of degrees")
-        across, along = _positive(correlation_length, "correlation_length"), _positive(along_length, "along_length")
+        finite_number(rotation, "rotation")
+        across, along = positive(correlation_length, "correlation_length"), positive(along_length, "along_length")
         if along < across:
             raise GonioError(
                 f"along_length = {along_length!r}: the correlation along the grooves must be at least "
                 f"the correlation_length across them ({correlation_length!r})"
             )
-        _positive(alpha, "alpha")
-        if not (np.isscalar(noise_alpha) and np.isfinite(noise_alpha) and noise_alpha >= 0):
-            raise GonioError(f"noise_alpha = {noise_alpha!r}: must be a non-negative number (0 for no noise)")
+        positive(alpha, "alpha")
+        non_negative(noise_alpha, "noise_alpha")
         rng = np.random.default_rng(seed)
         grooves = _gaussian_field(rng, shape, size, (along, across), rotation)
         # Few grooves fit along x, so the realised slopes scatter widely about
@@ -315,7 +313,7 @@ class Heightfield:
         height = grooves * (alpha / np.sqrt(2 * np.mean((c * sy - s * sx) ** 2)))
         if noise_alpha > 0:
             l_noise = across / 2 if noise_correlation_length is None else noise_correlation_length
-            l_noise = _positive(l_noise, "noise_correlation_length")
+            l_noise = positive(l_noise, "noise_correlation_length")
             height += (noise_alpha * l_noise / 2) * _gaussian_field(rng, shape, size, (l_noise, l_noise))
         return cls(height, size)
 
@@ -445,8 +443,8 @@ class Heightfield:
         if alpha is not None and rms_height is not None:
             raise GonioError("give either alpha or rms_height for an fbm surface, not both")
         spacing = max(_spacing(shape, None, size))
-        long_cutoff = _positive(max(size) if long_cutoff is None else long_cutoff, "long_cutoff")
-        short_cutoff = _positive(8 * spacing if short_cutoff is None else short_cutoff, "short_cutoff")
+        long_cutoff = positive(max(size) if long_cutoff is None else long_cutoff, "long_cutoff")
+        short_cutoff = positive(8 * spacing if short_cutoff is None else short_cutoff, "short_cutoff")
         if not 2 * spacing <= short_cutoff < long_cutoff:
             raise GonioError(
                 f"fbm cut-offs: need 2 samples ({2 * spacing:g}) <= short_cutoff ({short_cutoff:g}) "
@@ -461,8 +459,8 @@ class Heightfield:
             gain = np.where(band, k ** -(hurst + 1.0), 0.0)  # amplitude: square root of the power spectrum
         field = _filtered_noise(np.random.default_rng(seed), shape, size, gain)
         if rms_height is not None:
-            return cls(_non_negative(rms_height, "rms_height") * field, size)
-        alpha = _positive(0.3 if alpha is None else alpha, "alpha")
+            return cls(non_negative(rms_height, "rms_height") * field, size)
+        alpha = positive(0.3 if alpha is None else alpha, "alpha")
         sx, sy = forward_slopes(field, _spacing(shape, None, size))
         return cls(field * (alpha / np.sqrt(np.mean(sx**2) + np.mean(sy**2))), size)
 
@@ -516,7 +514,7 @@ class Heightfield:
             image = image[..., 0]
         if image.ndim != 2 or image.dtype.kind not in "uif" or image.dtype == bool:
             raise GonioError(f"image {str(path)!r} is not a single grey-scale picture (shape {image.shape})")
-        height = util.img_as_float(image) * _finite(height_scale, "height_scale")
+        height = util.img_as_float(image) * finite_number(height_scale, "height_scale")
         return with_boundary(height, _spacing(height.shape, pixel_size, size), boundary, str(path))
 
     @classmethod
@@ -543,7 +541,7 @@ class Heightfield:
                 f"surface file {str(path)!r} holds an array of shape {height.shape}; "
                 "heights must be a 2-D grid of at least 2 x 2 samples"
             )
-        height = np.asarray(height, dtype=float) * _finite(height_scale, "height_scale")
+        height = np.asarray(height, dtype=float) * finite_number(height_scale, "height_scale")
         return with_boundary(height, _spacing(height.shape, pixel_size, size), boundary, str(path))
 
 
@@ -638,7 +636,7 @@ def _gaussian_target(correlation_length, alpha, rms_height) -> tuple[tuple[float
     if alpha is not None and rms_height is not None:
         raise GonioError("give either alpha or rms_height for a gaussian surface, not both")
     if rms_height is not None:
-        return (lx, ly), _non_negative(rms_height, "rms_height")
+        return (lx, ly), non_negative(rms_height, "rms_height")
     alpha_x, alpha_y = _pair(0.4 if alpha is None else alpha, "alpha")
     if np.ndim(correlation_length) == 0:
         if alpha_x != alpha_y:
@@ -650,21 +648,3 @@ def _gaussian_target(correlation_length, alpha, rms_height) -> tuple[tuple[float
             "correlation_length to let it follow from alpha, or give rms_height"
         )
     return (lx, ly), alpha_x * lx / 2
-
-
-def _positive(value, name: str) -> float:
-    if isinstance(value, bool) or not (np.isscalar(value) and np.isfinite(value) and value > 0):
-        raise GonioError(f"{name} = {value!r}: must be a positive number")
-    return float(value)
-
-
-def _non_negative(value, name: str) -> float:
-    if isinstance(value, bool) or not (np.isscalar(value) and np.isfinite(value) and value >= 0):
-        raise GonioError(f"{name} = {value!r}: must be a non-negative number")
-    return float(value)
-
-
-def _finite(value, name: str) -> float:
-    if isinstance(value, bool) or not (np.isscalar(value) and np.isfinite(value)):
-        raise GonioError(f"{name} = {value!r}: must be a finite number")
-    return float(value)

@@ -42,18 +42,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import erfc, roots_legendre
 
-from .errors import GonioError
+from .errors import GonioError, positive
 from .vec import dot, unit
 
-
-def _positive(owner, name: str, value) -> float:
-    if not (np.isscalar(value) and np.isfinite(value) and value > 0):
-        raise GonioError(f"{type(owner).__name__} {name} = {value!r}: must be a positive number")
-    return float(value)
+_TINY = 1e-60  # cosines below this count as the horizon
 
 
 class _Distribution:
-    """Smith masking from ``Lambda``, shared by all distributions."""
+    """D from its components, and Smith masking from ``Lambda``, shared by all distributions."""
+
+    def D(self, wm) -> np.ndarray:
+        """The distribution of normals ``(..., 3) -> (...)``, 1/sr; 0 at and below the horizon."""
+        wm = unit(wm)
+        return self.D_xyz(wm[..., 0], wm[..., 1], wm[..., 2])
+
+    def D_xyz(self, x, y, z) -> np.ndarray:
+        """D of the unit normals ``(x, y, z)`` given as separate arrays (as a BRDF builds its half vectors)."""
+        raise NotImplementedError
 
     def Lambda(self, w) -> np.ndarray:
         raise NotImplementedError
@@ -83,7 +88,7 @@ class _Anisotropic(_Distribution):
         if self.alpha_y is None:
             object.__setattr__(self, "alpha_y", self.alpha_x)
         for name in ("alpha_x", "alpha_y"):
-            object.__setattr__(self, name, _positive(self, name, getattr(self, name)))
+            object.__setattr__(self, name, positive(getattr(self, name), f"{type(self).__name__} {name}"))
         if not np.isfinite(self.rotation):
             raise GonioError(f"{type(self).__name__} rotation = {self.rotation!r}: must be a finite angle in radians")
         object.__setattr__(self, "rotation", float(self.rotation))
@@ -95,11 +100,19 @@ class _Anisotropic(_Distribution):
         x, y = w[..., 0], w[..., 1]
         return c * x + s * y, -s * x + c * y, w[..., 2]
 
+    def stretched_sin2(self, x, y, z) -> np.ndarray:
+        """``(u / ax)^2 + (v / ay)^2 = sin^2 theta (cos^2 phi / ax^2 + sin^2 phi / ay^2)`` of unit ``(x, y, z)``."""
+        if self.alpha_x == self.alpha_y:
+            return (1 - z * z) * (1 / self.alpha_x**2)  # x^2 + y^2 = 1 - z^2: no rotation to make
+        c, s = np.cos(self.rotation), np.sin(self.rotation)
+        return ((c * x + s * y) * (1 / self.alpha_x)) ** 2 + ((c * y - s * x) * (1 / self.alpha_y)) ** 2
+
     def stretched_tan2(self, wm) -> tuple[np.ndarray, np.ndarray]:
         """``tan^2 theta (cos^2 phi / ax^2 + sin^2 phi / ay^2)`` of a normal (phi from u), and cos theta."""
-        u, v, z = self._local(wm)
+        wm = unit(wm)
+        z = wm[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            return ((u / self.alpha_x) ** 2 + (v / self.alpha_y) ** 2) / (z * z), z
+            return self.stretched_sin2(wm[..., 0], wm[..., 1], z) / (z * z), z
 
     def _a(self, w) -> tuple[np.ndarray, np.ndarray]:
         """``1 / (alpha_o tan theta)`` of a direction (alpha_o: projected roughness), and z."""
@@ -128,12 +141,12 @@ class _Anisotropic(_Distribution):
 class Beckmann(_Anisotropic):
     """Beckmann distribution: Gaussian slopes, ``alpha^2 / 2`` mean square slope per axis."""
 
-    def D(self, wm) -> np.ndarray:
+    def D_xyz(self, x, y, z) -> np.ndarray:
         """``exp(-tan^2 theta (cos^2 phi / ax^2 + sin^2 phi / ay^2)) / (pi ax ay cos^4 theta)``, 1/sr."""
-        t2, z = self.stretched_tan2(wm)
-        with np.errstate(invalid="ignore", over="ignore"):
-            d = np.exp(-t2) / (np.pi * self.alpha_x * self.alpha_y * z**4)
-        return np.where(z > 0, np.nan_to_num(d, nan=0.0, posinf=0.0), 0.0)
+        z2 = z * z
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+            d = np.exp(-self.stretched_sin2(x, y, z) / z2) / ((np.pi * self.alpha_x * self.alpha_y) * (z2 * z2))
+        return np.where(z > _TINY, d, 0.0)  # nearer the horizon z^4 underflows and exp(-inf) / 0 is nan
 
     def Lambda(self, w) -> np.ndarray:
         """Smith Lambda: ``(exp(-a^2) / (a sqrt(pi)) - erfc(a)) / 2``, a = 1/(alpha_o tan theta)."""
@@ -151,12 +164,15 @@ class Beckmann(_Anisotropic):
 class GGX(_Anisotropic):
     """GGX (Trowbridge-Reitz) distribution: power-law tails, as Walter et al. 2007."""
 
-    def D(self, wm) -> np.ndarray:
-        """``1 / (pi ax ay cos^4 theta (1 + tan^2 theta (cos^2 phi / ax^2 + sin^2 phi / ay^2))^2)``, 1/sr."""
-        t2, z = self.stretched_tan2(wm)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            d = 1.0 / (np.pi * self.alpha_x * self.alpha_y * z**4 * (1.0 + t2) ** 2)
-        return np.where(z > 0, np.nan_to_num(d, nan=0.0, posinf=0.0), 0.0)
+    def D_xyz(self, x, y, z) -> np.ndarray:
+        """``1 / (pi ax ay cos^4 theta (1 + tan^2 theta (cos^2 phi / ax^2 + sin^2 phi / ay^2))^2)``, 1/sr.
+
+        Written ``1 / (pi ax ay (cos^2 theta + (u / ax)^2 + (v / ay)^2)^2)``: finite to the horizon.
+        """
+        q = z * z + self.stretched_sin2(x, y, z)
+        with np.errstate(divide="ignore"):
+            d = 1.0 / ((np.pi * self.alpha_x * self.alpha_y) * (q * q))
+        return np.where(z > 0, d, 0.0)
 
     def Lambda(self, w) -> np.ndarray:
         """Smith Lambda: ``(sqrt(1 + 1 / a^2) - 1) / 2``."""
@@ -187,13 +203,13 @@ class Gaussian(_Distribution):
     _g1: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "m", _positive(self, "m", self.m))
+        object.__setattr__(self, "m", positive(self.m, "Gaussian m"))
         top = min(np.pi / 2, 7 * self.m)  # exp(-49): the rest of the hemisphere adds nothing
         x, wt = roots_legendre(400)
         theta_m, wt = top * (x + 1) / 2, wt * top / 2
         shape = np.exp(-((theta_m / self.m) ** 2)) * np.sin(theta_m) * wt  # D / k sin(theta_m) dtheta_m
-        normal = 1 / (2 * np.pi * np.sum(shape * np.cos(theta_m)))
-        object.__setattr__(self, "k", normal if self.k is None else _positive(self, "k", self.k))
+        normal = float(1 / (2 * np.pi * np.sum(shape * np.cos(theta_m))))
+        object.__setattr__(self, "k", normal if self.k is None else positive(self.k, "Gaussian k"))
         # int over phi_m of <wo.wm>: closed form in a = cos_o cos_m, b = sin_o sin_m.
         theta_o = np.linspace(0, np.pi / 2, _THETA_NODES)[:, None]
         a, b = np.cos(theta_o) * np.cos(theta_m), np.sin(theta_o) * np.sin(theta_m)
@@ -205,9 +221,8 @@ class Gaussian(_Distribution):
         g1[0] = 1.0  # at the pole the visible projected area is int D cos = 1 exactly
         object.__setattr__(self, "_g1", g1)
 
-    def D(self, wm) -> np.ndarray:
+    def D_xyz(self, x, y, z) -> np.ndarray:
         """``k exp(-(theta_m / m)^2)``, 1/sr; 0 below the horizon."""
-        z = unit(wm)[..., 2]
         with np.errstate(invalid="ignore"):
             theta = np.arccos(np.clip(z, -1, 1))
         return np.where(z > 0, self.k * np.exp(-((theta / self.m) ** 2)), 0.0)

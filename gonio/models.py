@@ -37,7 +37,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .errors import GonioError
+from .errors import GonioError, non_negative
 from .fresnel import Conductor, Dielectric, Schlick
 from .microfacet import GGX, MASKING, Beckmann, Gaussian, smith, smith_height_correlated, v_groove
 from .vec import dot, unit
@@ -59,6 +59,7 @@ __all__ = [
     "Phong",
     "Schlick",
     "Ward",
+    "reflection_masking",
     "smith",
     "smith_height_correlated",
     "v_groove",
@@ -73,9 +74,9 @@ def _geometry(wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, n
 
 
 def _check(owner, **values) -> None:
-    for name, (value, lo) in values.items():
-        if not (np.isscalar(value) and np.isfinite(value) and value >= lo):
-            raise GonioError(f"{type(owner).__name__} {name} = {value!r}: must be a number >= {lo}")
+    """Every value a non-negative number, or a GonioError naming the model and the parameter."""
+    for name, value in values.items():
+        non_negative(value, f"{type(owner).__name__} {name}")
 
 
 class BRDF:
@@ -100,15 +101,52 @@ class Lambert(BRDF):
     energy_conserving: ClassVar[bool] = True
 
     def __post_init__(self):
-        _check(self, albedo=(self.albedo, 0))
+        _check(self, albedo=self.albedo)
 
     def eval(self, wi, wo):
         *_, above = _geometry(wi, wo)
         return np.where(above, self.albedo / np.pi, 0.0)
 
 
+def _half(wi, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Components of the unit half vector h of unit ``wi``, ``wo`` (separate arrays, broadcast), and ``wi.h``.
+
+    ``wi.h = wo.h = |wi + wo| / 2``. Components come apart so that every
+    operation on the broadcast ``(n_wi, n_wo)`` arrays is on contiguous memory.
+    """
+    hx, hy, hz = (wi[..., k] + wo[..., k] for k in range(3))
+    length = np.sqrt(hx * hx + hy * hy + hz * hz)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1 / length
+    return hx * inv, hy * inv, hz * inv, 0.5 * length
+
+
 @dataclass(frozen=True)
-class Phong(BRDF):
+class _CosineLobe(BRDF):
+    """``ks c^n / (N.wi) + kd`` for the lobe cosine c of a subclass (kd in 1/sr)."""
+
+    ks: float
+    kd: float = 0.0
+    n: float = 1.0
+    reciprocal: ClassVar[bool] = False
+    energy_conserving: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check(self, ks=self.ks, kd=self.kd, n=self.n)
+
+    def _cosine(self, wi, wo, ci, co) -> np.ndarray:
+        raise NotImplementedError
+
+    def eval(self, wi, wo):
+        wi, wo, ci, co, above = _geometry(wi, wo)
+        c = np.maximum(self._cosine(wi, wo, ci, co), 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = self.ks * c**self.n / ci + self.kd
+        return np.where(above, f, 0.0)
+
+
+@dataclass(frozen=True)
+class Phong(_CosineLobe):
     """Phong's ``ks (R.wo)^n / (N.wi) + kd``, R the mirror direction of wi (kd in 1/sr).
 
     The ``1 / (N.wi)`` makes the reflected radiance ``ks (R.wo)^n`` of the
@@ -116,54 +154,23 @@ class Phong(BRDF):
     albedo grow without bound toward grazing incidence.
     """
 
-    ks: float
-    kd: float = 0.0
-    n: float = 1.0
-    reciprocal: ClassVar[bool] = False
-    energy_conserving: ClassVar[bool] = False
-
-    def __post_init__(self):
-        _check(self, ks=(self.ks, 0), kd=(self.kd, 0), n=(self.n, 0))
-
-    def eval(self, wi, wo):
-        wi, wo, ci, co, above = _geometry(wi, wo)
-        r_wo = 2 * ci * co - dot(wi, wo)  # R.wo, R = 2 (N.wi) N - wi
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = self.ks * np.maximum(r_wo, 0.0) ** self.n / ci + self.kd
-        return np.where(above, f, 0.0)
-
-
-def _half(wi, wo) -> np.ndarray:
-    """Unit half vector ``(wi + wo) / |wi + wo|``; nan when they are opposite."""
-    return unit(wi + wo)
+    def _cosine(self, wi, wo, ci, co):
+        return 2 * ci * co - dot(wi, wo)  # R.wo, R = 2 (N.wi) N - wi
 
 
 @dataclass(frozen=True)
-class BlinnPhong(BRDF):
+class BlinnPhong(_CosineLobe):
     """Blinn-Phong ``ks (N.H)^n / (N.wi) + kd``, H the half vector (kd in 1/sr).
 
     Non-reciprocal and not energy conserving, for the same ``1 / (N.wi)`` as :class:`Phong`.
     """
 
-    ks: float
-    kd: float = 0.0
-    n: float = 1.0
-    reciprocal: ClassVar[bool] = False
-    energy_conserving: ClassVar[bool] = False
-
-    def __post_init__(self):
-        _check(self, ks=(self.ks, 0), kd=(self.kd, 0), n=(self.n, 0))
-
-    def eval(self, wi, wo):
-        wi, wo, ci, _co, above = _geometry(wi, wo)
-        nh = _half(wi, wo)[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = self.ks * np.maximum(nh, 0.0) ** self.n / ci + self.kd
-        return np.where(above, f, 0.0)
+    def _cosine(self, wi, wo, ci, co):
+        return _half(wi, wo)[2]
 
 
 @dataclass(frozen=True)
-class ModifiedBlinnPhong(BRDF):
+class ModifiedBlinnPhong(BlinnPhong):
     """Modified Blinn-Phong ``ks (N.H)^n + kd``: reciprocal, as it drops the ``1 / (N.wi)``.
 
     With ``normalised=True``, ``ks`` and ``kd`` are reflectances and the
@@ -175,19 +182,12 @@ class ModifiedBlinnPhong(BRDF):
     incidence (7% at n = 10; the tests show it) and much less at grazing.
     """
 
-    ks: float
-    kd: float = 0.0
-    n: float = 1.0
     normalised: bool = False
     reciprocal: ClassVar[bool] = True
-    energy_conserving: ClassVar[bool] = False
-
-    def __post_init__(self):
-        _check(self, ks=(self.ks, 0), kd=(self.kd, 0), n=(self.n, 0))
 
     def eval(self, wi, wo):
-        wi, wo, _, _, above = _geometry(wi, wo)
-        nh = np.maximum(_half(wi, wo)[..., 2], 0.0)
+        wi, wo, ci, co, above = _geometry(wi, wo)
+        nh = np.maximum(self._cosine(wi, wo, ci, co), 0.0)
         ks, kd = (self.ks * (self.n + 8) / (8 * np.pi), self.kd / np.pi) if self.normalised else (self.ks, self.kd)
         return np.where(above, ks * nh**self.n + kd, 0.0)
 
@@ -198,6 +198,24 @@ def _masking(name: str):
     return MASKING[name]
 
 
+def reflection_masking(masking: str, distribution, wi, wo, hz, cos_h) -> np.ndarray:
+    """``G(wi, wo, h)`` of :data:`MASKING` for reflection, h the half vector of unit ``wi``, ``wo``.
+
+    There ``wi.h = wo.h = cos_h > 0``, so the ``chi+`` factors are 1 and
+    Smith's terms need ``wi`` and ``wo`` alone: Lambda is computed once per
+    direction, not once per pair. ``hz``: the cosine of h with the normal.
+    """
+    if masking == "smith":
+        return distribution.G1(wi) * distribution.G1(wo)
+    if masking == "height-correlated":
+        up = (wi[..., 2] > 0) & (wo[..., 2] > 0)
+        with np.errstate(invalid="ignore"):
+            return np.where(up, 1.0 / (1.0 + distribution.Lambda(wi) + distribution.Lambda(wo)), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # v-groove
+        g = np.minimum(1.0, 2 * hz * np.minimum(wi[..., 2], wo[..., 2]) / cos_h)
+    return np.where((cos_h > 0) & (hz > 0) & (g > 0), g, 0.0)
+
+
 def _microfacet_specular(distribution, fresnel, masking, wi, wo) -> tuple[np.ndarray, np.ndarray]:
     """``F(wi.h) D(h) G(wi, wo, h)``, 0 unless both directions are above the horizon, and ``cos_i cos_o``.
 
@@ -206,12 +224,11 @@ def _microfacet_specular(distribution, fresnel, masking, wi, wo) -> tuple[np.nda
     """
     wi, wo = unit(wi), unit(wo)
     ci, co = wi[..., 2], wo[..., 2]
-    h = _half(wi, wo)
-    dgf = distribution.D(h) * _masking(masking)(distribution, wi, wo, h)
+    hx, hy, hz, cos_h = _half(wi, wo)
+    dgf = distribution.D_xyz(hx, hy, hz) * reflection_masking(masking, distribution, wi, wo, hz, cos_h)
     if fresnel is not None:
-        dgf = dgf * fresnel(dot(wi, h))
-    cc = ci * co
-    return np.where((ci > 0) & (co > 0), np.nan_to_num(dgf, nan=0.0), 0.0), cc
+        dgf = dgf * fresnel(cos_h)
+    return np.where((ci > 0) & (co > 0), dgf, 0.0), ci * co
 
 
 @dataclass(frozen=True)
@@ -270,7 +287,7 @@ class CookTorrance(BRDF):
 
     def __post_init__(self):
         _masking(self.masking)
-        _check(self, rho_d=(self.rho_d, 0), s=(self.s, 0))
+        _check(self, rho_d=self.rho_d, s=self.s)
         if self.s > 1:
             raise GonioError(f"CookTorrance s = {self.s!r}: must be in [0, 1] (s + d = 1)")
 
@@ -304,13 +321,14 @@ class Ward(BRDF):
     def __post_init__(self):
         lobe = Beckmann(self.alpha_x, self.alpha_y, self.rotation)  # checks the roughness
         object.__setattr__(self, "alpha_y", lobe.alpha_y)
-        _check(self, rho_s=(self.rho_s, 0), rho_d=(self.rho_d, 0))
+        _check(self, rho_s=self.rho_s, rho_d=self.rho_d)
 
     def eval(self, wi, wo):
         wi, wo, ci, co, above = _geometry(wi, wo)
+        hx, hy, hz, _ = _half(wi, wo)
         lobe = Beckmann(self.alpha_x, self.alpha_y, self.rotation)
-        t2, _ = lobe.stretched_tan2(_half(wi, wo))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            t2 = lobe.stretched_sin2(hx, hy, hz) / (hz * hz)
             spec = np.exp(-t2) / (4 * np.pi * self.alpha_x * self.alpha_y * np.sqrt(ci * co))
         return np.where(above, self.rho_s * np.nan_to_num(spec, nan=0.0) + self.rho_d / np.pi, 0.0)
 
@@ -334,7 +352,7 @@ class OrenNayar(BRDF):
     energy_conserving: ClassVar[bool] = False
 
     def __post_init__(self):
-        _check(self, sigma=(self.sigma, 0), albedo=(self.albedo, 0))
+        _check(self, sigma=self.sigma, albedo=self.albedo)
 
     def eval(self, wi, wo):
         wi, wo, ci, co, above = _geometry(wi, wo)

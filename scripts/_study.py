@@ -27,11 +27,15 @@ def table_for(name: str, raw: dict, fresh: bool = False) -> tuple[gonio.BRDFTabl
     return table, seconds
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as f:
+def publish(name: str, rows: list[dict], summary: list[str]) -> None:
+    """Write ``rows`` to ``outputs/studies/<name>.csv`` and the Markdown ``summary`` lines to ``<name>.md``."""
+    with open(OUT / f"{name}.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
+    text = [*summary, "", f"Produced by `python scripts/{name}.py`; the rows are in `{name}.csv`."]
+    (OUT / f"{name}.md").write_text("\n".join(text) + "\n")
+    print(f"wrote {OUT / name}.csv and .md")
 
 
 def markdown_table(rows: list[dict], columns: dict) -> str:

@@ -19,7 +19,7 @@ import argparse
 import json
 
 import numpy as np
-from _study import OUT, markdown_table, table_for, write_csv
+from _study import OUT, markdown_table, publish, table_for
 
 import gonio
 from gonio import compare
@@ -104,7 +104,6 @@ def main() -> None:
                 )
                 title = f"brushed (noise {noise}, brushing {rotation:g} deg) vs fitted {family}"
                 save(brdf_figure(table, cell, f.comparison, title), OUT / f"{name}_{family}.png")
-    write_csv(OUT / "anisotropy_study.csv", rows)
     columns = {
         "noise alpha": lambda r: r["noise_alpha"],
         "brushing": lambda r: f"{r['brushing_deg']:g} deg",
@@ -133,11 +132,8 @@ def main() -> None:
         f"Anisotropic Beckmann: largest ratio error {100 * worst:.1f}% over the study.",
         "",
         "Figures `brushed_*_beckmann-aniso.png` show the elongated lobe (table, fitted model, difference).",
-        "",
-        "Produced by `python scripts/anisotropy_study.py`.",
     ]
-    (OUT / "anisotropy_study.md").write_text("\n".join(text) + "\n")
-    print(f"wrote {OUT / 'anisotropy_study.md'}")
+    publish("anisotropy_study", rows, text)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import argparse
 import json
 
 import numpy as np
-from _study import OUT, markdown_table, table_for, write_csv
+from _study import OUT, markdown_table, publish, table_for
 
 import gonio
 from gonio import compare
@@ -101,7 +101,6 @@ def main() -> None:
         for f in (fits[0], fits[3]):
             title = f"Gaussian alpha {alpha} vs fitted {f.family}"
             save(brdf_figure(table, cell, f.comparison, title), OUT / f"isotropic_a{alpha:g}_{f.family}.png")
-    write_csv(OUT / "compare_isotropic.csv", rows)
     columns = {
         "alpha": lambda r: r["alpha_target"],
         "model": lambda r: r["model"],
@@ -137,11 +136,8 @@ def main() -> None:
         "which its s absorbs, and its V-groove masking leaves it behind Smith at large roughness. "
         "Phong and Blinn-Phong have no masking, no Fresnel and no foreshortening of the lobe: "
         "their fixed-shape lobes give the plastic look.",
-        "",
-        "Produced by `python scripts/compare_isotropic.py`.",
     ]
-    (OUT / "compare_isotropic.md").write_text("\n".join(text) + "\n")
-    print(f"wrote {OUT / 'compare_isotropic.md'}")
+    publish("compare_isotropic", rows, text)
 
 
 if __name__ == "__main__":

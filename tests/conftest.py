@@ -58,8 +58,9 @@ def shirley_chiu_cell_points(N: int, cell: int, m: int = 24):
     return np.stack([x, y, np.sqrt(np.maximum(0, 1 - x**2 - y**2))], -1).reshape(-1, 3)
 
 
-def synthetic_table(model, incident, outgoing, rays=200_000, noise=0.0, seed=0, k=8):
-    """A table holding a model's cell averages (k x k nodes), with Gaussian noise of Poisson size if asked."""
+def synthetic_table(model, incident, outgoing, rays=200_000, noise=0.0, seed=0, k=None):
+    """A table holding a model's cell averages (k x k nodes per cell, by default as gonio compare projects),
+    with Gaussian noise of Poisson size if asked."""
     table = BRDFTable.empty(incident, outgoing, ["1"], 1, scene="")
     f = project(model, incident, outgoing, k, k)
     s = np.sqrt(f / (rays * outgoing.projected_solid_angle[None, :]))  # one-ray-per-bin Poisson scale

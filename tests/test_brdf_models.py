@@ -275,3 +275,15 @@ def test_bad_parameters_are_refused():
     ):
         with pytest.raises(GonioError):
             make()
+
+
+@pytest.mark.parametrize("masking", ["smith", "height-correlated", "v-groove"])
+@pytest.mark.parametrize("dist", [m.Beckmann(0.3), m.GGX(0.2, 0.5, 0.7), m.Gaussian(0.4)], ids=repr)
+def test_reflection_masking_is_the_general_masking_at_the_half_vector(masking, dist, angles):
+    """The BRDFs' shortcut (chi+ = 1 for a half vector) agrees with MASKING evaluated in full."""
+    ti, pi_, to, po = angles
+    wi, wo = direction(ti, pi_), direction(to, po)
+    h = (wi + wo) / np.linalg.norm(wi + wo, axis=-1, keepdims=True)
+    cos_h = np.sum(wi * h, -1)
+    fast = m.reflection_masking(masking, dist, wi, wo, h[..., 2], cos_h)
+    np.testing.assert_allclose(fast, m.MASKING[masking](dist, wi, wo, h), rtol=1e-12)

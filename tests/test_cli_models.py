@@ -14,8 +14,8 @@ from .conftest import one_line_error, synthetic_table
 
 @pytest.fixture
 def beckmann_file(in_tmp):
-    """A table holding Beckmann(0.3)'s cell averages, with 4 x 4 nodes as gonio compare uses."""
-    table = synthetic_table(m.MicrofacetBRDF(m.Beckmann(0.3)), ShirleyChiu(4), ShirleyChiu(12), k=4)
+    """A table holding Beckmann(0.3)'s cell averages, projected as gonio compare projects."""
+    table = synthetic_table(m.MicrofacetBRDF(m.Beckmann(0.3)), ShirleyChiu(4), ShirleyChiu(12))
     table.save(in_tmp / "b.h5")
     return in_tmp / "b.h5"
 
@@ -44,19 +44,21 @@ def test_compare_lambert_projection_is_exact(in_tmp, capsys):
 
 def test_fit_recovers_alpha_and_writes_a_figure(beckmann_file, capsys):
     args = ["fit", str(beckmann_file), "--model", "beckmann", "--json", "-o", "fit.png", "--incident", "40,10"]
+    args += ["--grid", "24"]
     assert main(args) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["params"]["alpha"] == pytest.approx(0.3, rel=5e-3)
-    assert report["residual"] < 0.01
+    assert report["params"]["alpha"] == pytest.approx(0.3, rel=1e-2)  # a coarser quadrature than the table's
+    assert report["residual"] < 0.02
     assert (beckmann_file.parent / "fit.png").stat().st_size > 10_000
 
 
 def test_angles_on_the_command_line_are_degrees(beckmann_file, capsys):
     args = ["compare", str(beckmann_file), "--model", "ggx-aniso", "--alpha-x", "0.2", "--rotation", "30", "--json"]
+    args += ["--grid", "12"]
     assert main(args) == 0
     assert json.loads(capsys.readouterr().out)["model"]["distribution"]["rotation"] == pytest.approx(np.radians(30))
     args = ["fit", str(beckmann_file), "--model", "ggx", "--anisotropic"]
-    args += ["--alpha-x", "0.2", "--alpha-y", "0.25", "--rotation", "10", "--theta-max", "75"]
+    args += ["--alpha-x", "0.2", "--alpha-y", "0.25", "--rotation", "10", "--theta-max", "75", "--grid", "12"]
     assert main(args) == 0
     first = capsys.readouterr().out.splitlines()[0]
     assert first.startswith("ggx-aniso: alpha_x = ")
@@ -66,6 +68,7 @@ def test_angles_on_the_command_line_are_degrees(beckmann_file, capsys):
 
 def test_fit_holds_fixed_parameters_and_starts_the_others(beckmann_file, capsys):
     args = ["fit", str(beckmann_file), "--model", "ward", "--alpha", "0.25", "--rho-d", "0", "--fix", "rho_d", "--json"]
+    args += ["--grid", "12"]
     assert main(args) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["params"]["rho_d"] == 0
@@ -76,7 +79,7 @@ def test_fit_holds_fixed_parameters_and_starts_the_others(beckmann_file, capsys)
 
 def test_plot_table_alone_and_with_a_model(beckmann_file, capsys):
     assert main(["plot", str(beckmann_file), "--incident", "30,0", "-o", "a.png"]) == 0
-    assert main(["plot", str(beckmann_file), "-o", "b.svg", "--model", "ggx", "--alpha", "0.3"]) == 0
+    assert main(["plot", str(beckmann_file), "-o", "b.svg", "--model", "ggx", "--alpha", "0.3", "--grid", "12"]) == 0
     assert (beckmann_file.parent / "a.png").exists()
     assert (beckmann_file.parent / "b.svg").exists()
     assert not list(beckmann_file.parent.glob("*.partial*"))

@@ -44,7 +44,7 @@ def test_projection_is_the_projected_solid_angle_average_of_both_cells():
 def test_comparing_a_table_with_the_model_it_holds_gives_zero():
     model = m.MicrofacetBRDF(m.GGX(0.25))
     table = synthetic_table(model, ShirleyChiu(4), ShirleyChiu(12))
-    c = C.compare(table, model, k_in=8, k_out=8)
+    c = C.compare(table, model)
     assert c.overall["relative_l2"] < 1e-12
     assert c.overall["chi2"] < 1e-20
     np.testing.assert_allclose(c.albedo_model, c.albedo_table, rtol=1e-12)
@@ -53,8 +53,8 @@ def test_comparing_a_table_with_the_model_it_holds_gives_zero():
 
 def test_chi_square_of_noise_alone_is_one_per_degree_of_freedom():
     model = m.MicrofacetBRDF(m.Beckmann(0.4))
-    table = synthetic_table(model, ShirleyChiu(4), ShirleyChiu(16), noise=1.0, seed=3)
-    c = C.compare(table, model, k_in=8, k_out=8, min_rays=0)
+    table = synthetic_table(model, ShirleyChiu(4), ShirleyChiu(16), noise=1.0, seed=3, k=4)
+    c = C.compare(table, model, k_in=4, k_out=4, min_rays=0)
     dof = c.overall["dof"]
     assert abs(c.overall["chi2_per_dof"] - 1) < 4 * np.sqrt(2 / dof)
     assert c.overall["relative_l2"] == pytest.approx(c.overall["noise_l2"], rel=0.1)
@@ -90,7 +90,7 @@ def test_fit_error_bars_are_the_spread_of_fits_to_independent_noise():
 
 def test_anisotropic_fit_recovers_axes_and_rotation_in_canonical_form():
     truth = m.MicrofacetBRDF(m.Beckmann(0.4, 0.15, np.radians(110)))  # = (0.15, 0.4) at 20 deg
-    table = synthetic_table(truth, ShirleyChiu(4), ShirleyChiu(16))
+    table = synthetic_table(truth, ShirleyChiu(4), ShirleyChiu(16), k=4)
     a_u, a_v, rotation = C.lobe_moments(table)  # the start, read off the lobe at normal incidence
     assert a_u < a_v
     assert abs(np.degrees(rotation) - 20) < 5
@@ -114,7 +114,7 @@ def test_collimated_incidence_compares_and_fits():
     table = synthetic_table(truth, Directions(np.radians([0.0, 30.0, 60.0]), np.zeros(3)), ShirleyChiu(16))
     c = C.compare(table, m.MicrofacetBRDF(m.GGX(0.35)))
     assert 0.01 < c.overall["relative_l2"] < 1
-    assert C.fit(table, "ggx").params["alpha"] == pytest.approx(0.3, rel=0.01)
+    assert C.fit(table, "ggx", grid=16).params["alpha"] == pytest.approx(0.3, rel=0.01)
 
 
 def test_a_table_with_no_finished_cell_is_refused():
@@ -130,7 +130,7 @@ def test_fit_refuses_unknown_families_and_parameters():
         C.fit(table, "torrance")
     with pytest.raises(gonio.GonioError, match="no parameter"):
         C.fit(table, "beckmann", {"roughness": 0.2})
-    assert C.fit(table, "lambert").params["albedo"] == pytest.approx(0.5, rel=1e-6)
+    assert C.fit(table, "lambert", grid=8).params["albedo"] == pytest.approx(0.5, rel=1e-6)
 
 
 def test_simulated_gaussian_surface_fits_beckmann_to_its_slope_alpha():
@@ -148,7 +148,7 @@ def test_simulated_gaussian_surface_fits_beckmann_to_its_slope_alpha():
     hf = gonio.Heightfield.gaussian(resolution=256, correlation_length=1 / 32, alpha=0.4, seed=2)
     ax, ay = gonio.surface_stats(hf).alpha
     alpha = np.sqrt((ax**2 + ay**2) / 2)
-    beckmann = C.fit(table, "beckmann")
+    beckmann = C.fit(table, "beckmann", grid=32)
     assert beckmann.params["alpha"] == pytest.approx(alpha, rel=0.05)
-    phong = C.fit(table, "phong")
+    phong = C.fit(table, "phong", grid=32)
     assert phong.residual > 2 * beckmann.residual
