@@ -77,6 +77,17 @@ def test_fit_holds_fixed_parameters_and_starts_the_others(beckmann_file, capsys)
     assert "--fix sigma: ward takes alpha, rho_s, rho_d" in capsys.readouterr().err
 
 
+def test_chi_square_weighted_fit_of_a_noisy_table(in_tmp, capsys):
+    table = synthetic_table(m.MicrofacetBRDF(m.GGX(0.25)), ShirleyChiu(4), ShirleyChiu(12), rays=50_000, noise=1.0)
+    table.save(in_tmp / "n.h5")
+    args = ["fit", "n.h5", "--model", "ggx", "--weight", "stderr", "--json"]
+    assert main(args) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["weight"] == "stderr"
+    assert report["params"]["alpha"] == pytest.approx(0.25, abs=5 * report["stderr"]["alpha"] + 1e-3)
+    assert 0.8 < report["chi2_per_dof"] < 1.3  # the same nodes as the table: only its noise is left
+
+
 def test_plot_table_alone_and_with_a_model(beckmann_file, capsys):
     assert main(["plot", str(beckmann_file), "--incident", "30,0", "-o", "a.png"]) == 0
     assert main(["plot", str(beckmann_file), "-o", "b.svg", "--model", "ggx", "--alpha", "0.3", "--grid", "12"]) == 0
