@@ -130,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--incident", type=_direction, metavar="THETA,PHI", help="incident direction of the figure")
         p.add_argument("--theta-max", type=_positive_float, metavar="DEG", help="leave out cells beyond this theta")
         p.add_argument("--threads", type=_non_negative_int, default=0, help="threads, 0 = all cores")
+        p.add_argument("--channel", default="0", help="channel of the table: its index, name or wavelength (default 0)")
         p.add_argument(
             "--grid",
             type=_positive_int,
@@ -304,20 +305,31 @@ def _cmd_simulate(args) -> int:
 
 
 def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float, threads: int) -> None:
-    albedo = table.albedo()[:, 0]
+    albedo, absorbed = table.albedo(), table.energy["absorbed"]
     rel = table.relative_error()[:, 0]
-    inc = table.incident
+    inc, names = table.incident, [str(c) for c in table.channels]
     print(f"scene: {scene.source}")
     print(
         f"incident: {inc.scheme} {inc.resolution} ({inc.n} cells), "
         f"receiver: {table.outgoing.scheme} {table.outgoing.resolution} ({table.outgoing.n} cells)"
     )
-    print(" cell  theta_i  phi_i   albedo  trapped  unresolved  rel.err")
+    if len(names) > 1:
+        print(f"channels: {', '.join(names)} (albedo and absorbed per channel; rel.err of the first)")
+    many = len(names) > 4  # then the range over channels
+
+    def per_channel(row: np.ndarray) -> str:
+        return f"{row.min():.4f}-{row.max():.4f}" if many else " ".join(f"{v:.4f}" for v in row)
+
+    width = max(8, len(per_channel(albedo[0])))
+    fresnel = scene.effects["fresnel"] != "none"
+    extra = f"  {'absorbed':>{width}}" if fresnel else ""
+    print(f" cell  theta_i  phi_i  {'albedo':>{width}}{extra}  trapped  unresolved  rel.err")
     for i in range(inc.n):
+        extra = f"  {per_channel(absorbed[i]):>{width}}" if fresnel else ""
         print(
-            f"{i:5d} {np.degrees(inc.theta_center[i]):7.1f} {np.degrees(inc.phi_center[i]):6.1f} "
-            f"{albedo[i]:8.4f} {table.energy['trapped'][i, 0]:8.4f} {table.energy['unresolved'][i, 0]:10.2e} "
-            f"{rel[i]:8.2%}"
+            f"{i:5d} {np.degrees(inc.theta_center[i]):7.1f} {np.degrees(inc.phi_center[i]):6.1f}  "
+            f"{per_channel(albedo[i]):>{width}}{extra} {table.energy['trapped'][i, 0]:8.4f} "
+            f"{table.energy['unresolved'][i, 0]:10.2e} {rel[i]:8.2%}"
         )
     rays, segments = int(table.stats["rays"].sum()), int(table.stats["segments"].sum())
     print(
@@ -428,19 +440,41 @@ def _figure_cell(table: BRDFTable, args) -> int:
     return int(done[np.argmin(np.abs(table.incident.theta_center[done] - np.radians(30)))])
 
 
+def _channel(table: BRDFTable, text: str) -> int:
+    """The channel named on the command line: an index, a name ("G") or a wavelength ("550")."""
+    labels = [str(c) for c in table.channels]
+    for k, label in enumerate(labels):
+        if text == label or (table.channels.dtype.kind == "f" and _same_number(text, table.channels[k])):
+            return k
+    if text.isdigit() and int(text) < len(labels):
+        return int(text)
+    raise GonioError(f"--channel {text}: the table has channels {', '.join(labels)} (or give an index)")
+
+
+def _same_number(text: str, value: float) -> bool:
+    try:
+        return float(text) == float(value)
+    except ValueError:
+        return False
+
+
 def _theta_max(args):
     return None if args.theta_max is None else np.radians(args.theta_max)
 
 
 def _cmd_plot(args) -> int:
     table = BRDFTable.load(args.table)
+    channel = _channel(table, args.channel)
     comparison = None
     if args.model is not None:
         model = cmp.build(args.model, _model_params(args))
-        comparison = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads, grid=args.grid)
+        comparison = cmp.compare(
+            table, model, channel=channel, theta_max=_theta_max(args), threads=args.threads, grid=args.grid
+        )
     elif _model_params(args):
         raise GonioError("model parameters need --model")
-    save(brdf_figure(table, _figure_cell(table, args), comparison, title=str(args.table)), args.output)
+    figure = brdf_figure(table, _figure_cell(table, args), comparison, title=str(args.table), channel=channel)
+    save(figure, args.output)
     print(f"wrote {args.output}")
     return 0
 
@@ -467,10 +501,12 @@ def _cmd_compare(args) -> int:
     params = cmp.resolve(args.model, _model_params(args))
     model = cmp.build(args.model, params)
     began = time.perf_counter()
-    c = cmp.compare(table, model, theta_max=_theta_max(args), threads=args.threads, grid=args.grid)
+    channel = _channel(table, args.channel)
+    c = cmp.compare(table, model, channel=channel, theta_max=_theta_max(args), threads=args.threads, grid=args.grid)
     seconds = time.perf_counter() - began
     if args.output:
-        save(brdf_figure(table, _figure_cell(table, args), c, title=f"{args.table} vs {args.model}"), args.output)
+        title = f"{args.table} vs {args.model}"
+        save(brdf_figure(table, _figure_cell(table, args), c, title=title, channel=channel), args.output)
     if args.json:
         print(_json(c.to_dict() | {"seconds": seconds}))
         return 0
@@ -490,6 +526,7 @@ def _cmd_fit(args) -> int:
     if unknown:
         raise GonioError(f"--fix {unknown[0]}: {family} takes {', '.join(values)}")
     fixed = {name: values[name] for name in args.fix}
+    channel = _channel(table, args.channel)
     start = {k: v for k, v in given.items() if k not in fixed}
     result = cmp.fit(
         table,
@@ -500,10 +537,11 @@ def _cmd_fit(args) -> int:
         theta_max=_theta_max(args),
         threads=args.threads,
         grid=args.grid,
+        channel=channel,
     )
     if args.output:
-        cell = _figure_cell(table, args)
-        save(brdf_figure(table, cell, result.comparison, title=f"{args.table}: fitted {family}"), args.output)
+        cell, title = _figure_cell(table, args), f"{args.table}: fitted {family}"
+        save(brdf_figure(table, cell, result.comparison, title=title, channel=channel), args.output)
     if args.json:
         print(_json(result.to_dict()))
         return 0

@@ -1,16 +1,116 @@
-"""Per-hit optics of a facet.
+"""Per-hit optics of a facet: mirror reflection, and the power a ray keeps, per channel.
 
-Facets are perfect mirrors; the directions of the reflected rays follow the
-law of reflection and each ray keeps its power (F = 1).
+Facets are perfect mirrors; reflected rays follow the law of reflection.
+With ``fresnel = "none"`` (the default) every ray keeps its power, F = 1,
+and the simulation carries no weights at all. Otherwise each ray carries
+one weight per channel, multiplied at every hit by the Fresnel reflectance
+of the facet at the local angle of incidence (:mod:`gonio.fresnel`); the
+geometry is traced once for all channels.
+
+Channels: one achromatic channel ``"1"`` unless the scene names wavelengths
+in nm, or ``"rgb"``: channels R, G, B at the CIE 1931 RGB primaries 700,
+546.1 and 435.8 nm (CIE 1932), where a material's index is evaluated.
+
+Materials (``material = "Al" | "Ag" | "Au" | "Cu"``) are tabulated complex
+indices in ``gonio/data``, interpolated linearly in wavelength:
+Johnson & Christy (1972) for the noble metals, Rakić (1995) for aluminium,
+as published in the refractiveindex.info database (public domain).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+
 import numpy as np
 
+from .errors import GonioError
+from .fresnel import Conductor, Dielectric, Schlick
 from .vec import dot
+
+RGB = {"R": 700.0, "G": 546.1, "B": 435.8}
+MATERIALS = ("Ag", "Al", "Au", "Cu")
 
 
 def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Mirror reflection of travel directions ``d`` about unit normals ``n``. ``(k, 3), (k, 3) -> (k, 3)``"""
     return d - (2 * dot(d, n))[:, None] * n
+
+
+@cache
+def _material_table(name: str) -> np.ndarray:
+    text = resources.files("gonio").joinpath("data", f"{name}.csv").read_text(encoding="utf-8")
+    return np.loadtxt(text.splitlines(), delimiter=",", comments="#", skiprows=3)
+
+
+def material_index(name: str, wavelength_nm) -> tuple[np.ndarray, np.ndarray]:
+    """Complex index ``(n, k)`` of a shipped material at wavelengths in nm (linear interpolation)."""
+    if name not in MATERIALS:
+        raise GonioError(f"material {name!r}: must be one of {', '.join(MATERIALS)}")
+    table = _material_table(name)
+    wl = np.atleast_1d(np.asarray(wavelength_nm, dtype=float))
+    lo, hi = table[0, 0], table[-1, 0]
+    if np.any((wl < lo) | (wl > hi)):
+        raise GonioError(f"material {name!r} is tabulated from {lo:g} to {hi:g} nm; channels ask for {wl.tolist()}")
+    return np.interp(wl, table[:, 0], table[:, 1]), np.interp(wl, table[:, 0], table[:, 2])
+
+
+def channel_labels(channels) -> np.ndarray:
+    """The ``/channels`` of a table: ``["1"]``, ``["R", "G", "B"]`` or the wavelengths in nm."""
+    if channels is None:
+        return np.array(["1"])
+    if channels == "rgb":
+        return np.array(list(RGB))
+    return np.asarray(channels, dtype=float)
+
+
+def channel_wavelengths(channels) -> np.ndarray | None:
+    """Wavelengths in nm of the channels, or None for the achromatic channel."""
+    if channels is None:
+        return None
+    return np.array(list(RGB.values())) if channels == "rgb" else np.asarray(channels, dtype=float)
+
+
+@dataclass(frozen=True)
+class Optics:
+    """What a facet does to a ray's power: one Fresnel term per channel, or none (F = 1)."""
+
+    channels: np.ndarray  # (C,) labels, as stored in the table
+    fresnel: tuple | None = None  # (C,) Fresnel terms; None: every ray keeps its power
+
+    @classmethod
+    def from_effects(cls, effects: Mapping) -> Optics:
+        """The optics of a validated ``[effects]`` table (see :mod:`gonio.scene`)."""
+        channels = effects.get("channels")
+        labels = channel_labels(channels)
+        kind = effects["fresnel"]
+        if kind == "none":
+            return cls(labels)
+        n, k = _indices(effects, len(labels), channel_wavelengths(channels))
+        if kind == "dielectric":
+            terms = tuple(Dielectric(float(x)) for x in n)
+        elif kind == "conductor":
+            terms = tuple(Conductor(float(a), float(b)) for a, b in zip(n, k, strict=True))
+        else:  # schlick: F0 of the same index at normal incidence
+            terms = tuple(Schlick(float(Conductor(float(a), float(b))(1.0))) for a, b in zip(n, k, strict=True))
+        return cls(labels, terms)
+
+    def reflectance(self, cos_theta: np.ndarray) -> np.ndarray:
+        """Fresnel reflectance per channel at the cosines of incidence on the facets. ``(k,) -> (k, C)``"""
+        return np.stack([f(cos_theta) for f in self.fresnel], axis=-1)
+
+
+def _indices(effects: Mapping, n_channels: int, wavelengths) -> tuple[np.ndarray, np.ndarray]:
+    """``(n, k)`` per channel from ``material`` or ``ior`` (number, [n, k], or a list per channel)."""
+    if effects.get("material") is not None:
+        return material_index(effects["material"], wavelengths)
+    ior = effects["ior"]
+    if effects["fresnel"] == "conductor":
+        pairs = np.asarray(ior, dtype=float).reshape(-1, 2)
+    else:
+        pairs = np.stack([np.asarray(ior, dtype=float).reshape(-1), np.zeros(np.size(ior))], -1)
+    if len(pairs) == 1:
+        pairs = np.repeat(pairs, n_channels, axis=0)
+    return pairs[:, 0], pairs[:, 1]

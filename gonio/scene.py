@@ -20,6 +20,7 @@ from typing import Any
 import tomli_w
 
 from .binning import Partition, make_partition
+from .effects import MATERIALS
 from .errors import GonioError
 from .heightfield import BOUNDARIES, Heightfield
 
@@ -87,6 +88,32 @@ def _direction_list(v):
     return [[float(x) for x in p] for p in v]
 
 
+def _number(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _ior(v):
+    """A positive number, a list of them (one per channel), or [n, k] pairs (conductors)."""
+    if _number(v) and v > 0:
+        return float(v)
+    if isinstance(v, list) and v and all(_number(x) and x > 0 for x in v):
+        return [float(x) for x in v]
+    pairs = isinstance(v, list) and v and all(isinstance(p, list) and len(p) == 2 for p in v)
+    if pairs and all(_number(n) and n > 0 and _number(k) and k >= 0 for n, k in v):
+        return [[float(n), float(k)] for n, k in v]
+    raise ValueError("must be a positive number, a list of them (one per channel), or [n, k] pairs")
+
+
+def _channels(v):
+    """ "rgb" or a list of distinct wavelengths in nm."""
+    if v == "rgb":
+        return v
+    ok = isinstance(v, list) and 0 < len(v) <= 1000 and all(_number(x) and 100 <= x <= 100_000 for x in v)
+    if not ok or len(set(v)) != len(v):
+        raise ValueError('must be "rgb" or a list of distinct wavelengths in nm (100 to 100000)')
+    return [float(x) for x in v]
+
+
 _positive = _float(0.0, lo_open=True)
 _positive_or_pair = _one_or_pair(_positive, "a positive number")
 _resolution = _one_or_pair(_int(1, 1 << 16), "a positive integer")
@@ -152,8 +179,7 @@ FINITE_MARGIN = 0.25  # default share of each side of a finite patch kept free o
 _PLANNED = {
     "incident.scheme": ("klems",),
     "receiver.scheme": ("klems",),
-    "effects.fresnel": ("schlick", "dielectric", "conductor"),
-    "effects": ("ior", "material", "channels", "facet", "albedo", "transmission", "symmetry"),
+    "effects": ("facet", "albedo", "transmission", "symmetry"),
     "simulation": ("target_error", "sampler"),
 }
 _SECTIONS = {
@@ -172,7 +198,12 @@ _SECTIONS = {
         "seed": (_int(0), 0),
         "threads": (_int(0, 4096), 0),
     },
-    "effects": {"fresnel": (_choice("none"), "none")},
+    "effects": {
+        "fresnel": (_choice("none", "schlick", "dielectric", "conductor"), "none"),
+        "ior": (_ior, None),
+        "material": (_choice(*MATERIALS), None),
+        "channels": (_channels, None),
+    },
 }
 _DEFAULT_RESOLUTION = {"incident": 8, "receiver": 32}
 
@@ -232,6 +263,40 @@ def _check_surface(raw: Mapping, base_dir: Path) -> dict:
     return surface
 
 
+def _check_effects(effects: dict) -> None:
+    """Keys of [effects] that only make sense together; a material without channels gets "rgb"."""
+    kind, ior, material = effects["fresnel"], effects.get("ior"), effects.get("material")
+    if kind == "none":
+        for key in ("ior", "material"):
+            if key in effects:
+                raise GonioError(
+                    f"scene key effects.{key} needs fresnel = 'dielectric', 'conductor' or 'schlick' "
+                    "(fresnel is 'none': facets reflect everything)"
+                )
+        return
+    if (ior is None) == (material is None):
+        what = "both" if ior is not None else "neither"
+        raise GonioError(f"fresnel = {kind!r} needs ior or material, not {what}")
+    if material is not None:
+        if kind == "dielectric":
+            raise GonioError(f"material = {material!r} is a conductor; use fresnel = 'conductor' or 'schlick'")
+        effects.setdefault("channels", "rgb")
+        return
+    channels = effects.get("channels")
+    n_channels = 1 if channels is None else 3 if channels == "rgb" else len(channels)
+    pairs = isinstance(ior, list) and isinstance(ior[0], list)
+    if kind == "conductor":
+        if not (pairs or (isinstance(ior, list) and len(ior) == 2)):
+            raise GonioError(f"fresnel = 'conductor' needs ior = [n, k] or one [n, k] per channel, got {ior!r}")
+        per_channel = len(ior) if pairs else 1
+    else:
+        if pairs:
+            raise GonioError(f"fresnel = {kind!r} takes a real ior (a number or one per channel), got {ior!r}")
+        per_channel = len(ior) if isinstance(ior, list) else 1
+    if per_channel not in (1, n_channels):
+        raise GonioError(f"effects.ior gives {per_channel} indices for {n_channels} channels")
+
+
 def _check_partition(name: str, section: dict) -> None:
     scheme = section["scheme"]
     if scheme == "directions":
@@ -282,6 +347,7 @@ class Scene:
         checked = {name: _check_table(name, raw.get(name, {}), spec) for name, spec in _SECTIONS.items()}
         for name in ("incident", "receiver"):
             _check_partition(name, checked[name])
+        _check_effects(checked["effects"])
         return cls(_freeze(surface), *(_freeze(checked[name]) for name in _SECTIONS), source=source)
 
     @classmethod

@@ -12,6 +12,9 @@ outgoing cell j and counted in bounce order k. Then (DESIGN §3)
 and its standard error follows from the per-bin sums of the ray weights
 (``w`` and ``w^2``) as for a mean of independent rays; the stratification of
 directions only lowers the true error, so the bars err on the safe side.
+Without Fresnel every weight is 1 and the sums are counts; with it
+(:class:`gonio.effects.Optics`) a ray's weight per channel is the product of
+the facet reflectances along its path, and the rest is `absorbed`.
 
 A ray still bouncing after ``max_bounces`` reflections is `trapped`
 (with ``max_bounces = 1`` that is exactly the masking of microfacet theory);
@@ -35,16 +38,17 @@ import numpy as np
 from tqdm import tqdm
 
 from .binning import Partition
-from .effects import reflect
+from .effects import Optics, reflect
 from .errors import GonioError
 from .mesh import Tile, build_tile
 from .scene import FINITE_MARGIN, Scene
 from .table import BRDFTable, TableWriter, partial_path
 from .tracer import Tracer, resolve_threads
+from .vec import dot
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
 ORIGIN_GRID = 64  # origins come bucket by bucket on a 64 x 64 grid: coherent rays, ~2x Embree speed
-CHANNELS = np.array(["1"])  # one achromatic channel
+ACHROMATIC = Optics(np.array(["1"]))  # one channel, F = 1
 
 
 @dataclass
@@ -136,52 +140,91 @@ def trace_cell(
     rng: np.random.Generator,
     stop: threading.Event | None = None,
     margin: float = FINITE_MARGIN,
+    optics: Optics = ACHROMATIC,
 ) -> CellResult:
     """Simulate one incident cell (see the module docstring).
 
     ``stop``, when set, ends the cell at its next batch with :class:`Cancelled`.
-    ``margin`` applies to finite patches (:func:`primary_rays`).
+    ``margin`` applies to finite patches (:func:`primary_rays`). ``optics``
+    says what a hit does to a ray's power; without Fresnel terms no weights
+    are carried and every estimate comes from counts.
     """
     start = time.perf_counter()
     tile = tracer.tile
-    n_out = outgoing.n
-    counts = np.zeros(n_out)
-    by_bounce = np.zeros(max_bounces)
-    trapped = unresolved = 0
+    tally = _Tally(outgoing, max_bounces, len(optics.channels))
+    weighted = optics.fresnel is not None
     segments = 0
     for first in range(0, rays, BATCH):
         if stop is not None and stop.is_set():
             raise Cancelled
         n = min(BATCH, rays - first)
         o, d = primary_rays(tile, incident, cell, n, rng, margin)
+        w = np.ones((n, len(optics.channels))) if weighted else None
         exclude = None
         for bounce in range(max_bounces + 1):
             tr = tracer.trace(o, d, exclude)
             segments += tr.segments
-            unresolved += len(tr.lost)
+            tally.add("unresolved", tr.lost, w)
             if bounce == 0:
-                unresolved += len(tr.escaped)  # a downward ray cannot escape; count, never hide
+                tally.add("unresolved", tr.escaped, w)  # a downward ray cannot escape; count, never hide
             else:
-                counts += np.bincount(outgoing.cell_of(d.take(tr.escaped, axis=0)), minlength=n_out)
-                by_bounce[bounce - 1] += len(tr.escaped)
+                tally.escape(bounce, outgoing.cell_of(d.take(tr.escaped, axis=0)), tr.escaped, w)
             if bounce == max_bounces:
-                trapped += len(tr.hit)
+                tally.add("trapped", tr.hit, w)
                 break
             if len(tr.hit) == 0:
                 break
-            d = reflect(d.take(tr.hit, axis=0), tr.normal)
+            d = d.take(tr.hit, axis=0)
+            if weighted:
+                F = optics.reflectance(-dot(d, tr.normal))
+                w = w.take(tr.hit, axis=0)
+                tally.absorbed += np.sum(w * (1 - F), axis=0)
+                w = w * F
+            d = reflect(d, tr.normal)
             o = tr.point + tile.epsilon * tr.normal
             exclude = tr.prim
-    # Unit weights (every ray keeps its power): sum w = sum w^2 = the count.
-    brdf, stderr = bin_estimate(counts[:, None], counts[:, None], rays, outgoing.projected_solid_angle)
+    brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, rays, outgoing.projected_solid_angle)
     energy = {
-        "reflected": np.array([by_bounce.sum() / rays]),
-        "absorbed": np.zeros(1),
-        "trapped": np.array([trapped / rays]),
-        "unresolved": np.array([unresolved / rays]),
-        "by_bounce": (by_bounce / rays)[:, None],
+        "reflected": tally.by_bounce.sum(axis=0) / rays,
+        "absorbed": tally.absorbed / rays,
+        "trapped": tally.trapped / rays,
+        "unresolved": tally.unresolved / rays,
+        "by_bounce": tally.by_bounce / rays,
     }
     return CellResult(cell, brdf, stderr, energy, rays, segments, time.perf_counter() - start)
+
+
+class _Tally:
+    """Sums of one cell's ray weights: per outgoing bin (w and w^2), per bounce, and per fate.
+
+    ``w`` is ``None`` for rays that keep all their power: then every sum is a count.
+    """
+
+    def __init__(self, outgoing: Partition, max_bounces: int, channels: int):
+        self.n_out = outgoing.n
+        self.sum_w = np.zeros((outgoing.n, channels))
+        self.sum_w2 = np.zeros((outgoing.n, channels))
+        self.by_bounce = np.zeros((max_bounces, channels))
+        self.absorbed = np.zeros(channels)
+        self.trapped = np.zeros(channels)
+        self.unresolved = np.zeros(channels)
+
+    def add(self, fate: str, rays: np.ndarray, w: np.ndarray | None) -> None:
+        total = getattr(self, fate)
+        total += len(rays) if w is None else np.sum(w.take(rays, axis=0), axis=0)
+
+    def escape(self, bounce: int, cells: np.ndarray, rays: np.ndarray, w: np.ndarray | None) -> None:
+        if w is None:
+            counts = np.bincount(cells, minlength=self.n_out)
+            self.sum_w += counts[:, None]
+            self.sum_w2 += counts[:, None]
+            self.by_bounce[bounce - 1] += len(rays)
+            return
+        we = w.take(rays, axis=0)
+        for c in range(we.shape[1]):
+            self.sum_w[:, c] += np.bincount(cells, weights=we[:, c], minlength=self.n_out)
+            self.sum_w2[:, c] += np.bincount(cells, weights=we[:, c] ** 2, minlength=self.n_out)
+        self.by_bounce[bounce - 1] += we.sum(axis=0)
 
 
 def bin_estimate(sum_w: np.ndarray, sum_w2: np.ndarray, rays: int, P: np.ndarray):
@@ -243,7 +286,8 @@ def simulate(
     """
     sim = scene.simulation
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
-    table = BRDFTable.empty(incident, outgoing, CHANNELS, sim["max_bounces"], scene.to_toml())
+    optics = Optics.from_effects(scene.effects)
+    table = BRDFTable.empty(incident, outgoing, optics.channels, sim["max_bounces"], scene.to_toml())
     if resume and output is None:
         raise GonioError("resume needs the output file of the interrupted run")
     if output is not None:
@@ -279,6 +323,7 @@ def simulate(
                     np.random.default_rng(streams[i]),
                     stop,
                     scene.surface.get("margin", FINITE_MARGIN),
+                    optics,
                 )
                 for i in todo
             ]
