@@ -1,11 +1,17 @@
-"""Per-hit optics of a facet: mirror reflection, and the power a ray keeps, per channel.
+"""Per-hit optics of a facet: where a ray goes, and the power it keeps, per channel.
 
-Facets are perfect mirrors; reflected rays follow the law of reflection.
-With ``fresnel = "none"`` (the default) every ray keeps its power, F = 1,
-and the simulation carries no weights at all. Otherwise each ray carries
-one weight per channel, multiplied at every hit by the Fresnel reflectance
-of the facet at the local angle of incidence (:mod:`gonio.fresnel`); the
-geometry is traced once for all channels.
+Facets are perfect mirrors (``facet = "mirror"``, the default): reflected
+rays follow the law of reflection. With ``fresnel = "none"`` every ray keeps
+its power, F = 1, and the simulation carries no weights at all. Otherwise
+each ray carries one weight per channel, multiplied at every hit by the
+Fresnel reflectance of the facet at the local angle of incidence
+(:mod:`gonio.fresnel`); the geometry is traced once for all channels.
+
+Lambertian facets (``facet = "lambertian"``) scatter each ray into a
+cosine-distributed direction about the facet normal and keep ``albedo`` of
+its power: the microfacet regime of Oren and Nayar (1994). Directions come
+from Malley's method in the orthonormal basis of Duff et al. (2017,
+"Building an orthonormal basis, revisited", JCGT 6(1)).
 
 Channels: one achromatic channel ``"1"`` unless the scene names wavelengths
 in nm, or ``"rgb"``: channels R, G, B at the CIE 1931 RGB primaries 700,
@@ -73,12 +79,44 @@ def channel_wavelengths(channels) -> np.ndarray | None:
     return np.array(list(RGB.values())) if channels == "rgb" else np.asarray(channels, dtype=float)
 
 
+def cosine_about(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Directions with density ``cos / pi`` about unit normals ``n``. ``(k, 3) -> (k, 3)``"""
+    u1, u2 = rng.random(len(n)), rng.random(len(n))
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    x, y, z = r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - u1)
+    nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
+    sign = np.copysign(1.0, nz)
+    a = -1 / (sign + nz)
+    b = nx * ny * a
+    t = np.stack([1 + sign * nx * nx * a, sign * b, -sign * nx], -1)
+    s = np.stack([b, sign + ny * ny * a, -ny], -1)
+    return x[:, None] * t + y[:, None] * s + z[:, None] * n
+
+
 @dataclass(frozen=True)
 class Optics:
-    """What a facet does to a ray's power: one Fresnel term per channel, or none (F = 1)."""
+    """What a facet does to a ray: mirror or Lambertian scattering, and the power kept per channel."""
 
     channels: np.ndarray  # (C,) labels, as stored in the table
-    fresnel: tuple | None = None  # (C,) Fresnel terms; None: every ray keeps its power
+    fresnel: tuple | None = None  # (C,) Fresnel terms of mirror facets; None: F = 1
+    facet: str = "mirror"
+    albedo: np.ndarray | None = None  # (C,) of Lambertian facets
+
+    @property
+    def weighted(self) -> bool:
+        """Whether rays lose power at hits, and so carry weights."""
+        return self.fresnel is not None or (self.albedo is not None and bool(np.any(self.albedo != 1)))
+
+    def scatter(self, d: np.ndarray, n: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+        """New directions of rays travelling along ``d`` that hit facets of normal ``n``, and the power kept.
+
+        ``(k, 3), (k, 3) -> (k, 3), (k, C) or None`` (None: all of it).
+        """
+        if self.facet == "lambertian":
+            kept = None if not self.weighted else np.broadcast_to(self.albedo, (len(d), len(self.albedo)))
+            return cosine_about(n, rng), kept
+        kept = None if self.fresnel is None else self.reflectance(-dot(d, n))
+        return reflect(d, n), kept
 
     @classmethod
     def from_effects(cls, effects: Mapping) -> Optics:
@@ -86,6 +124,9 @@ class Optics:
         channels = effects.get("channels")
         labels = channel_labels(channels)
         kind = effects["fresnel"]
+        if effects.get("facet", "mirror") == "lambertian":
+            albedo = np.broadcast_to(np.asarray(effects.get("albedo", 1.0), dtype=float), (len(labels),))
+            return cls(labels, facet="lambertian", albedo=albedo.copy())
         if kind == "none":
             return cls(labels)
         n, k = _indices(effects, len(labels), channel_wavelengths(channels))

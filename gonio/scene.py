@@ -104,6 +104,15 @@ def _ior(v):
     raise ValueError("must be a positive number, a list of them (one per channel), or [n, k] pairs")
 
 
+def _albedo(v):
+    """A reflectance in [0, 1], or a list of them (one per channel)."""
+    if _number(v) and 0 <= v <= 1:
+        return float(v)
+    if isinstance(v, list) and v and all(_number(x) and 0 <= x <= 1 for x in v):
+        return [float(x) for x in v]
+    raise ValueError("must be a reflectance in [0, 1] or a list of them (one per channel)")
+
+
 def _channels(v):
     """ "rgb" or a list of distinct wavelengths in nm."""
     if v == "rgb":
@@ -179,7 +188,7 @@ FINITE_MARGIN = 0.25  # default share of each side of a finite patch kept free o
 _PLANNED = {
     "incident.scheme": ("klems",),
     "receiver.scheme": ("klems",),
-    "effects": ("facet", "albedo", "transmission", "symmetry"),
+    "effects": ("transmission", "symmetry"),
     "simulation": ("target_error", "sampler"),
 }
 _SECTIONS = {
@@ -203,6 +212,8 @@ _SECTIONS = {
         "ior": (_ior, None),
         "material": (_choice(*MATERIALS), None),
         "channels": (_channels, None),
+        "facet": (_choice("mirror", "lambertian"), "mirror"),
+        "albedo": (_albedo, None),
     },
 }
 _DEFAULT_RESOLUTION = {"incident": 8, "receiver": 32}
@@ -266,6 +277,16 @@ def _check_surface(raw: Mapping, base_dir: Path) -> dict:
 def _check_effects(effects: dict) -> None:
     """Keys of [effects] that only make sense together; a material without channels gets "rgb"."""
     kind, ior, material = effects["fresnel"], effects.get("ior"), effects.get("material")
+    channels = effects.get("channels")
+    n_channels = 1 if channels is None else 3 if channels == "rgb" else len(channels)
+    if effects["facet"] == "lambertian":
+        if kind != "none":
+            raise GonioError("facet = 'lambertian' scatters diffusely and takes no Fresnel term; set fresnel = 'none'")
+        albedo = effects.setdefault("albedo", 1.0)
+        if isinstance(albedo, list) and len(albedo) not in (1, n_channels):
+            raise GonioError(f"effects.albedo gives {len(albedo)} values for {n_channels} channels")
+    elif "albedo" in effects:
+        raise GonioError("scene key effects.albedo applies to facet = 'lambertian' (mirror facets reflect by Fresnel)")
     if kind == "none":
         for key in ("ior", "material"):
             if key in effects:
@@ -282,8 +303,6 @@ def _check_effects(effects: dict) -> None:
             raise GonioError(f"material = {material!r} is a conductor; use fresnel = 'conductor' or 'schlick'")
         effects.setdefault("channels", "rgb")
         return
-    channels = effects.get("channels")
-    n_channels = 1 if channels is None else 3 if channels == "rgb" else len(channels)
     pairs = isinstance(ior, list) and isinstance(ior[0], list)
     if kind == "conductor":
         if not (pairs or (isinstance(ior, list) and len(ior) == 2)):

@@ -38,13 +38,12 @@ import numpy as np
 from tqdm import tqdm
 
 from .binning import Partition
-from .effects import Optics, reflect
+from .effects import Optics
 from .errors import GonioError
 from .mesh import Tile, build_tile
 from .scene import FINITE_MARGIN, Scene
 from .table import BRDFTable, TableWriter, partial_path
 from .tracer import Tracer, resolve_threads
-from .vec import dot
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
 ORIGIN_GRID = 64  # origins come bucket by bucket on a 64 x 64 grid: coherent rays, ~2x Embree speed
@@ -152,7 +151,7 @@ def trace_cell(
     start = time.perf_counter()
     tile = tracer.tile
     tally = _Tally(outgoing, max_bounces, len(optics.channels))
-    weighted = optics.fresnel is not None
+    weighted = optics.weighted
     segments = 0
     for first in range(0, rays, BATCH):
         if stop is not None and stop.is_set():
@@ -174,13 +173,11 @@ def trace_cell(
                 break
             if len(tr.hit) == 0:
                 break
-            d = d.take(tr.hit, axis=0)
+            d, kept = optics.scatter(d.take(tr.hit, axis=0), tr.normal, rng)
             if weighted:
-                F = optics.reflectance(-dot(d, tr.normal))
                 w = w.take(tr.hit, axis=0)
-                tally.absorbed += np.sum(w * (1 - F), axis=0)
-                w = w * F
-            d = reflect(d, tr.normal)
+                tally.absorbed += np.sum(w * (1 - kept), axis=0)
+                w = w * kept
             o = tr.point + tile.epsilon * tr.normal
             exclude = tr.prim
     brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, rays, outgoing.projected_solid_angle)
