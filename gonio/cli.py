@@ -331,6 +331,14 @@ def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float,
             f"{per_channel(albedo[i]):>{width}}{extra} {table.energy['trapped'][i, 0]:8.4f} "
             f"{table.energy['unresolved'][i, 0]:10.2e} {rel[i]:8.2%}"
         )
+    target = scene.simulation.get("target_error")
+    if target is not None:
+        met = int(np.sum(table.relative_error().max(axis=1) <= target))
+        r = table.stats["rays"]
+        print(
+            f"target error {target:.2%}: met in {met} of {inc.n} cells with {r.min():,} to {r.max():,} rays per cell "
+            f"(cap {scene.simulation['max_rays_per_cell']:,})"
+        )
     rays, segments = int(table.stats["rays"].sum()), int(table.stats["segments"].sum())
     print(
         f"rays: {rays:,} primary, {segments:,} segments; {rays / seconds / 1e6:.3f} M rays/s, "

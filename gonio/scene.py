@@ -189,7 +189,7 @@ _PLANNED = {
     "incident.scheme": ("klems",),
     "receiver.scheme": ("klems",),
     "effects": ("transmission", "symmetry"),
-    "simulation": ("target_error", "sampler"),
+    "simulation": ("sampler",),
 }
 _SECTIONS = {
     "incident": {
@@ -206,6 +206,8 @@ _SECTIONS = {
         "max_bounces": (_int(1, 1000), 1),
         "seed": (_int(0), 0),
         "threads": (_int(0, 4096), 0),
+        "target_error": (_float(0.0, 1.0, lo_open=True, hi_open=True), None),
+        "max_rays_per_cell": (_int(1, 10**11), None),
     },
     "effects": {
         "fresnel": (_choice("none", "schlick", "dielectric", "conductor"), "none"),
@@ -272,6 +274,19 @@ def _check_surface(raw: Mapping, base_dir: Path) -> dict:
             raise GonioError(f"scene key surface.path is required with generator = {generator!r}")
         surface["path"] = str((base_dir / surface["path"]).resolve())
     return surface
+
+
+def _check_budget(sim: dict) -> None:
+    """max_rays_per_cell belongs to target_error runs (default: 100 x rays_per_cell) and bounds them from above."""
+    if "target_error" not in sim:
+        if "max_rays_per_cell" in sim:
+            raise GonioError("scene key simulation.max_rays_per_cell applies to runs with simulation.target_error")
+        return
+    cap = sim.setdefault("max_rays_per_cell", 100 * sim["rays_per_cell"])
+    if cap < sim["rays_per_cell"]:
+        raise GonioError(
+            f"simulation.max_rays_per_cell = {cap} is below rays_per_cell = {sim['rays_per_cell']} (the first batch)"
+        )
 
 
 def _check_effects(effects: dict) -> None:
@@ -367,6 +382,7 @@ class Scene:
         for name in ("incident", "receiver"):
             _check_partition(name, checked[name])
         _check_effects(checked["effects"])
+        _check_budget(checked["simulation"])
         return cls(_freeze(surface), *(_freeze(checked[name]) for name in _SECTIONS), source=source)
 
     @classmethod

@@ -42,7 +42,7 @@ from .effects import Optics
 from .errors import GonioError
 from .mesh import Tile, build_tile
 from .scene import FINITE_MARGIN, Scene
-from .table import BRDFTable, TableWriter, partial_path
+from .table import BRDFTable, TableWriter, partial_path, relative_error
 from .tracer import Tracer, resolve_threads
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
@@ -140,6 +140,8 @@ def trace_cell(
     stop: threading.Event | None = None,
     margin: float = FINITE_MARGIN,
     optics: Optics = ACHROMATIC,
+    target_error: float | None = None,
+    max_rays: int | None = None,
 ) -> CellResult:
     """Simulate one incident cell (see the module docstring).
 
@@ -147,16 +149,30 @@ def trace_cell(
     ``margin`` applies to finite patches (:func:`primary_rays`). ``optics``
     says what a hit does to a ray's power; without Fresnel terms no weights
     are carried and every estimate comes from counts.
+
+    With ``target_error``, ``rays`` is the first batch: batches of the same
+    size follow until the relative error of the bins holding 90% of the
+    reflected energy (:func:`gonio.table.relative_error`, worst channel) is
+    at most the target, or ``max_rays`` are spent. Stopping on an estimated
+    error favours runs whose noise happened to look small; checking after
+    whole batches keeps that bias well below the error itself.
     """
     start = time.perf_counter()
     tile = tracer.tile
     tally = _Tally(outgoing, max_bounces, len(optics.channels))
     weighted = optics.weighted
-    segments = 0
-    for first in range(0, rays, BATCH):
+    segments = launched = 0
+    budget = rays if target_error is None else max(max_rays or rays, rays)
+    while launched < budget:
+        if target_error is not None and launched >= rays and launched % rays == 0:
+            brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, launched, outgoing.projected_solid_angle)
+            achieved = relative_error(brdf[None], stderr[None], outgoing.projected_solid_angle)
+            if np.nanmax(achieved, initial=0.0) <= target_error:
+                break
         if stop is not None and stop.is_set():
             raise Cancelled
-        n = min(BATCH, rays - first)
+        n = min(BATCH, rays - launched % rays, budget - launched)
+        launched += n
         o, d = primary_rays(tile, incident, cell, n, rng, margin)
         w = np.ones((n, len(optics.channels))) if weighted else None
         exclude = None
@@ -180,15 +196,15 @@ def trace_cell(
                 w = w * kept
             o = tr.point + tile.epsilon * tr.normal
             exclude = tr.prim
-    brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, rays, outgoing.projected_solid_angle)
+    brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, launched, outgoing.projected_solid_angle)
     energy = {
-        "reflected": tally.by_bounce.sum(axis=0) / rays,
-        "absorbed": tally.absorbed / rays,
-        "trapped": tally.trapped / rays,
-        "unresolved": tally.unresolved / rays,
-        "by_bounce": tally.by_bounce / rays,
+        "reflected": tally.by_bounce.sum(axis=0) / launched,
+        "absorbed": tally.absorbed / launched,
+        "trapped": tally.trapped / launched,
+        "unresolved": tally.unresolved / launched,
+        "by_bounce": tally.by_bounce / launched,
     }
-    return CellResult(cell, brdf, stderr, energy, rays, segments, time.perf_counter() - start)
+    return CellResult(cell, brdf, stderr, energy, launched, segments, time.perf_counter() - start)
 
 
 class _Tally:
@@ -321,6 +337,8 @@ def simulate(
                     stop,
                     scene.surface.get("margin", FINITE_MARGIN),
                     optics,
+                    sim.get("target_error"),
+                    sim.get("max_rays_per_cell"),
                 )
                 for i in todo
             ]

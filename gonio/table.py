@@ -58,6 +58,25 @@ def chi_square(z: np.ndarray, fitted: int = 0) -> dict:
     }
 
 
+def relative_error(brdf: np.ndarray, stderr: np.ndarray, P: np.ndarray, mass: float = 0.9) -> np.ndarray:
+    """Largest relative stderr among the bins that hold ``mass`` of each cell's reflected energy.
+
+    Bins are taken in order of decreasing energy ``f_ij P_j`` until their sum
+    reaches ``mass`` of the cell's total. ``(n_in, n_out, C) -> (n_in, C)``;
+    nan where nothing was reflected.
+    """
+    energy = brdf * P[None, :, None]
+    order = np.argsort(-energy, axis=1)
+    e = np.take_along_axis(energy, order, axis=1)
+    rel = np.divide(stderr, brdf, out=np.full_like(brdf, np.nan), where=brdf > 0)
+    rel = np.take_along_axis(rel, order, axis=1)
+    total = e.sum(axis=1, keepdims=True)
+    before = np.cumsum(e, axis=1) - e  # energy in the bins ranked above
+    inside = (before < mass * total) & (e > 0)
+    out = np.where(inside, rel, -np.inf).max(axis=1)
+    return np.where(np.isfinite(out), out, np.nan)
+
+
 @dataclass(frozen=True)
 class Reciprocity:
     """How far ``f_ij`` is from ``f_ji``, absolutely and in units of the error bars.
@@ -152,22 +171,8 @@ class BRDFTable:
         return sum(self.energy[t] for t in self.energy if t != "by_bounce") - 1.0
 
     def relative_error(self, mass: float = 0.9) -> np.ndarray:
-        """Largest relative stderr among the bins that hold ``mass`` of each cell's reflected energy.
-
-        Bins are taken in order of decreasing energy until their sum reaches
-        ``mass`` of the cell's total. ``(n_in, n_channels)``; nan where nothing was reflected.
-        """
-        energy = self.brdf * self.outgoing.projected_solid_angle[None, :, None]
-        order = np.argsort(-energy, axis=1)
-        e = np.take_along_axis(energy, order, axis=1)
-        rel = np.take_along_axis(
-            np.divide(self.stderr, self.brdf, out=np.full_like(self.brdf, np.nan), where=self.brdf > 0), order, axis=1
-        )
-        total = e.sum(axis=1, keepdims=True)
-        before = np.cumsum(e, axis=1) - e  # energy in the bins ranked above
-        inside = (before < mass * total) & (e > 0)
-        out = np.where(inside, rel, -np.inf).max(axis=1)
-        return np.where(np.isfinite(out), out, np.nan)
+        """:func:`relative_error` of every incident cell. ``(n_in, n_channels)``"""
+        return relative_error(self.brdf, self.stderr, self.outgoing.projected_solid_angle, mass)
 
     def rays_per_bin(self) -> np.ndarray:
         """Rays that reached each bin, ``f_ij P_j x rays_i`` (exact for unit weights). ``(n_in, n_out, C)``"""

@@ -92,6 +92,9 @@ def test_relative_surface_path_is_relative_to_the_scene_file(tmp_path):
         ({"incident": {"scheme": "klems"}}, "not available in this version"),
         ({"effects": {"ior": 1.5}}, "effects.ior needs fresnel = "),
         ({"effects": {"transmission": True}}, "effects.transmission is not available"),
+        ({"simulation": {"max_rays_per_cell": 10}}, "applies to runs with simulation.target_error"),
+        ({"simulation": {"target_error": 0.05, "rays_per_cell": 100, "max_rays_per_cell": 10}}, "is below"),
+        ({"simulation": {"target_error": 0}}, r"target_error = 0: must be a number in \(0.0, 1.0\)"),
         ({"incident": {"scheme": "directions", "directions": [[30, 0]], "resolution": 4}}, "does not apply"),
     ],
 )

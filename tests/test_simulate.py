@@ -295,3 +295,36 @@ def test_bin_estimate_is_the_mean_and_standard_error_of_ray_scores(rng):
         score = np.where((bins == j)[:, None], w, 0.0)  # (rays, 2)
         np.testing.assert_allclose(f[j], score.mean(0) / P[j], rtol=1e-12)
         np.testing.assert_allclose(s[j], score.std(0, ddof=1) / np.sqrt(rays) / P[j], rtol=1e-9)
+
+
+def test_target_error_stops_at_the_target_and_its_error_bars_are_honest():
+    """Each cell runs until its error meets the target; an independent 10x run agrees within the bars."""
+    common = {
+        "surface": {"generator": "gaussian", "resolution": 128, "correlation_length": 1 / 16, "alpha": 0.4},
+        "incident": {"resolution": 3},
+        "receiver": {"resolution": 10},
+    }
+    table = run(common | {"simulation": {"rays_per_cell": 4000, "target_error": 0.06, "seed": 1}})
+    rays = table.stats["rays"]
+    assert np.all(table.relative_error()[:, 0] <= 0.06)
+    assert np.all(rays % 4000 == 0)
+    assert rays.min() > 4000
+    assert len(set(rays.tolist())) > 1
+    reference = run(common | {"simulation": {"rays_per_cell": int(10 * rays.max()), "seed": 2}})
+    main = table.rays_per_bin()[..., 0] > 100  # bins with Gaussian error bars
+    z = (table.brdf - reference.brdf)[..., 0][main] / np.hypot(table.stderr, reference.stderr)[..., 0][main]
+    assert abs(np.std(z) - 1) < 0.1
+    assert abs(np.mean(z)) < 0.1
+
+
+def test_ray_cap_bounds_a_target_that_cannot_be_met():
+    table = run(
+        {
+            "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.4},
+            "incident": {"resolution": 2},
+            "receiver": {"resolution": 16},
+            "simulation": {"rays_per_cell": 1000, "target_error": 0.001, "max_rays_per_cell": 3000},
+        }
+    )
+    assert np.all(table.stats["rays"] == 3000)
+    assert np.all(table.relative_error()[:, 0] > 0.001)
