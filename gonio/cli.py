@@ -1,4 +1,6 @@
-"""Command line: ``gonio simulate | info | lookup | surface | plot | compare | fit`` (DESIGN §9). No physics here.
+"""Command line: ``gonio simulate | plan | info | lookup | surface | plot | compare | fit`` (DESIGN §9).
+
+No physics here.
 
 Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 1 internal error, 130 interrupted (finished cells kept for ``--resume``).
@@ -20,9 +22,10 @@ from . import compare as cmp
 from .errors import GonioError, GonioWarning
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, SEAM_LIMIT, Heightfield
 from .mesh import build_tile
+from .plan import make_plan
 from .plot import brdf_figure, save, surface_figure
 from .scene import Scene
-from .simulate import resolve_threads, simulate
+from .simulate import BATCH, calibrate, resolve_threads, simulate
 from .surface import analyse
 from .table import BRDFTable, partial_path
 from .vec import spherical
@@ -89,6 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run of the same scene")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("plan", help="what a scene will run and cost, before anything is traced")
+    p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
+    p.add_argument("--rays", type=_non_negative_int, help="rays per incident cell (overrides the scene)")
+    p.add_argument("--threads", type=_non_negative_int, help="worker threads, 0 = all cores (overrides the scene)")
+    p.add_argument("--no-calibrate", action="store_true", help="skip the timing run (no time estimate)")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
 
     p = sub.add_parser("info", help="describe a BRDF table")
     p.add_argument("table", help="HDF5 table written by gonio")
@@ -280,6 +290,20 @@ def _ratio(a: float, b: float) -> str:
 
 def _span(theta: np.ndarray) -> str:
     return f"{np.degrees(theta.min()):g}-{np.degrees(theta.max()):g}"
+
+
+def _cmd_plan(args) -> int:
+    scene = Scene.default() if args.scene is None else Scene.from_toml(args.scene)
+    scene = scene.replace(rays_per_cell=args.rays, threads=args.threads)
+    plan = make_plan(scene, BATCH)
+    if not args.no_calibrate:
+        plan.calibrated(calibrate(scene))
+    if args.json:
+        print(_json(plan.to_dict(), indent=2))
+        return 0
+    print(f"scene: {scene.source}")
+    print("\n".join(plan.lines()))
+    return 0
 
 
 def _cmd_simulate(args) -> int:
@@ -564,6 +588,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         commands = {
             "simulate": _cmd_simulate,
+            "plan": _cmd_plan,
             "info": _cmd_info,
             "lookup": _cmd_lookup,
             "surface": _cmd_surface,

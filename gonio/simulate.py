@@ -41,6 +41,7 @@ from .binning import Partition
 from .effects import Optics
 from .errors import GonioError
 from .mesh import Tile, build_tile
+from .plan import make_plan
 from .scene import FINITE_MARGIN, Scene
 from .table import BRDFTable, TableWriter, partial_path, relative_error
 from .tracer import Tracer, resolve_threads
@@ -301,6 +302,7 @@ def simulate(
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     optics = Optics.from_effects(scene.effects)
     table = BRDFTable.empty(incident, outgoing, optics.channels, sim["max_bounces"], scene.to_toml())
+    table.plan = make_plan(scene, BATCH).to_json()
     if resume and output is None:
         raise GonioError("resume needs the output file of the interrupted run")
     if output is not None:
@@ -360,6 +362,36 @@ def simulate(
         if writer is not None:
             writer.close()
     return table
+
+
+def calibrate(scene: Scene, rays: int = 50_000) -> dict:
+    """Time the scene on this machine: build its mesh, trace its most normal and most grazing cell on one thread.
+
+    Returns rays, seconds, rays_per_second, segments_per_ray and setup_seconds
+    (mesh and Embree scene), for :meth:`gonio.plan.Plan.calibrated`.
+    """
+    began = time.perf_counter()
+    tracer = Tracer(build_tile(scene.heightfield()))
+    setup = time.perf_counter() - began
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    optics = Optics.from_effects(scene.effects)
+    rays = min(rays, scene.simulation["rays_per_cell"])
+    cells = sorted({int(np.argmin(incident.theta_center)), int(np.argmax(incident.theta_center))})
+    margin, bounces = scene.surface.get("margin", FINITE_MARGIN), scene.simulation["max_bounces"]
+    rng = np.random.default_rng(0)
+    began = time.perf_counter()
+    segments = sum(
+        trace_cell(tracer, incident, outgoing, c, rays, bounces, rng, None, margin, optics).segments for c in cells
+    )
+    seconds = time.perf_counter() - began
+    traced = rays * len(cells)
+    return {
+        "rays": traced,
+        "seconds": seconds,
+        "rays_per_second": traced / seconds,
+        "segments_per_ray": segments / traced,
+        "setup_seconds": setup,
+    }
 
 
 def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> None:

@@ -125,6 +125,7 @@ class BRDFTable:
     energy: dict
     stats: dict
     scene: str = ""
+    plan: str = ""  # JSON of gonio.plan.Plan: the stages that ran and those that were off
     complete: bool = True
     created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
     version: str = field(default_factory=gonio_version)
@@ -279,6 +280,7 @@ class BRDFTable:
             energy=energy,
             stats={name: f["stats"][name][()] for name in f["stats"]},
             scene=str(f.attrs["scene"]),
+            plan=str(f.attrs.get("plan", "")),
             complete=bool(f.attrs["complete"]),
             created=str(f.attrs["created"]),
             version=str(f.attrs["gonio_version"]),
@@ -320,6 +322,8 @@ class TableWriter:
             scene=table.scene,
             complete=False,
         )
+        if table.plan:
+            f.attrs["plan"] = table.plan
         cell_chunks = dict(chunks=(1, n_out, nc), compression="gzip", compression_opts=4, shuffle=True)
         f.create_dataset("brdf", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
         f.create_dataset("stderr", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)

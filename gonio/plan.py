@@ -1,0 +1,145 @@
+"""What a run will do, before anything is traced: the stages on and off, the budget, memory and time.
+
+The stages, ray budget and memory follow from the scene alone
+(:func:`make_plan`); every table stores them (root attribute ``plan``,
+JSON). A time estimate needs a short calibration on this machine
+(:func:`gonio.simulate.calibrate`: build the mesh, trace the most normal and
+the most grazing incident cell on one thread), scaled by
+:meth:`Plan.calibrated` to the whole run assuming linear scaling over the
+threads.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .effects import Optics
+from .scene import Scene
+from .tracer import resolve_threads
+
+BYTES_PER_FACET = 160  # mesh, facet planes and Embree's float32 copy, measured order of magnitude
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    on: bool
+    detail: str
+
+
+@dataclass
+class Plan:
+    """The stages of a run, its budget in rays, its memory in bytes, and (calibrated) its time in seconds."""
+
+    stages: list[Stage]
+    incident_cells: int
+    outgoing_cells: int
+    channels: int
+    facets: int
+    rays: tuple[int, int]  # fewest and most primary rays of the run (equal without target_error)
+    memory: dict
+    threads: int
+    calibration: dict | None = None
+    seconds: tuple[float, float] | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def calibrated(self, calibration: dict) -> Plan:
+        """With the time of the run estimated from a calibration (:func:`gonio.simulate.calibrate`)."""
+        rate, setup = calibration["rays_per_second"], calibration["setup_seconds"]
+        lo, hi = self.rays
+        self.calibration = calibration
+        self.seconds = (setup + lo / (rate * self.threads), setup + hi / (rate * self.threads))
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+    def lines(self) -> list[str]:
+        """The plan as text, one line each."""
+        out = [f"{'on ' if s.on else 'off'}  {s.name:20s} {s.detail}" for s in self.stages]
+        lo, hi = self.rays
+        rays = f"{lo:,}" if lo == hi else f"{lo:,} to {hi:,}"
+        out.append(f"budget: {rays} primary rays over {self.incident_cells} incident cells")
+        mb = {k: v / 2**20 for k, v in self.memory.items()}
+        out.append("memory: " + ", ".join(f"{k} {v:,.1f} MiB" for k, v in mb.items()))
+        if self.calibration is not None:
+            c = self.calibration
+            out.append(
+                f"calibration: {c['rays']:,} rays in {c['seconds']:.2f} s on one thread "
+                f"({c['rays_per_second'] / 1e6:.3f} M rays/s, {c['segments_per_ray']:.2f} segments per ray; "
+                f"mesh and Embree scene {c['setup_seconds']:.2f} s)"
+            )
+            s_lo, s_hi = self.seconds
+            when = f"{s_lo:,.1f} s" if lo == hi else f"{s_lo:,.1f} to {s_hi:,.1f} s"
+            out.append(f"time: about {when} on {self.threads} threads (linear scaling assumed)")
+        return out + self.notes
+
+
+def make_plan(scene: Scene, batch: int) -> Plan:
+    """The plan of ``scene``, whose rays are traced ``batch`` at a time per thread."""
+    sim, eff = scene.simulation, scene.effects
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    optics = Optics.from_effects(eff)
+    C = len(optics.channels)
+    hf = scene.heightfield()
+    ny, nx = hf.shape
+    facets = 2 * (nx if hf.periodic else nx - 1) * (ny if hf.periodic else ny - 1)
+    rays = sim["rays_per_cell"]
+    target = sim.get("target_error")
+    budget = (incident.n * rays, incident.n * (sim["max_rays_per_cell"] if target else rays))
+    threads = resolve_threads(sim["threads"])
+    names = [str(c) for c in optics.channels]
+    stages = [
+        Stage(
+            "surface",
+            True,
+            f"{scene.surface['generator']} {nx} x {ny}: {facets:,} facets, "
+            f"{'periodic' if hf.periodic else 'finite patch'}",
+        ),
+        Stage(
+            "tracing",
+            True,
+            f"{incident.n} incident x {outgoing.n} outgoing cells, "
+            + (f"{rays:,} rays per batch to {target:.2%} error" if target else f"{rays:,} rays per cell"),
+        ),
+        Stage(
+            "multiple scattering",
+            sim["max_bounces"] > 1,
+            f"up to {sim['max_bounces']} bounces"
+            if sim["max_bounces"] > 1
+            else "single scattering: a ray that meets the surface again is trapped (masking)",
+        ),
+        Stage(
+            "fresnel",
+            optics.fresnel is not None,
+            f"{eff['fresnel']} ({eff.get('material') or eff.get('ior')})"
+            if optics.fresnel is not None
+            else "F = 1: rays carry no weights",
+        ),
+        Stage("spectral channels", C > 1, ", ".join(names) if C > 1 else "one achromatic channel"),
+        Stage(
+            "lambertian facets",
+            optics.facet == "lambertian",
+            f"albedo {np.round(optics.albedo, 4).tolist()}" if optics.facet == "lambertian" else "mirror facets",
+        ),
+        Stage(
+            "accuracy target",
+            target is not None,
+            f"cap {sim['max_rays_per_cell']:,} rays per cell" if target else "a fixed number of rays per cell",
+        ),
+        Stage("transmission", False, "not available in this version"),
+        Stage("isotropic symmetry", False, "not available in this version: the full 4-D table"),
+    ]
+    weights = batch * C * 8 * 3 if optics.weighted else 0
+    memory = {
+        "table": 8 * incident.n * C * (2 * outgoing.n + sim["max_bounces"] + 8),
+        "mesh": BYTES_PER_FACET * facets,
+        "rays in flight": threads * (batch * 8 * 16 + weights),
+    }
+    return Plan(stages, incident.n, outgoing.n, C, facets, budget, memory, threads)
