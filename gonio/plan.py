@@ -133,6 +133,13 @@ def make_plan(scene: Scene, batch: int) -> Plan:
             target is not None,
             f"cap {sim['max_rays_per_cell']:,} rays per cell" if target else "a fixed number of rays per cell",
         ),
+        Stage(
+            "quasi-Monte Carlo",
+            sim["sampler"] == "sobol",
+            "16 scrambled Sobol sets, error bars from their spread"
+            if sim["sampler"] == "sobol"
+            else "independent random rays (directions stratified)",
+        ),
         Stage("transmission", False, "not available in this version"),
         Stage("isotropic symmetry", False, "not available in this version: the full 4-D table"),
     ]

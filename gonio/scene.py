@@ -189,7 +189,6 @@ _PLANNED = {
     "incident.scheme": ("klems",),
     "receiver.scheme": ("klems",),
     "effects": ("transmission", "symmetry"),
-    "simulation": ("sampler",),
 }
 _SECTIONS = {
     "incident": {
@@ -208,6 +207,7 @@ _SECTIONS = {
         "threads": (_int(0, 4096), 0),
         "target_error": (_float(0.0, 1.0, lo_open=True, hi_open=True), None),
         "max_rays_per_cell": (_int(1, 10**11), None),
+        "sampler": (_choice("random", "sobol"), "random"),
     },
     "effects": {
         "fresnel": (_choice("none", "schlick", "dielectric", "conductor"), "none"),
@@ -276,8 +276,24 @@ def _check_surface(raw: Mapping, base_dir: Path) -> dict:
     return surface
 
 
+SOBOL_REPLICATES = 16  # independent scrambles per cell: randomised QMC error bars come from their spread
+
+
 def _check_budget(sim: dict) -> None:
-    """max_rays_per_cell belongs to target_error runs (default: 100 x rays_per_cell) and bounds them from above."""
+    """max_rays_per_cell belongs to target_error runs (default: 100 x rays_per_cell) and bounds them from above.
+
+    Sobol runs take 16 replicates of a power of 2 each, and a fixed number of rays.
+    """
+    if sim["sampler"] == "sobol":
+        n = sim["rays_per_cell"] // SOBOL_REPLICATES
+        if sim["rays_per_cell"] % SOBOL_REPLICATES or n < 2 or n & (n - 1):
+            k = max(1, round(math.log2(max(sim["rays_per_cell"], 32) / SOBOL_REPLICATES)))
+            raise GonioError(
+                f"sampler = 'sobol' needs rays_per_cell = 16 x a power of 2 (e.g. {16 * 2**k:,} or "
+                f"{16 * 2 ** (k + 1):,}), got {sim['rays_per_cell']:,}"
+            )
+        if "target_error" in sim:
+            raise GonioError("sampler = 'sobol' runs a fixed number of rays; target_error is for sampler = 'random'")
     if "target_error" not in sim:
         if "max_rays_per_cell" in sim:
             raise GonioError("scene key simulation.max_rays_per_cell applies to runs with simulation.target_error")

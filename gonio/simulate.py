@@ -35,14 +35,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import qmc
 from tqdm import tqdm
 
-from .binning import Partition
+from .binning import Directions, Partition
 from .effects import Optics
 from .errors import GonioError
 from .mesh import Tile, build_tile
 from .plan import make_plan
-from .scene import FINITE_MARGIN, Scene
+from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene
 from .table import BRDFTable, TableWriter, partial_path, relative_error
 from .tracer import Tracer, resolve_threads
 
@@ -113,17 +114,37 @@ def primary_rays(
     directions : (n, 3) float, unit, pointing down
     """
     directions = incident.sample(cell, n, rng)
-    np.negative(directions, out=directions)
-    origins = np.empty((n, 3))
+    return _place(tile, uniform_origins((1.0, 1.0), n, rng), directions, margin), -directions
+
+
+def sobol_rays(tile: Tile, incident: Partition, cell: int, points: np.ndarray, margin: float = FINITE_MARGIN):
+    """Rays from quasi-random ``points`` in [0, 1)^4 (origin, then direction in the cell), as :func:`primary_rays`.
+
+    A collimated (``directions``) cell uses only the first two coordinates.
+    Rays are put in spatial order of their origins, for coherent traversal.
+    """
+    g = ORIGIN_GRID
+    ix, iy = (points[:, 0] * g).astype(np.int64), (points[:, 1] * g).astype(np.int64)
+    points = points[np.argsort(iy * g + np.where(iy % 2 == 1, g - 1 - ix, ix), kind="stable")]
+    if isinstance(incident, Directions):
+        directions = np.repeat(incident.centers[cell][None, :], len(points), axis=0)
+    else:
+        directions = incident.at(np.full(len(points), cell), points[:, 2:4])
+    return _place(tile, points[:, :2], directions, margin), -directions
+
+
+def _place(tile: Tile, xy: np.ndarray, wi: np.ndarray, margin: float) -> np.ndarray:
+    """Origins on the top plane from fractions ``xy`` of the period (aim points on a finite patch). ``-> (n, 3)``"""
+    period = np.array(tile.period)
+    origins = np.empty((len(xy), 3))
     origins[:, 2] = tile.z_top
     if tile.periodic:
-        origins[:, :2] = uniform_origins(tile.period, n, rng)
-        return origins, directions
-    period = np.array(tile.period)
-    origins[:, :2] = uniform_origins(tuple((1 - 2 * margin) * period), n, rng) + margin * period
+        origins[:, :2] = xy * period
+        return origins
+    origins[:, :2] = (margin + (1 - 2 * margin) * xy) * period
     # Mesh heights are centred on z = 0: step back from the aim point to the top plane.
-    origins[:, :2] -= directions[:, :2] * (tile.z_top / -directions[:, 2])[:, None]
-    return origins, directions
+    origins[:, :2] += wi[:, :2] * (tile.z_top / wi[:, 2])[:, None]
+    return origins
 
 
 class Cancelled(Exception):
@@ -143,6 +164,7 @@ def trace_cell(
     optics: Optics = ACHROMATIC,
     target_error: float | None = None,
     max_rays: int | None = None,
+    sampler: str = "random",
 ) -> CellResult:
     """Simulate one incident cell (see the module docstring).
 
@@ -157,11 +179,14 @@ def trace_cell(
     at most the target, or ``max_rays`` are spent. Stopping on an estimated
     error favours runs whose noise happened to look small; checking after
     whole batches keeps that bias well below the error itself.
+
+    ``sampler = "sobol"``: randomised quasi-Monte Carlo rays (:func:`_sobol_cell`).
     """
+    if sampler == "sobol":
+        return _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics)
     start = time.perf_counter()
     tile = tracer.tile
     tally = _Tally(outgoing, max_bounces, len(optics.channels))
-    weighted = optics.weighted
     segments = launched = 0
     budget = rays if target_error is None else max(max_rays or rays, rays)
     while launched < budget:
@@ -175,37 +200,68 @@ def trace_cell(
         n = min(BATCH, rays - launched % rays, budget - launched)
         launched += n
         o, d = primary_rays(tile, incident, cell, n, rng, margin)
-        w = np.ones((n, len(optics.channels))) if weighted else None
-        exclude = None
-        for bounce in range(max_bounces + 1):
-            tr = tracer.trace(o, d, exclude)
-            segments += tr.segments
-            tally.add("unresolved", tr.lost, w)
-            if bounce == 0:
-                tally.add("unresolved", tr.escaped, w)  # a downward ray cannot escape; count, never hide
-            else:
-                tally.escape(bounce, outgoing.cell_of(d.take(tr.escaped, axis=0)), tr.escaped, w)
-            if bounce == max_bounces:
-                tally.add("trapped", tr.hit, w)
-                break
-            if len(tr.hit) == 0:
-                break
-            d, kept = optics.scatter(d.take(tr.hit, axis=0), tr.normal, rng)
-            if weighted:
-                w = w.take(tr.hit, axis=0)
-                tally.absorbed += np.sum(w * (1 - kept), axis=0)
-                w = w * kept
-            o = tr.point + tile.epsilon * tr.normal
-            exclude = tr.prim
+        segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng)
     brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, launched, outgoing.projected_solid_angle)
-    energy = {
-        "reflected": tally.by_bounce.sum(axis=0) / launched,
-        "absorbed": tally.absorbed / launched,
-        "trapped": tally.trapped / launched,
-        "unresolved": tally.unresolved / launched,
-        "by_bounce": tally.by_bounce / launched,
-    }
-    return CellResult(cell, brdf, stderr, energy, launched, segments, time.perf_counter() - start)
+    return CellResult(cell, brdf, stderr, tally.energy(launched), launched, segments, time.perf_counter() - start)
+
+
+def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng) -> int:
+    """Trace rays from origins ``o`` along ``d`` through their bounces into ``tally``; the Embree segments used."""
+    weighted, tile = optics.weighted, tracer.tile
+    w = np.ones((len(o), len(optics.channels))) if weighted else None
+    exclude, segments = None, 0
+    for bounce in range(max_bounces + 1):
+        tr = tracer.trace(o, d, exclude)
+        segments += tr.segments
+        tally.add("unresolved", tr.lost, w)
+        if bounce == 0:
+            tally.add("unresolved", tr.escaped, w)  # a downward ray cannot escape; count, never hide
+        else:
+            tally.escape(bounce, outgoing.cell_of(d.take(tr.escaped, axis=0)), tr.escaped, w)
+        if bounce == max_bounces:
+            tally.add("trapped", tr.hit, w)
+            break
+        if len(tr.hit) == 0:
+            break
+        d, kept = optics.scatter(d.take(tr.hit, axis=0), tr.normal, rng)
+        if weighted:
+            w = w.take(tr.hit, axis=0)
+            tally.absorbed += np.sum(w * (1 - kept), axis=0)
+            w = w * kept
+        o = tr.point + tile.epsilon * tr.normal
+        exclude = tr.prim
+    return segments
+
+
+def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics) -> CellResult:
+    """One incident cell with randomised quasi-Monte Carlo rays: scrambled Sobol points (scipy.stats.qmc).
+
+    The ``rays`` are :data:`SOBOL_REPLICATES` independent scrambles of a
+    Sobol point set in [0, 1)^4 (origin and direction, :func:`sobol_rays`)
+    of ``rays / 16`` points each, a power of 2. Each replicate is an unbiased
+    estimate; the table holds their mean, and its standard error is their
+    spread over sqrt(16) (Owen 1997), since QMC points are not independent
+    and the error formula of plain Monte Carlo would not hold.
+    """
+    start = time.perf_counter()
+    R, n = SOBOL_REPLICATES, rays // SOBOL_REPLICATES
+    dims = 2 if isinstance(incident, Directions) else 4
+    means = np.zeros((R, outgoing.n, len(optics.channels)))
+    total = _Tally(outgoing, max_bounces, len(optics.channels))
+    segments = 0
+    for r in range(R):
+        if stop is not None and stop.is_set():
+            raise Cancelled
+        points = qmc.Sobol(dims, scramble=True, seed=rng).random_base2(int(np.log2(n)))
+        tally = _Tally(outgoing, max_bounces, len(optics.channels))
+        for first in range(0, n, BATCH):
+            o, d = sobol_rays(tracer.tile, incident, cell, points[first : first + BATCH], margin)
+            segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng)
+        means[r] = tally.sum_w / n
+        total.merge(tally)
+    P = outgoing.projected_solid_angle[:, None]
+    brdf, stderr = means.mean(axis=0) / P, means.std(axis=0, ddof=1) / np.sqrt(R) / P
+    return CellResult(cell, brdf, stderr, total.energy(rays), rays, segments, time.perf_counter() - start)
 
 
 class _Tally:
@@ -222,6 +278,20 @@ class _Tally:
         self.absorbed = np.zeros(channels)
         self.trapped = np.zeros(channels)
         self.unresolved = np.zeros(channels)
+
+    def merge(self, other: _Tally) -> None:
+        for name in ("sum_w", "sum_w2", "by_bounce", "absorbed", "trapped", "unresolved"):
+            getattr(self, name)[...] += getattr(other, name)
+
+    def energy(self, rays: int) -> dict:
+        """The energy books of ``rays`` launched rays (DESIGN §3)."""
+        return {
+            "reflected": self.by_bounce.sum(axis=0) / rays,
+            "absorbed": self.absorbed / rays,
+            "trapped": self.trapped / rays,
+            "unresolved": self.unresolved / rays,
+            "by_bounce": self.by_bounce / rays,
+        }
 
     def add(self, fate: str, rays: np.ndarray, w: np.ndarray | None) -> None:
         total = getattr(self, fate)
@@ -341,6 +411,7 @@ def simulate(
                     optics,
                     sim.get("target_error"),
                     sim.get("max_rays_per_cell"),
+                    sim["sampler"],
                 )
                 for i in todo
             ]

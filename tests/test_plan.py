@@ -31,6 +31,7 @@ def test_default_scene_runs_only_what_it_asks_for():
         "spectral channels": False,
         "lambertian facets": False,
         "accuracy target": False,
+        "quasi-Monte Carlo": False,
         "transmission": False,
         "isotropic symmetry": False,
     }

@@ -16,7 +16,7 @@ def test_defaults_fill_every_key():
     assert s.surface["correlation_length"] == 0.015625
     assert s.incident == {"scheme": "shirley-chiu", "resolution": 8}
     assert s.receiver == {"scheme": "shirley-chiu", "resolution": 32}
-    assert s.simulation == {"rays_per_cell": 100000, "max_bounces": 1, "seed": 0, "threads": 0}
+    assert s.simulation == {"rays_per_cell": 100000, "max_bounces": 1, "seed": 0, "threads": 0, "sampler": "random"}
     assert s.effects == {"fresnel": "none", "facet": "mirror"}
 
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy import special, stats
 
+import gonio
 from gonio import Heightfield
 from gonio.vec import spherical
 
@@ -328,3 +329,33 @@ def test_ray_cap_bounds_a_target_that_cannot_be_met():
     )
     assert np.all(table.stats["rays"] == 3000)
     assert np.all(table.relative_error()[:, 0] > 0.001)
+
+
+def test_sobol_sampler_estimates_and_error_bars_agree_with_a_reference():
+    """Randomised QMC: 16 scrambles, error bars from their spread; z against an independent 8x run is N(0, 1)."""
+    common = {
+        "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.5},
+        "incident": {"resolution": 3},
+        "receiver": {"resolution": 8},
+    }
+    table = run(common | {"simulation": {"rays_per_cell": 16 * 4096, "sampler": "sobol", "seed": 1}})
+    reference = run(common | {"simulation": {"rays_per_cell": 8 * 16 * 4096, "seed": 2}})
+    np.testing.assert_allclose(table.energy_closure(), 0, atol=1e-12)
+    assert np.all(table.stats["rays"] == 16 * 4096)
+    main = reference.rays_per_bin()[..., 0] > 800  # >= 100 rays per bin in the Sobol run
+    z = (table.brdf - reference.brdf)[..., 0][main] / np.hypot(table.stderr, reference.stderr)[..., 0][main]
+    assert z.size > 100
+    assert abs(np.std(z) - 1) < 0.2
+    assert abs(np.mean(z)) < 0.2
+
+
+@pytest.mark.parametrize(
+    ("simulation", "message"),
+    [
+        ({"sampler": "sobol", "rays_per_cell": 100_000}, r"16 x a power of 2 \(e\.g\. 131,072"),
+        ({"sampler": "sobol", "rays_per_cell": 16 * 1024, "target_error": 0.05}, "target_error is for"),
+    ],
+)
+def test_sobol_budget_is_checked(simulation, message):
+    with pytest.raises(gonio.GonioError, match=message):
+        gonio.Scene.from_dict({"simulation": simulation})
