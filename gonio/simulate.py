@@ -305,9 +305,10 @@ class _Tally:
             self.by_bounce[bounce - 1] += len(rays)
             return
         we = w.take(rays, axis=0)
-        for c in range(we.shape[1]):
-            self.sum_w[:, c] += np.bincount(cells, weights=we[:, c], minlength=self.n_out)
-            self.sum_w2[:, c] += np.bincount(cells, weights=we[:, c] ** 2, minlength=self.n_out)
+        C = we.shape[1]
+        bins = (cells[:, None] * C + np.arange(C)).ravel()  # (bin, channel) pairs, flattened
+        self.sum_w += np.bincount(bins, weights=we.ravel(), minlength=self.n_out * C).reshape(-1, C)
+        self.sum_w2 += np.bincount(bins, weights=(we * we).ravel(), minlength=self.n_out * C).reshape(-1, C)
         self.by_bounce[bounce - 1] += we.sum(axis=0)
 
 
