@@ -176,8 +176,8 @@ def main() -> None:
                 "seconds": round(seconds_all / SURFACES, 3),
                 "error": round(float(np.std(errors, ddof=1)), 5),
                 "reported_error": round(float(np.mean(errors)), 5),
-                "what": f"spread over {SURFACES} surfaces of the error against Beckmann-Smith, Monte Carlo part removed "
-                f"({resolution // 8} correlation lengths per period); reported: its mean",
+                "what": f"spread over {SURFACES} surfaces of the error against Beckmann-Smith, Monte Carlo part "
+                f"removed ({resolution // 8} correlation lengths per period); reported: its mean",
             }
         )
         print(f"resolution {resolution}: errors {np.round(errors, 4)} in {seconds_all:.1f} s", flush=True)
@@ -290,9 +290,9 @@ def _summary(rows: list[dict], cost: list[dict], ref_seconds: float) -> None:
         "from its stderr, against rays per cell and wall time, random and scrambled Sobol rays;",
         "- lookup: `table.eval` (nearest cell, no interpolation) against the pointwise Beckmann-Smith BRDF of the "
         "surface's slope alpha, against the resolution of both partitions, with ~250 rays per bin;",
-        f"- realisation: spread over {SURFACES} independent surfaces of the error against Beckmann-Smith with the Monte "
-        "Carlo part removed (reported_error: its mean), against heightfield resolution at 8 samples per "
-        "correlation length.",
+        f"- realisation: spread over {SURFACES} independent surfaces of the error against Beckmann-Smith with "
+        "the Monte Carlo part removed (reported_error: its mean), against heightfield resolution at 8 samples "
+        "per correlation length.",
         "",
         *table(rows, keys),
         "",
