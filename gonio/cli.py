@@ -348,7 +348,7 @@ def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float,
     fresnel = scene.effects["fresnel"] != "none"
     extra = f"  {'absorbed':>{width}}" if fresnel else ""
     print(f" cell  theta_i  phi_i  {'albedo':>{width}}{extra}  trapped  unresolved  rel.err")
-    for i in range(inc.n):
+    for i in np.flatnonzero(table.stats["done"]):
         extra = f"  {per_channel(absorbed[i]):>{width}}" if fresnel else ""
         print(
             f"{i:5d} {np.degrees(inc.theta_center[i]):7.1f} {np.degrees(inc.phi_center[i]):6.1f}  "

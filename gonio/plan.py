@@ -35,7 +35,7 @@ class Plan:
     """The stages of a run, its budget in rays, its memory in bytes, and (calibrated) its time in seconds."""
 
     stages: list[Stage]
-    incident_cells: int
+    incident_cells: int  # simulated ones
     outgoing_cells: int
     channels: int
     facets: int
@@ -92,7 +92,8 @@ def make_plan(scene: Scene, batch: int) -> Plan:
     facets = 2 * (nx if hf.periodic else nx - 1) * (ny if hf.periodic else ny - 1)
     rays = sim["rays_per_cell"]
     target = sim.get("target_error")
-    budget = (incident.n * rays, incident.n * (sim["max_rays_per_cell"] if target else rays))
+    cells = len(scene.incident_cells())
+    budget = (cells * rays, cells * (sim["max_rays_per_cell"] if target else rays))
     threads = resolve_threads(sim["threads"])
     names = [str(c) for c in optics.channels]
     stages = [
@@ -149,4 +150,4 @@ def make_plan(scene: Scene, batch: int) -> Plan:
         "mesh": BYTES_PER_FACET * facets,
         "rays in flight": threads * (batch * 8 * 16 + weights),
     }
-    return Plan(stages, incident.n, outgoing.n, C, facets, budget, memory, threads)
+    return Plan(stages, cells, outgoing.n, C, facets, budget, memory, threads)

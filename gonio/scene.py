@@ -17,6 +17,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+import numpy as np
 import tomli_w
 
 from .binning import Partition, make_partition
@@ -113,6 +114,14 @@ def _albedo(v):
     raise ValueError("must be a reflectance in [0, 1] or a list of them (one per channel)")
 
 
+def _theta_range(v):
+    """[lo, hi] in degrees, 0 <= lo < hi <= 90."""
+    ok = isinstance(v, list) and len(v) == 2 and all(_number(x) for x in v)
+    if not ok or not 0 <= v[0] < v[1] <= 90:
+        raise ValueError("must be [lo, hi] in degrees with 0 <= lo < hi <= 90")
+    return [float(x) for x in v]
+
+
 def _channels(v):
     """ "rgb" or a list of distinct wavelengths in nm."""
     if v == "rgb":
@@ -195,6 +204,7 @@ _SECTIONS = {
         "scheme": (_choice("shirley-chiu", "uniform", "directions"), "shirley-chiu"),
         "resolution": (_resolution, None),
         "directions": (_direction_list, None),
+        "theta": (_theta_range, None),
     },
     "receiver": {
         "scheme": (_choice("shirley-chiu", "uniform"), "shirley-chiu"),
@@ -350,6 +360,8 @@ def _check_effects(effects: dict) -> None:
 def _check_partition(name: str, section: dict) -> None:
     scheme = section["scheme"]
     if scheme == "directions":
+        if "theta" in section:
+            raise GonioError(f"scene key {name}.theta selects cells; with scheme = 'directions' list the directions")
         if "directions" not in section:
             raise GonioError(f"scene key {name}.directions is required with scheme = 'directions'")
         if "resolution" in section:
@@ -460,6 +472,17 @@ class Scene:
 
     def incident_partition(self) -> Partition:
         return _partition(self.incident)
+
+    def incident_cells(self) -> np.ndarray:
+        """The incident cells this scene simulates: those whose centre lies in ``[incident] theta``, or all."""
+        part = self.incident_partition()
+        if self.incident.get("theta") is None:
+            return np.arange(part.n)
+        lo, hi = np.radians(self.incident["theta"])
+        cells = np.flatnonzero((part.theta_center >= lo) & (part.theta_center <= hi))
+        if cells.size == 0:
+            raise GonioError(f"incident.theta = {list(self.incident['theta'])} holds no incident cell centre")
+        return cells
 
     def receiver_partition(self) -> Partition:
         return _partition(self.receiver)

@@ -368,6 +368,8 @@ def simulate(
     Returns
     -------
     BRDFTable
+        With ``[incident] theta`` only the cells in the range are simulated;
+        the others stay not done (``/stats/done``) and look up as nan.
     """
     sim = scene.simulation
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
@@ -385,11 +387,12 @@ def simulate(
         if resume:
             for i in np.flatnonzero(writer.done()):
                 writer.read_cell(table, int(i))
-        todo = np.flatnonzero(~table.stats["done"])
+        wanted = scene.incident_cells()
+        todo = wanted[~table.stats["done"][wanted]]
         streams = np.random.SeedSequence(sim["seed"]).spawn(incident.n)
         bar = tqdm(
-            total=incident.n,
-            initial=incident.n - len(todo),
+            total=len(wanted),
+            initial=len(wanted) - len(todo),
             unit="cell",
             disable=not progress,
             desc="incident cells",

@@ -206,7 +206,7 @@ class BRDFTable:
         No interpolation: the answer is piecewise constant over the cells (the
         nearest tabulated direction for a ``directions`` incident side).
         Directions below the horizon (z < 0) give 0; zero-length or
-        non-finite directions give nan.
+        non-finite directions, and incident cells not simulated, give nan.
 
         Parameters
         ----------
@@ -231,6 +231,7 @@ class BRDFTable:
         i = self.incident.cell_of(np.where(valid[..., None], wi, up))
         j = self.outgoing.cell_of(np.where(valid[..., None], wo, up))
         above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
+        valid &= self.stats["done"][i] | ~above
         return np.where(valid[..., None], np.where(above[..., None], values[i, j], 0.0), np.nan)
 
     # -- files ------------------------------------------------------------------

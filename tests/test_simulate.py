@@ -359,3 +359,28 @@ def test_sobol_sampler_estimates_and_error_bars_agree_with_a_reference():
 def test_sobol_budget_is_checked(simulation, message):
     with pytest.raises(gonio.GonioError, match=message):
         gonio.Scene.from_dict({"simulation": simulation})
+
+
+def test_a_theta_range_simulates_only_its_incident_cells(tmp_path):
+    table = run(
+        {
+            "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.3},
+            "incident": {"resolution": 4, "theta": [0.0, 40.0]},
+            "receiver": {"resolution": 8},
+            "simulation": {"rays_per_cell": 2000},
+        },
+        output=tmp_path / "t.h5",
+    )
+    inner = table.incident.theta_center <= np.radians(40)
+    assert 0 < inner.sum() < table.incident.n
+    np.testing.assert_array_equal(table.stats["done"], inner)
+    assert np.all(table.stats["rays"][~inner] == 0)
+    assert np.all(table.stats["segments"][~inner] == 0)
+    assert table.complete
+    low, high = spherical(np.radians(10.0), 0.3), spherical(np.radians(70.0), 0.3)
+    up = np.array([0.0, 0.0, 1.0])
+    assert np.isfinite(table.eval(low, up)).all()
+    assert np.isnan(table.eval(high, up)).all()  # not simulated: no value, rather than a zero
+    assert gonio.BRDFTable.load(tmp_path / "t.h5").stats["done"].sum() == inner.sum()
+    with pytest.raises(gonio.GonioError, match="holds no incident cell centre"):
+        gonio.Scene.from_dict({"incident": {"resolution": 2, "theta": [0.0, 5.0]}}).incident_cells()
