@@ -44,7 +44,7 @@ from .binning import Directions, Partition
 from .errors import GonioError
 from .table import BRDFTable, chi_square
 from .tracer import resolve_threads
-from .vec import principal_axes, unit
+from .vec import principal_axes, rotate_z, unit
 
 GRID = 48  # node spacing of the projection: as a Shirley-Chiu grid of this size
 
@@ -69,6 +69,7 @@ def project(
     k_out: int | None = None,
     threads: int = 0,
     grid: int = GRID,
+    relative: bool = False,
 ):
     """Projected-solid-angle average of ``model(wi, wo)`` over every pair of cells. ``-> (n_in, n_out)``
 
@@ -76,7 +77,8 @@ def project(
     broadcast ``(..., 3)`` arrays. ``k_in``, ``k_out``: nodes per side of
     each cell, by default from ``grid`` (:func:`nodes_per_side`). Incident
     cells are spread over ``threads`` threads (0: all cores); numpy
-    releases the GIL in its loops.
+    releases the GIL in its loops. ``relative``: the outgoing cells are in
+    azimuth from each incident direction (a ``symmetry = "isotropic"`` table).
     """
     f = model.eval if hasattr(model, "eval") else model
     k_in = nodes_per_side(incident, grid) if k_in is None else k_in
@@ -85,7 +87,9 @@ def project(
     flat_wo = wo.reshape(1, -1, 3)
 
     def row(i: int) -> np.ndarray:
-        values = f(wi[i][:, None, :], flat_wo)  # (q_in, n_out * q_out)
+        w = wi[i][:, None, :]
+        out = rotate_z(flat_wo, np.arctan2(w[..., 1], w[..., 0])) if relative else flat_wo
+        values = f(w, out)  # (q_in, n_out * q_out)
         return values.mean(axis=0).reshape(outgoing.n, -1).mean(axis=1)
 
     with ThreadPoolExecutor(resolve_threads(threads)) as pool:
@@ -207,7 +211,11 @@ def compare(
     """
     if not 0 <= channel < len(table.channels):
         raise GonioError(f"channel {channel}: the table has channels 0 to {len(table.channels) - 1}")
-    mv = project(model, table.incident, table.outgoing, k_in, k_out, threads, grid) if values is None else values
+    relative = table.symmetry == "isotropic"
+    if values is None:
+        mv = project(model, table.incident, table.outgoing, k_in, k_out, threads, grid, relative)
+    else:
+        mv = values
     t, s = table.brdf[..., channel], table.stderr[..., channel]
     mask = _bin_mask(table, theta_max)
     P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
@@ -463,6 +471,7 @@ def fit(
     one_ray = 1.0 / (np.maximum(table.stats["rays"], 1)[:, None] * P_out[None, :])
     s_used = np.maximum(s, one_ray)[mask]
     t_used = t[mask]
+    relative = table.symmetry == "isotropic"
     if weight == "projected":
         w = np.sqrt(P_in[:, None] * P_out[None, :])[mask]
         w = w / np.sqrt(np.sum((w * t_used) ** 2))
@@ -473,7 +482,7 @@ def fit(
         return fam.build(**(first | dict(zip(free, map(float, x), strict=True))))
 
     def residual(x):
-        values = project(model_at(x), table.incident, table.outgoing, k_in, k_out, threads, grid)
+        values = project(model_at(x), table.incident, table.outgoing, k_in, k_out, threads, grid, relative)
         return w * (values[mask] - t_used)
 
     began = time.perf_counter()

@@ -81,6 +81,11 @@ class Plan:
         return out + self.notes
 
 
+def _stage(name: str, on: bool, detail_on, detail_off: str) -> Stage:
+    """A stage whose detail, when on, is computed (it may need keys that only an enabled stage has)."""
+    return Stage(name, bool(on), detail_on() if on else detail_off)
+
+
 def make_plan(scene: Scene, batch: int) -> Plan:
     """The plan of ``scene``, whose rays are traced ``batch`` at a time per thread."""
     sim, eff = scene.simulation, scene.effects
@@ -96,53 +101,50 @@ def make_plan(scene: Scene, batch: int) -> Plan:
     budget = (cells * rays, cells * (sim["max_rays_per_cell"] if target else rays))
     threads = resolve_threads(sim["threads"])
     names = [str(c) for c in optics.channels]
+    bounces, sobol, iso = sim["max_bounces"], sim["sampler"] == "sobol", eff["symmetry"] == "isotropic"
+    per_cell = f"{rays:,} rays per batch to {target:.2%} error" if target else f"{rays:,} rays per cell"
+    periodic = "periodic" if hf.periodic else "finite patch"
     stages = [
-        Stage(
-            "surface",
-            True,
-            f"{scene.surface['generator']} {nx} x {ny}: {facets:,} facets, "
-            f"{'periodic' if hf.periodic else 'finite patch'}",
-        ),
-        Stage(
-            "tracing",
-            True,
-            f"{incident.n} incident x {outgoing.n} outgoing cells, "
-            + (f"{rays:,} rays per batch to {target:.2%} error" if target else f"{rays:,} rays per cell"),
-        ),
-        Stage(
+        Stage("surface", True, f"{scene.surface['generator']} {nx} x {ny}: {facets:,} facets, {periodic}"),
+        Stage("tracing", True, f"{cells} of {incident.n} incident x {outgoing.n} outgoing cells, {per_cell}"),
+        _stage(
             "multiple scattering",
-            sim["max_bounces"] > 1,
-            f"up to {sim['max_bounces']} bounces"
-            if sim["max_bounces"] > 1
-            else "single scattering: a ray that meets the surface again is trapped (masking)",
+            bounces > 1,
+            lambda: f"up to {bounces} bounces",
+            "single scattering: a ray that meets the surface again is trapped (masking)",
         ),
-        Stage(
+        _stage(
             "fresnel",
             optics.fresnel is not None,
-            f"{eff['fresnel']} ({eff.get('material') or eff.get('ior')})"
-            if optics.fresnel is not None
-            else "F = 1: rays carry no weights",
+            lambda: f"{eff['fresnel']} ({eff.get('material') or eff.get('ior')})",
+            "F = 1: rays carry no weights",
         ),
-        Stage("spectral channels", C > 1, ", ".join(names) if C > 1 else "one achromatic channel"),
-        Stage(
+        _stage("spectral channels", C > 1, lambda: ", ".join(names), "one achromatic channel"),
+        _stage(
             "lambertian facets",
             optics.facet == "lambertian",
-            f"albedo {np.round(optics.albedo, 4).tolist()}" if optics.facet == "lambertian" else "mirror facets",
+            lambda: f"albedo {np.round(optics.albedo, 4).tolist()}",
+            "mirror facets",
         ),
-        Stage(
+        _stage(
             "accuracy target",
             target is not None,
-            f"cap {sim['max_rays_per_cell']:,} rays per cell" if target else "a fixed number of rays per cell",
+            lambda: f"cap {sim['max_rays_per_cell']:,} rays per cell",
+            "a fixed number of rays per cell",
         ),
-        Stage(
+        _stage(
             "quasi-Monte Carlo",
-            sim["sampler"] == "sobol",
-            "16 scrambled Sobol sets, error bars from their spread"
-            if sim["sampler"] == "sobol"
-            else "independent random rays (directions stratified)",
+            sobol,
+            lambda: "16 scrambled Sobol sets, error bars from their spread",
+            "independent random rays (directions stratified)",
         ),
         Stage("transmission", False, "not available in this version"),
-        Stage("isotropic symmetry", False, "not available in this version: the full 4-D table"),
+        _stage(
+            "isotropic symmetry",
+            iso,
+            lambda: "rings of incidence, outgoing azimuth phi_o - phi_i (a 3-D table)",
+            "the full 4-D table",
+        ),
     ]
     weights = batch * C * 8 * 3 if optics.weighted else 0
     memory = {

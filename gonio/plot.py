@@ -154,6 +154,8 @@ def _runs(cells: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, lobe=False):
     wi = table.incident.centers[cell]
+    if table.symmetry == "isotropic":  # outgoing cells are relative to phi_i = 0
+        wi = spherical(table.incident.theta_center[cell], 0.0)
     t, wo = _slice(wi, plane)
     cells, where = _runs(table.outgoing.cell_of(wo), t)
     f, s = table.brdf[cell, cells, channel], table.stderr[cell, cells, channel]

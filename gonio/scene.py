@@ -197,7 +197,7 @@ FINITE_MARGIN = 0.25  # default share of each side of a finite patch kept free o
 _PLANNED = {
     "incident.scheme": ("klems",),
     "receiver.scheme": ("klems",),
-    "effects": ("transmission", "symmetry"),
+    "effects": ("transmission",),
 }
 _SECTIONS = {
     "incident": {
@@ -225,6 +225,7 @@ _SECTIONS = {
         "material": (_choice(*MATERIALS), None),
         "channels": (_channels, None),
         "facet": (_choice("mirror", "lambertian"), "mirror"),
+        "symmetry": (_choice("none", "isotropic"), "none"),
         "albedo": (_albedo, None),
     },
 }
@@ -287,6 +288,17 @@ def _check_surface(raw: Mapping, base_dir: Path) -> dict:
 
 
 SOBOL_REPLICATES = 16  # independent scrambles per cell: randomised QMC error bars come from their spread
+
+
+def _check_symmetry(effects: dict, incident: dict) -> None:
+    """The isotropic reduction tabulates rings of incidence: a uniform incident partition with one azimuth."""
+    if effects["symmetry"] != "isotropic":
+        return
+    if incident["scheme"] != "uniform" or list(incident["resolution"])[1] != 1:
+        raise GonioError(
+            "symmetry = 'isotropic' needs [incident] scheme = 'uniform' with resolution = [n_theta, 1] "
+            "(rings of incidence; the azimuth of incidence is sampled over the whole ring)"
+        )
 
 
 def _check_budget(sim: dict) -> None:
@@ -410,6 +422,7 @@ class Scene:
         for name in ("incident", "receiver"):
             _check_partition(name, checked[name])
         _check_effects(checked["effects"])
+        _check_symmetry(checked["effects"], checked["incident"])
         _check_budget(checked["simulation"])
         return cls(_freeze(surface), *(_freeze(checked[name]) for name in _SECTIONS), source=source)
 

@@ -46,6 +46,7 @@ from .plan import make_plan
 from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene
 from .table import BRDFTable, TableWriter, partial_path, relative_error
 from .tracer import Tracer, resolve_threads
+from .vec import rotate_z
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
 ORIGIN_GRID = 64  # origins come bucket by bucket on a 64 x 64 grid: coherent rays, ~2x Embree speed
@@ -165,6 +166,7 @@ def trace_cell(
     target_error: float | None = None,
     max_rays: int | None = None,
     sampler: str = "random",
+    relative: bool = False,
 ) -> CellResult:
     """Simulate one incident cell (see the module docstring).
 
@@ -181,9 +183,10 @@ def trace_cell(
     whole batches keeps that bias well below the error itself.
 
     ``sampler = "sobol"``: randomised quasi-Monte Carlo rays (:func:`_sobol_cell`).
+    ``relative``: outgoing cells in azimuth from each ray's own incidence (``symmetry = "isotropic"``).
     """
     if sampler == "sobol":
-        return _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics)
+        return _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics, relative)
     start = time.perf_counter()
     tile = tracer.tile
     tally = _Tally(outgoing, max_bounces, len(optics.channels))
@@ -200,15 +203,20 @@ def trace_cell(
         n = min(BATCH, rays - launched % rays, budget - launched)
         launched += n
         o, d = primary_rays(tile, incident, cell, n, rng, margin)
-        segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng)
+        segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative)
     brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, launched, outgoing.projected_solid_angle)
     return CellResult(cell, brdf, stderr, tally.energy(launched), launched, segments, time.perf_counter() - start)
 
 
-def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng) -> int:
-    """Trace rays from origins ``o`` along ``d`` through their bounces into ``tally``; the Embree segments used."""
+def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative=False) -> int:
+    """Trace rays from origins ``o`` along ``d`` through their bounces into ``tally``; the Embree segments used.
+
+    ``relative``: bin each escaping ray by its azimuth from its own incident
+    direction, phi_o - phi_i (the isotropic reduction).
+    """
     weighted, tile = optics.weighted, tracer.tile
     w = np.ones((len(o), len(optics.channels))) if weighted else None
+    phi_i = np.arctan2(-d[:, 1], -d[:, 0]) if relative else None
     exclude, segments = None, 0
     for bounce in range(max_bounces + 1):
         tr = tracer.trace(o, d, exclude)
@@ -217,13 +225,18 @@ def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng) -> int:
         if bounce == 0:
             tally.add("unresolved", tr.escaped, w)  # a downward ray cannot escape; count, never hide
         else:
-            tally.escape(bounce, outgoing.cell_of(d.take(tr.escaped, axis=0)), tr.escaped, w)
+            out = d.take(tr.escaped, axis=0)
+            if relative:
+                out = rotate_z(out, -phi_i.take(tr.escaped))
+            tally.escape(bounce, outgoing.cell_of(out), tr.escaped, w)
         if bounce == max_bounces:
             tally.add("trapped", tr.hit, w)
             break
         if len(tr.hit) == 0:
             break
         d, kept = optics.scatter(d.take(tr.hit, axis=0), tr.normal, rng)
+        if relative:
+            phi_i = phi_i.take(tr.hit)
         if weighted:
             w = w.take(tr.hit, axis=0)
             tally.absorbed += np.sum(w * (1 - kept), axis=0)
@@ -233,7 +246,7 @@ def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng) -> int:
     return segments
 
 
-def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics) -> CellResult:
+def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics, relative) -> CellResult:
     """One incident cell with randomised quasi-Monte Carlo rays: scrambled Sobol points (scipy.stats.qmc).
 
     The ``rays`` are :data:`SOBOL_REPLICATES` independent scrambles of a
@@ -256,7 +269,7 @@ def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, 
         tally = _Tally(outgoing, max_bounces, len(optics.channels))
         for first in range(0, n, BATCH):
             o, d = sobol_rays(tracer.tile, incident, cell, points[first : first + BATCH], margin)
-            segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng)
+            segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative)
         means[r] = tally.sum_w / n
         total.merge(tally)
     P = outgoing.projected_solid_angle[:, None]
@@ -376,6 +389,7 @@ def simulate(
     optics = Optics.from_effects(scene.effects)
     table = BRDFTable.empty(incident, outgoing, optics.channels, sim["max_bounces"], scene.to_toml())
     table.plan = make_plan(scene, BATCH).to_json()
+    table.symmetry = scene.effects["symmetry"]
     if resume and output is None:
         raise GonioError("resume needs the output file of the interrupted run")
     if output is not None:
@@ -416,6 +430,7 @@ def simulate(
                     sim.get("target_error"),
                     sim.get("max_rays_per_cell"),
                     sim["sampler"],
+                    scene.effects["symmetry"] == "isotropic",
                 )
                 for i in todo
             ]

@@ -24,6 +24,7 @@ from scipy import stats
 
 from .binning import Directions, Partition, make_partition
 from .errors import GonioError
+from .vec import rotate_z
 
 FORMAT = "gonio.brdf"
 FORMAT_VERSION = 1
@@ -126,6 +127,7 @@ class BRDFTable:
     stats: dict
     scene: str = ""
     plan: str = ""  # JSON of gonio.plan.Plan: the stages that ran and those that were off
+    symmetry: str = "none"  # "isotropic": rings of incidence, outgoing azimuth phi_o - phi_i
     complete: bool = True
     created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
     version: str = field(default_factory=gonio_version)
@@ -228,6 +230,10 @@ class BRDFTable:
         valid = np.all(np.isfinite(wi) & np.isfinite(wo), axis=-1)
         valid &= np.any(wi != 0, axis=-1) & np.any(wo != 0, axis=-1)
         up = np.array([0.0, 0.0, 1.0])
+        if self.symmetry == "isotropic":
+            # f((theta_i, phi_i), (theta_o, phi_o)) = f((theta_i, 0), (theta_o, phi_o - phi_i))
+            phi_i = np.arctan2(wi[..., 1], wi[..., 0])
+            wi, wo = rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
         i = self.incident.cell_of(np.where(valid[..., None], wi, up))
         j = self.outgoing.cell_of(np.where(valid[..., None], wo, up))
         above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
@@ -282,6 +288,7 @@ class BRDFTable:
             stats={name: f["stats"][name][()] for name in f["stats"]},
             scene=str(f.attrs["scene"]),
             plan=str(f.attrs.get("plan", "")),
+            symmetry=str(f.attrs.get("symmetry", "none")),
             complete=bool(f.attrs["complete"]),
             created=str(f.attrs["created"]),
             version=str(f.attrs["gonio_version"]),
@@ -325,6 +332,7 @@ class TableWriter:
         )
         if table.plan:
             f.attrs["plan"] = table.plan
+        f.attrs["symmetry"] = table.symmetry
         cell_chunks = dict(chunks=(1, n_out, nc), compression="gzip", compression_opts=4, shuffle=True)
         f.create_dataset("brdf", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
         f.create_dataset("stderr", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)

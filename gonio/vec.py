@@ -17,6 +17,13 @@ def unit(w) -> np.ndarray:
         return w / np.sqrt(dot(w, w))[..., None]
 
 
+def rotate_z(w: np.ndarray, angle) -> np.ndarray:
+    """Vectors turned counter-clockwise by ``angle`` (radians) about +z. ``(..., 3), (...) -> (..., 3)``"""
+    c, s = np.cos(angle), np.sin(angle)
+    x, y = w[..., 0], w[..., 1]
+    return np.stack(np.broadcast_arrays(c * x - s * y, s * x + c * y, w[..., 2]), axis=-1)
+
+
 def spherical(theta, phi) -> np.ndarray:
     """Unit vectors from spherical angles in radians. ``(...), (...) -> (..., 3)``."""
     theta, phi = np.broadcast_arrays(np.asarray(theta, dtype=float), np.asarray(phi, dtype=float))
