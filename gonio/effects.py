@@ -79,6 +79,24 @@ def channel_wavelengths(channels) -> np.ndarray | None:
     return np.array(list(RGB.values())) if channels == "rgb" else np.asarray(channels, dtype=float)
 
 
+def refract(d: np.ndarray, n: np.ndarray, ior: float, inside: np.ndarray) -> np.ndarray:
+    """Snell's law: travel directions ``d`` through facets of upward normal ``n``. ``(k, 3) -> (k, 3)``
+
+    From outside into a medium of index ``ior`` (or out of it where
+    ``inside``): ``t = eta d + (eta c - sqrt(1 - eta^2 (1 - c^2))) m``, with
+    ``m`` the normal facing the incoming ray, ``c = -d.m`` and ``eta`` the
+    ratio of the indices (Born & Wolf §1.5). Only for rays that are not
+    totally reflected (the root is clipped at 0 for the others).
+    """
+    eta = np.where(inside, ior, 1.0 / ior)
+    c = -dot(d, n)
+    m = np.where((c < 0)[:, None], -n, n)
+    c = np.abs(c)
+    root = np.sqrt(np.maximum(1 - eta * eta * (1 - c * c), 0.0))
+    t = eta[:, None] * d + (eta * c - root)[:, None] * m
+    return t / np.sqrt(dot(t, t))[:, None]
+
+
 def cosine_about(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Directions with density ``cos / pi`` about unit normals ``n``. ``(k, 3) -> (k, 3)``"""
     u1, u2 = rng.random(len(n)), rng.random(len(n))
@@ -101,6 +119,28 @@ class Optics:
     fresnel: tuple | None = None  # (C,) Fresnel terms of mirror facets; None: F = 1
     facet: str = "mirror"
     albedo: np.ndarray | None = None  # (C,) of Lambertian facets
+    transmission: bool = False  # refraction into a dielectric substrate of index ior
+    ior: float | None = None
+
+    def split(self, d: np.ndarray, n: np.ndarray, w: np.ndarray, inside: np.ndarray):
+        """Rays at a dielectric interface: a reflected copy of weight ``w F`` and a refracted one of ``w (1 - F)``.
+
+        ``d`` travel directions, ``n`` upward facet normals, ``inside`` which
+        rays arrive from the substrate. Copies of zero weight (total
+        internal reflection) are dropped. Returns the new directions,
+        weights and inside flags, and the index of the hit each came from.
+        """
+        F = self.reflectance(-dot(d, n))  # one index for every channel: F is the same in each
+        up, down = np.flatnonzero(F[:, 0] > 0), np.flatnonzero(F[:, 0] < 1)
+        keep = np.concatenate([up, down])
+        directions = np.concatenate(
+            [
+                reflect(d.take(up, axis=0), n.take(up, axis=0)),
+                refract(d.take(down, axis=0), n.take(down, axis=0), self.ior, inside.take(down)),
+            ]
+        )
+        weights = np.concatenate([(w * F).take(up, axis=0), (w * (1 - F)).take(down, axis=0)])
+        return directions, weights, np.concatenate([inside.take(up), ~inside.take(down)]), keep
 
     @property
     def weighted(self) -> bool:
@@ -132,6 +172,8 @@ class Optics:
         n, k = _indices(effects, len(labels), channel_wavelengths(channels))
         if kind == "dielectric":
             terms = tuple(Dielectric(float(x)) for x in n)
+            if effects.get("transmission"):
+                return cls(labels, terms, transmission=True, ior=float(n[0]))
         elif kind == "conductor":
             terms = tuple(Conductor(float(a), float(b)) for a, b in zip(n, k, strict=True))
         else:  # schlick: F0 of the same index at normal incidence

@@ -138,7 +138,12 @@ def make_plan(scene: Scene, batch: int) -> Plan:
             lambda: "16 scrambled Sobol sets, error bars from their spread",
             "independent random rays (directions stratified)",
         ),
-        Stage("transmission", False, "not available in this version"),
+        _stage(
+            "transmission",
+            optics.transmission,
+            lambda: f"refraction into index {optics.ior:g}: a BTDF below the surface",
+            "reflection only",
+        ),
         _stage(
             "isotropic symmetry",
             iso,

@@ -105,6 +105,12 @@ def _ior(v):
     raise ValueError("must be a positive number, a list of them (one per channel), or [n, k] pairs")
 
 
+def _boolean(v):
+    if not isinstance(v, bool):
+        raise ValueError("must be true or false")
+    return v
+
+
 def _albedo(v):
     """A reflectance in [0, 1], or a list of them (one per channel)."""
     if _number(v) and 0 <= v <= 1:
@@ -197,7 +203,7 @@ FINITE_MARGIN = 0.25  # default share of each side of a finite patch kept free o
 _PLANNED = {
     "incident.scheme": ("klems",),
     "receiver.scheme": ("klems",),
-    "effects": ("transmission",),
+    "effects": (),
 }
 _SECTIONS = {
     "incident": {
@@ -226,6 +232,7 @@ _SECTIONS = {
         "channels": (_channels, None),
         "facet": (_choice("mirror", "lambertian"), "mirror"),
         "symmetry": (_choice("none", "isotropic"), "none"),
+        "transmission": (_boolean, False),
         "albedo": (_albedo, None),
     },
 }
@@ -340,6 +347,13 @@ def _check_effects(effects: dict) -> None:
             raise GonioError(f"effects.albedo gives {len(albedo)} values for {n_channels} channels")
     elif "albedo" in effects:
         raise GonioError("scene key effects.albedo applies to facet = 'lambertian' (mirror facets reflect by Fresnel)")
+    if effects["transmission"]:
+        ior = effects.get("ior")
+        if kind != "dielectric" or not (isinstance(ior, float) or (isinstance(ior, list) and len(set(ior)) == 1)):
+            raise GonioError(
+                "transmission = true needs fresnel = 'dielectric' with one real ior for every channel "
+                "(the refracted geometry is traced once)"
+            )
     if kind == "none":
         for key in ("ior", "material"):
             if key in effects:

@@ -64,6 +64,8 @@ class CellResult:
     rays: int
     segments: int
     seconds: float
+    btdf: np.ndarray | None = None  # (n_out, C) on the lower hemisphere, with transmission
+    btdf_stderr: np.ndarray | None = None
 
 
 def _bucket_corners(g: int) -> tuple[np.ndarray, np.ndarray]:
@@ -204,46 +206,73 @@ def trace_cell(
         launched += n
         o, d = primary_rays(tile, incident, cell, n, rng, margin)
         segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative)
-    brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, launched, outgoing.projected_solid_angle)
-    return CellResult(cell, brdf, stderr, tally.energy(launched), launched, segments, time.perf_counter() - start)
+    return _result(cell, tally, launched, segments, start, outgoing, optics.transmission)
+
+
+def _result(cell, tally, rays, segments, start, outgoing, transmission) -> CellResult:
+    """One cell's estimates and energy books from its tally."""
+    P = outgoing.projected_solid_angle
+    brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, rays, P)
+    btdf, btdf_stderr = bin_estimate(tally.sum_t, tally.sum_t2, rays, P) if transmission else (None, None)
+    energy = tally.energy(rays, transmission)
+    return CellResult(cell, brdf, stderr, energy, rays, segments, time.perf_counter() - start, btdf, btdf_stderr)
 
 
 def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative=False) -> int:
     """Trace rays from origins ``o`` along ``d`` through their bounces into ``tally``; the Embree segments used.
 
     ``relative``: bin each escaping ray by its azimuth from its own incident
-    direction, phi_o - phi_i (the isotropic reduction).
+    direction, phi_o - phi_i (the isotropic reduction). With transmission
+    (:meth:`gonio.effects.Optics.split`) every hit splits a ray into a
+    reflected and a refracted one, weighted by F and 1 - F.
     """
     weighted, tile = optics.weighted, tracer.tile
     w = np.ones((len(o), len(optics.channels))) if weighted else None
     phi_i = np.arctan2(-d[:, 1], -d[:, 0]) if relative else None
+    inside = np.zeros(len(o), bool) if optics.transmission else None
     exclude, segments = None, 0
     for bounce in range(max_bounces + 1):
-        tr = tracer.trace(o, d, exclude)
+        tr = tracer.trace(o, d, exclude, inside)
         segments += tr.segments
         tally.add("unresolved", tr.lost, w)
         if bounce == 0:
             tally.add("unresolved", tr.escaped, w)  # a downward ray cannot escape; count, never hide
         else:
-            out = d.take(tr.escaped, axis=0)
-            if relative:
-                out = rotate_z(out, -phi_i.take(tr.escaped))
-            tally.escape(bounce, outgoing.cell_of(out), tr.escaped, w)
+            tally.escape(bounce, outgoing.cell_of(_frame(d, tr.escaped, phi_i)), tr.escaped, w)
+            if inside is not None and len(tr.sunk):
+                below = _frame(d, tr.sunk, phi_i) * np.array([1.0, 1.0, -1.0])  # mirrored onto the upper cells
+                tally.sink(outgoing.cell_of(below), tr.sunk, w)
         if bounce == max_bounces:
             tally.add("trapped", tr.hit, w)
             break
         if len(tr.hit) == 0:
             break
-        d, kept = optics.scatter(d.take(tr.hit, axis=0), tr.normal, rng)
-        if relative:
-            phi_i = phi_i.take(tr.hit)
+        d, n, point = d.take(tr.hit, axis=0), tr.normal, tr.point
         if weighted:
             w = w.take(tr.hit, axis=0)
+        if relative:
+            phi_i = phi_i.take(tr.hit)
+        exclude = tr.prim
+        if inside is not None:
+            inside = inside.take(tr.hit)
+            d, w, inside, keep = optics.split(d, n, w, inside)
+            n, point, exclude = n.take(keep, axis=0), point.take(keep, axis=0), exclude.take(keep)
+            phi_i = None if phi_i is None else phi_i.take(keep)
+            side = np.where(inside, -1.0, 1.0)[:, None]  # offset to the side the ray now travels in
+            o = point + side * tile.epsilon * n
+            continue
+        d, kept = optics.scatter(d, n, rng)
+        if weighted:
             tally.absorbed += np.sum(w * (1 - kept), axis=0)
             w = w * kept
-        o = tr.point + tile.epsilon * tr.normal
-        exclude = tr.prim
+        o = point + tile.epsilon * n
     return segments
+
+
+def _frame(d: np.ndarray, rays: np.ndarray, phi_i: np.ndarray | None) -> np.ndarray:
+    """Directions of ``rays``, turned to azimuths from their own incidence when ``phi_i`` is given."""
+    out = d.take(rays, axis=0)
+    return out if phi_i is None else rotate_z(out, -phi_i.take(rays))
 
 
 def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics, relative) -> CellResult:
@@ -272,9 +301,10 @@ def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, 
             segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative)
         means[r] = tally.sum_w / n
         total.merge(tally)
+    result = _result(cell, total, rays, segments, start, outgoing, optics.transmission)
     P = outgoing.projected_solid_angle[:, None]
-    brdf, stderr = means.mean(axis=0) / P, means.std(axis=0, ddof=1) / np.sqrt(R) / P
-    return CellResult(cell, brdf, stderr, total.energy(rays), rays, segments, time.perf_counter() - start)
+    result.brdf, result.stderr = means.mean(axis=0) / P, means.std(axis=0, ddof=1) / np.sqrt(R) / P
+    return result
 
 
 class _Tally:
@@ -287,24 +317,48 @@ class _Tally:
         self.n_out = outgoing.n
         self.sum_w = np.zeros((outgoing.n, channels))
         self.sum_w2 = np.zeros((outgoing.n, channels))
+        self.sum_t = np.zeros((outgoing.n, channels))  # transmitted, binned on the lower hemisphere
+        self.sum_t2 = np.zeros((outgoing.n, channels))
+        self.transmitted = np.zeros(channels)
         self.by_bounce = np.zeros((max_bounces, channels))
         self.absorbed = np.zeros(channels)
         self.trapped = np.zeros(channels)
         self.unresolved = np.zeros(channels)
 
     def merge(self, other: _Tally) -> None:
-        for name in ("sum_w", "sum_w2", "by_bounce", "absorbed", "trapped", "unresolved"):
+        for name in (
+            "sum_w",
+            "sum_w2",
+            "sum_t",
+            "sum_t2",
+            "transmitted",
+            "by_bounce",
+            "absorbed",
+            "trapped",
+            "unresolved",
+        ):
             getattr(self, name)[...] += getattr(other, name)
 
-    def energy(self, rays: int) -> dict:
+    def energy(self, rays: int, transmission: bool = False) -> dict:
         """The energy books of ``rays`` launched rays (DESIGN §3)."""
-        return {
+        books = {
             "reflected": self.by_bounce.sum(axis=0) / rays,
             "absorbed": self.absorbed / rays,
             "trapped": self.trapped / rays,
             "unresolved": self.unresolved / rays,
             "by_bounce": self.by_bounce / rays,
         }
+        if transmission:
+            books["transmitted"] = self.transmitted / rays
+        return books
+
+    def sink(self, cells: np.ndarray, rays: np.ndarray, w: np.ndarray) -> None:
+        """Rays that left through the bottom of the substrate, binned on the lower hemisphere."""
+        we = w.take(rays, axis=0)
+        sums, squares = _bin_sums(cells, we, self.n_out)
+        self.sum_t += sums
+        self.sum_t2 += squares
+        self.transmitted += we.sum(axis=0)
 
     def add(self, fate: str, rays: np.ndarray, w: np.ndarray | None) -> None:
         total = getattr(self, fate)
@@ -318,11 +372,18 @@ class _Tally:
             self.by_bounce[bounce - 1] += len(rays)
             return
         we = w.take(rays, axis=0)
-        C = we.shape[1]
-        bins = (cells[:, None] * C + np.arange(C)).ravel()  # (bin, channel) pairs, flattened
-        self.sum_w += np.bincount(bins, weights=we.ravel(), minlength=self.n_out * C).reshape(-1, C)
-        self.sum_w2 += np.bincount(bins, weights=(we * we).ravel(), minlength=self.n_out * C).reshape(-1, C)
+        sums, squares = _bin_sums(cells, we, self.n_out)
+        self.sum_w += sums
+        self.sum_w2 += squares
         self.by_bounce[bounce - 1] += we.sum(axis=0)
+
+
+def _bin_sums(cells: np.ndarray, w: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-bin sums of weights ``w`` ``(k, C)`` and of their squares, one bincount for all channels."""
+    C = w.shape[1]
+    bins = (cells[:, None] * C + np.arange(C)).ravel()  # (bin, channel) pairs, flattened
+    sums = np.bincount(bins, weights=w.ravel(), minlength=n_bins * C).reshape(-1, C)
+    return sums, np.bincount(bins, weights=(w * w).ravel(), minlength=n_bins * C).reshape(-1, C)
 
 
 def bin_estimate(sum_w: np.ndarray, sum_w2: np.ndarray, rays: int, P: np.ndarray):
@@ -351,6 +412,8 @@ def bin_estimate(sum_w: np.ndarray, sum_w2: np.ndarray, rays: int, P: np.ndarray
 def _store(table: BRDFTable, r: CellResult) -> None:
     i = r.cell
     table.brdf[i], table.stderr[i] = r.brdf, r.stderr
+    if r.btdf is not None:
+        table.btdf[i], table.btdf_stderr[i] = r.btdf, r.btdf_stderr
     for term, values in r.energy.items():
         table.energy[term][i] = values
     table.stats["rays"][i], table.stats["segments"][i] = r.rays, r.segments
@@ -387,7 +450,9 @@ def simulate(
     sim = scene.simulation
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     optics = Optics.from_effects(scene.effects)
-    table = BRDFTable.empty(incident, outgoing, optics.channels, sim["max_bounces"], scene.to_toml())
+    table = BRDFTable.empty(
+        incident, outgoing, optics.channels, sim["max_bounces"], scene.to_toml(), optics.transmission
+    )
     table.plan = make_plan(scene, BATCH).to_json()
     table.symmetry = scene.effects["symmetry"]
     if resume and output is None:

@@ -128,16 +128,20 @@ class BRDFTable:
     scene: str = ""
     plan: str = ""  # JSON of gonio.plan.Plan: the stages that ran and those that were off
     symmetry: str = "none"  # "isotropic": rings of incidence, outgoing azimuth phi_o - phi_i
+    btdf: np.ndarray | None = None  # (n_in, n_out, C) transmission, outgoing cells mirrored below the surface
+    btdf_stderr: np.ndarray | None = None
     complete: bool = True
     created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
     version: str = field(default_factory=gonio_version)
 
     @classmethod
-    def empty(cls, incident: Partition, outgoing: Partition, channels, max_bounces: int, scene: str) -> BRDFTable:
-        """A table with no cell done yet."""
+    def empty(
+        cls, incident: Partition, outgoing: Partition, channels, max_bounces: int, scene: str, transmission=False
+    ) -> BRDFTable:
+        """A table with no cell done yet (with a BTDF and a transmitted energy term if ``transmission``)."""
         channels = np.asarray(channels)
         n_in, n_out, nc = incident.n, outgoing.n, len(channels)
-        energy = {term: np.zeros((n_in, nc)) for term in ENERGY_TERMS}
+        energy = {term: np.zeros((n_in, nc)) for term in ENERGY_TERMS + (("transmitted",) if transmission else ())}
         energy["by_bounce"] = np.zeros((n_in, max_bounces, nc))
         table_stats = {name: np.zeros(n_in) for name in STATS}
         table_stats["rays"] = np.zeros(n_in, np.int64)
@@ -153,6 +157,8 @@ class BRDFTable:
             stats=table_stats,
             scene=scene,
             complete=False,
+            btdf=np.zeros((n_in, n_out, nc)) if transmission else None,
+            btdf_stderr=np.zeros((n_in, n_out, nc)) if transmission else None,
         )
 
     # -- derived quantities ---------------------------------------------------
@@ -288,6 +294,8 @@ class BRDFTable:
             stats={name: f["stats"][name][()] for name in f["stats"]},
             scene=str(f.attrs["scene"]),
             plan=str(f.attrs.get("plan", "")),
+            btdf=f["btdf"][()] if "btdf" in f else None,
+            btdf_stderr=f["btdf_stderr"][()] if "btdf_stderr" in f else None,
             symmetry=str(f.attrs.get("symmetry", "none")),
             complete=bool(f.attrs["complete"]),
             created=str(f.attrs["created"]),
@@ -336,6 +344,9 @@ class TableWriter:
         cell_chunks = dict(chunks=(1, n_out, nc), compression="gzip", compression_opts=4, shuffle=True)
         f.create_dataset("brdf", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
         f.create_dataset("stderr", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
+        if table.btdf is not None:
+            for name in ("btdf", "btdf_stderr"):
+                f.create_dataset(name, shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
         channels = table.channels
         f["channels"] = channels.astype(h5py.string_dtype()) if channels.dtype.kind in "UO" else channels
         for name, part in (("incident", table.incident), ("outgoing", table.outgoing)):
@@ -360,6 +371,8 @@ class TableWriter:
         """Copy incident cell ``i`` from the file into ``table`` (for resume)."""
         f = self.file
         table.brdf[i], table.stderr[i] = f["brdf"][i], f["stderr"][i]
+        if table.btdf is not None:
+            table.btdf[i], table.btdf_stderr[i] = f["btdf"][i], f["btdf_stderr"][i]
         for term in table.energy:
             table.energy[term][i] = f["energy"][term][i]
         for name in table.stats:
@@ -369,6 +382,8 @@ class TableWriter:
         """Store incident cell ``i`` of ``table`` and mark it done, durably."""
         f = self.file
         f["brdf"][i], f["stderr"][i] = table.brdf[i], table.stderr[i]
+        if table.btdf is not None:
+            f["btdf"][i], f["btdf_stderr"][i] = table.btdf[i], table.btdf_stderr[i]
         for term, values in table.energy.items():
             f["energy"][term][i] = values[i]
         for name, values in table.stats.items():

@@ -46,6 +46,7 @@ class Trace:
     point : (h, 3) float   hit point on the facet plane, tile coordinates
     normal : (h, 3) float  unit normal of that facet
     escaped : (e,) int     rays that left through the top plane
+    sunk : (s,) int        rays inside the substrate that left through the bottom plane (transmitted)
     lost : (l,) int        rays that got under the surface or hit the wrap bound
     segments : int         ray queries sent to Embree
     self_hits : int        hits on the facet just left, rejected and traced on
@@ -58,6 +59,7 @@ class Trace:
     escaped: np.ndarray
     lost: np.ndarray
     segments: int
+    sunk: np.ndarray
     self_hits: int
 
 
@@ -82,7 +84,13 @@ class Tracer:
             np.ascontiguousarray(directions, dtype=_embree_dtype),
         )
 
-    def trace(self, origins: np.ndarray, directions: np.ndarray, exclude: np.ndarray | None = None) -> Trace:
+    def trace(
+        self,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        exclude: np.ndarray | None = None,
+        inside: np.ndarray | None = None,
+    ) -> Trace:
         """Trace rays through the periodic surface until they hit, escape or are lost.
 
         Parameters
@@ -94,6 +102,10 @@ class Tracer:
         exclude : (n,) int, optional
             Facet each ray has just left (-1 for none); a hit on it before the
             ray first wraps is rejected.
+        inside : (n,) bool, optional
+            Rays travelling inside the substrate (refracted into it): they
+            meet the surface from below (a back-face hit is their hit, a
+            front-face one a crack) and leave through the bottom plane (sunk).
         """
         tile = self.tile
         period = np.array(tile.period)
@@ -103,9 +115,11 @@ class Tracer:
         o = np.asarray(origins, dtype=float)
         d = np.asarray(directions, dtype=float)
         ex = None if exclude is None else np.array(exclude, dtype=np.int64)
+        submerged = None if inside is None else np.asarray(inside, dtype=bool)
         active = np.arange(n)
         none, nowhere = np.zeros(0, np.int64), np.zeros((0, 3))  # so that zero rays concatenate too
         hits, prims, points, normals, escaped = [none], [none.astype(np.int32)], [nowhere], [nowhere], [none]
+        sunk = [none]
         segments = self_hits = 0
         # Row selection below uses take/compress: 3-8x faster than fancy indexing.
         # A for loop, not a while: every ray ends within MAX_WRAPS crossings.
@@ -131,7 +145,10 @@ class Tracer:
             point = oh + np.maximum(t, 0.0)[:, None] * dh
             own = np.zeros(len(f), bool) if ex is None else f == ex.take(active.take(i_hit))
             self_hits += int(np.count_nonzero(own))
-            front = (cos_in < 0) & ~own  # a back-face hit means the ray got under the surface
+            if submerged is None:
+                front = (cos_in < 0) & ~own  # a back-face hit means the ray got under the surface
+            else:  # from below, the back face is the one a ray inside meets
+                front = ((cos_in < 0) != submerged.take(active.take(i_hit))) & ~own
             if front.all():
                 hits.append(active.take(i_hit))
                 prims.append(f)
@@ -154,8 +171,12 @@ class Tracer:
                 exit_xy = om[:, :2] + t_z[:, None] * dm[:, :2]  # nan or inf when dz = 0: not inside
             inside = (exit_xy[:, 0] >= 0) & (exit_xy[:, 0] <= px) & (exit_xy[:, 1] >= 0) & (exit_xy[:, 1] <= py)
             up = inside & (dz > 0)
+            if submerged is not None:
+                below = submerged.take(active.take(i_miss))
+                sunk.append(active.take(i_miss.compress(inside & (dz < 0) & below)))
+                up &= ~below
             escaped.append(active.take(i_miss.compress(up)))
-            i_wrap = np.flatnonzero(~inside)  # (inside & falling: lost)
+            i_wrap = np.flatnonzero(~inside)  # (inside & falling: lost, unless in the substrate: sunk)
             if not tile.periodic:
                 i_wrap = i_wrap[:0]  # nothing to wrap into: the ray left the patch and is lost
 
@@ -187,9 +208,11 @@ class Tracer:
         # Rays still active after MAX_WRAPS are among the lost.
         hit = np.concatenate(hits)
         escaped = np.concatenate(escaped)
+        sunk = np.concatenate(sunk)
         done = np.zeros(n, bool)
         done[hit] = True
         done[escaped] = True
+        done[sunk] = True
         return Trace(
             hit=hit,
             prim=np.concatenate(prims),
@@ -199,6 +222,7 @@ class Tracer:
             lost=np.flatnonzero(~done),
             segments=segments,
             self_hits=self_hits,
+            sunk=sunk,
         )
 
 

@@ -196,6 +196,11 @@ def main() -> None:
         ("2 bounces", {"max_bounces": 2}, None),
         ("8 bounces", {"max_bounces": 8}, None),
         ("lambertian facets, 8 bounces", {"max_bounces": 8}, {"facet": "lambertian", "albedo": 0.8}),
+        (
+            "dielectric transmission, 8 bounces",
+            {"max_bounces": 8},
+            {"fresnel": "dielectric", "ior": 1.5, "transmission": True},
+        ),
     ]
     cost = []
     for name, simulation, eff in effects:
@@ -210,7 +215,6 @@ def main() -> None:
             }
         )
         print(f"{name}: {seconds:.2f} s, {rays / seconds / 1e6:.3f} M rays/s", flush=True)
-    cost.append({"effect": "transmission", "seconds": None, "rays_per_second": None, "segments_per_ray": None})
 
     with open(OUT / "accuracy_vs_time.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -299,8 +303,6 @@ def _summary(rows: list[dict], cost: list[dict], ref_seconds: float) -> None:
         "## What each effect costs (200,000 rays per cell, 16 cells)",
         "",
         *table(cost, ["effect", "seconds", "rays_per_second", "segments_per_ray"]),
-        "",
-        "Transmission is not available in this version.",
         "",
         "Produced by `python scripts/accuracy_vs_time.py`; the figure is `accuracy_vs_time.png`.",
     ]

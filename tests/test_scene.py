@@ -17,7 +17,7 @@ def test_defaults_fill_every_key():
     assert s.incident == {"scheme": "shirley-chiu", "resolution": 8}
     assert s.receiver == {"scheme": "shirley-chiu", "resolution": 32}
     assert s.simulation == {"rays_per_cell": 100000, "max_bounces": 1, "seed": 0, "threads": 0, "sampler": "random"}
-    assert s.effects == {"fresnel": "none", "facet": "mirror", "symmetry": "none"}
+    assert s.effects == {"fresnel": "none", "facet": "mirror", "symmetry": "none", "transmission": False}
 
 
 def test_toml_round_trip():
@@ -91,7 +91,8 @@ def test_relative_surface_path_is_relative_to_the_scene_file(tmp_path):
         ({"surface": {"generator": ["gaussian"]}}, "surface.generator = .*must be one of"),
         ({"incident": {"scheme": "klems"}}, "not available in this version"),
         ({"effects": {"ior": 1.5}}, "effects.ior needs fresnel = "),
-        ({"effects": {"transmission": True}}, "effects.transmission is not available"),
+        ({"effects": {"transmission": True}}, "transmission = true needs fresnel"),
+        ({"effects": {"transmission": "yes"}}, "effects.transmission = .yes.: must be true or false"),
         ({"simulation": {"max_rays_per_cell": 10}}, "applies to runs with simulation.target_error"),
         ({"simulation": {"target_error": 0.05, "rays_per_cell": 100, "max_rays_per_cell": 10}}, "is below"),
         ({"simulation": {"target_error": 0}}, r"target_error = 0: must be a number in \(0.0, 1.0\)"),
