@@ -79,3 +79,12 @@ def test_plan_command(in_tmp, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["seconds"] is None
     assert report["rays"] == [64 * 300, 64 * 300]
+
+
+def test_bounces_that_are_not_needed_are_not_traced():
+    """On a flat mirror every ray leaves after one hit: max_bounces = 8 traces exactly what 1 does."""
+    flat = {"generator": "flat", "resolution": 8}
+    one = run(SMALL | {"surface": flat})
+    eight = run(SMALL | {"surface": flat, "simulation": {"rays_per_cell": 500, "max_bounces": 8}})
+    assert one.stats["segments"].tolist() == eight.stats["segments"].tolist()
+    assert one.stats["segments"].sum() == 2 * one.stats["rays"].sum()  # the way down, and the way out
