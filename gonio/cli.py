@@ -24,7 +24,7 @@ from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, SEAM_LIMIT, Heightfield
 from .mesh import build_tile
 from .plan import make_plan
 from .plot import brdf_figure, save, surface_figure
-from .scene import Scene
+from .scene import Scene, ray_cap
 from .simulate import BATCH, calibrate, resolve_threads, simulate
 from .surface import analyse
 from .table import BRDFTable, partial_path
@@ -357,11 +357,12 @@ def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float,
         )
     target = scene.simulation.get("target_error")
     if target is not None:
-        met = int(np.sum(table.relative_error().max(axis=1) <= target))
-        r = table.stats["rays"]
+        done = table.stats["done"].astype(bool)
+        met = int(np.sum(table.relative_error()[done].max(axis=1) <= target))
+        r = table.stats["rays"][done]
         print(
-            f"target error {target:.2%}: met in {met} of {inc.n} cells with {r.min():,} to {r.max():,} rays per cell "
-            f"(cap {scene.simulation['max_rays_per_cell']:,})"
+            f"target error {target:.2%}: met in {met} of {done.sum()} cells with {r.min():,} to {r.max():,} "
+            f"rays per cell (cap {ray_cap(scene.simulation):,})"
         )
     rays, segments = int(table.stats["rays"].sum()), int(table.stats["segments"].sum())
     print(

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .effects import Optics
-from .scene import Scene
+from .scene import Scene, ray_cap
 from .tracer import resolve_threads
 
 BYTES_PER_FACET = 160  # mesh, facet planes and Embree's float32 copy, measured order of magnitude
@@ -98,7 +98,7 @@ def make_plan(scene: Scene, batch: int) -> Plan:
     rays = sim["rays_per_cell"]
     target = sim.get("target_error")
     cells = len(scene.incident_cells())
-    budget = (cells * rays, cells * (sim["max_rays_per_cell"] if target else rays))
+    budget = (cells * rays, cells * (ray_cap(sim) if target else rays))
     threads = resolve_threads(sim["threads"])
     names = [str(c) for c in optics.channels]
     bounces, sobol, iso = sim["max_bounces"], sim["sampler"] == "sobol", eff["symmetry"] == "isotropic"
@@ -129,7 +129,7 @@ def make_plan(scene: Scene, batch: int) -> Plan:
         _stage(
             "accuracy target",
             target is not None,
-            lambda: f"cap {sim['max_rays_per_cell']:,} rays per cell",
+            lambda: f"cap {ray_cap(sim):,} rays per cell",
             "a fixed number of rays per cell",
         ),
         _stage(

@@ -94,10 +94,10 @@ def _number(v) -> bool:
 
 
 def _ior(v):
-    """A positive number, a list of them (one per channel), or [n, k] pairs (conductors)."""
+    """A positive number, a list of numbers (one per channel, or [n, k]), or [n, k] pairs (conductors)."""
     if _number(v) and v > 0:
         return float(v)
-    if isinstance(v, list) and v and all(_number(x) and x > 0 for x in v):
+    if isinstance(v, list) and v and all(_number(x) and x >= 0 for x in v) and v[0] > 0:
         return [float(x) for x in v]
     pairs = isinstance(v, list) and v and all(isinstance(p, list) and len(p) == 2 for p in v)
     if pairs and all(_number(n) and n > 0 and _number(k) and k >= 0 for n, k in v):
@@ -308,6 +308,11 @@ def _check_symmetry(effects: dict, incident: dict) -> None:
         )
 
 
+def ray_cap(sim: Mapping) -> int:
+    """Rays per cell a target_error run may spend: max_rays_per_cell, by default 100 x rays_per_cell."""
+    return sim.get("max_rays_per_cell") or 100 * sim["rays_per_cell"]
+
+
 def _check_budget(sim: dict) -> None:
     """max_rays_per_cell belongs to target_error runs (default: 100 x rays_per_cell) and bounds them from above.
 
@@ -327,7 +332,7 @@ def _check_budget(sim: dict) -> None:
         if "max_rays_per_cell" in sim:
             raise GonioError("scene key simulation.max_rays_per_cell applies to runs with simulation.target_error")
         return
-    cap = sim.setdefault("max_rays_per_cell", 100 * sim["rays_per_cell"])
+    cap = ray_cap(sim)
     if cap < sim["rays_per_cell"]:
         raise GonioError(
             f"simulation.max_rays_per_cell = {cap} is below rays_per_cell = {sim['rays_per_cell']} (the first batch)"
@@ -347,9 +352,11 @@ def _check_effects(effects: dict) -> None:
             raise GonioError(f"effects.albedo gives {len(albedo)} values for {n_channels} channels")
     elif "albedo" in effects:
         raise GonioError("scene key effects.albedo applies to facet = 'lambertian' (mirror facets reflect by Fresnel)")
+    if isinstance(ior, list) and not isinstance(ior[0], list) and kind != "conductor" and min(ior) <= 0:
+        raise GonioError(f"effects.ior = {ior!r}: a real index must be positive (conductors take [n, k])")
     if effects["transmission"]:
-        ior = effects.get("ior")
-        if kind != "dielectric" or not (isinstance(ior, float) or (isinstance(ior, list) and len(set(ior)) == 1)):
+        one = isinstance(ior, float) or (isinstance(ior, list) and all(x == ior[0] for x in ior))
+        if kind != "dielectric" or not one or (isinstance(ior, list) and isinstance(ior[0], list)):
             raise GonioError(
                 "transmission = true needs fresnel = 'dielectric' with one real ior for every channel "
                 "(the refracted geometry is traced once)"

@@ -43,7 +43,7 @@ from .effects import Optics
 from .errors import GonioError
 from .mesh import Tile, build_tile
 from .plan import make_plan
-from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene
+from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene, ray_cap
 from .table import BRDFTable, TableWriter, partial_path, relative_error
 from .tracer import Tracer, resolve_threads
 from .vec import rotate_z
@@ -196,9 +196,12 @@ def trace_cell(
     budget = rays if target_error is None else max(max_rays or rays, rays)
     while launched < budget:
         if target_error is not None and launched >= rays and launched % rays == 0:
-            brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, launched, outgoing.projected_solid_angle)
-            achieved = relative_error(brdf[None], stderr[None], outgoing.projected_solid_angle)
-            if np.nanmax(achieved, initial=0.0) <= target_error:
+            r = _result(cell, tally, launched, segments, start, outgoing, optics.transmission)
+            P = outgoing.projected_solid_angle
+            worst = np.nanmax(relative_error(r.brdf[None], r.stderr[None], P), initial=0.0)
+            if r.btdf is not None:  # the transmitted lobe counts as much as the reflected one
+                worst = max(worst, np.nanmax(relative_error(r.btdf[None], r.btdf_stderr[None], P), initial=0.0))
+            if worst <= target_error:
                 break
         if stop is not None and stop.is_set():
             raise Cancelled
@@ -230,6 +233,8 @@ def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative=Fa
     w = np.ones((len(o), len(optics.channels))) if weighted else None
     phi_i = np.arctan2(-d[:, 1], -d[:, 0]) if relative else None
     inside = np.zeros(len(o), bool) if optics.transmission else None
+    # Copies of one primary ray may meet in a bin: their weights add before squaring (settle).
+    primary = np.arange(len(o)) if optics.transmission else None
     exclude, segments = None, 0
     for bounce in range(max_bounces + 1):
         tr = tracer.trace(o, d, exclude, inside)
@@ -238,10 +243,10 @@ def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative=Fa
         if bounce == 0:
             tally.add("unresolved", tr.escaped, w)  # a downward ray cannot escape; count, never hide
         else:
-            tally.escape(bounce, outgoing.cell_of(_frame(d, tr.escaped, phi_i)), tr.escaped, w)
+            tally.escape(bounce, outgoing.cell_of(_frame(d, tr.escaped, phi_i)), tr.escaped, w, primary)
             if inside is not None and len(tr.sunk):
                 below = _frame(d, tr.sunk, phi_i) * np.array([1.0, 1.0, -1.0])  # mirrored onto the upper cells
-                tally.sink(outgoing.cell_of(below), tr.sunk, w)
+                tally.sink(outgoing.cell_of(below), tr.sunk, w, primary)
         if bounce == max_bounces:
             tally.add("trapped", tr.hit, w)
             break
@@ -254,9 +259,14 @@ def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative=Fa
             phi_i = phi_i.take(tr.hit)
         exclude = tr.prim
         if inside is not None:
-            inside = inside.take(tr.hit)
+            inside, primary = inside.take(tr.hit), primary.take(tr.hit)
             d, w, inside, keep = optics.split(d, n, w, inside)
-            n, point, exclude = n.take(keep, axis=0), point.take(keep, axis=0), exclude.take(keep)
+            n, point, exclude, primary = (
+                n.take(keep, axis=0),
+                point.take(keep, axis=0),
+                exclude.take(keep),
+                primary.take(keep),
+            )
             phi_i = None if phi_i is None else phi_i.take(keep)
             side = np.where(inside, -1.0, 1.0)[:, None]  # offset to the side the ray now travels in
             o = point + side * tile.epsilon * n
@@ -266,6 +276,7 @@ def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative=Fa
             tally.absorbed += np.sum(w * (1 - kept), axis=0)
             w = w * kept
         o = point + tile.epsilon * n
+    tally.settle()
     return segments
 
 
@@ -289,6 +300,7 @@ def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, 
     R, n = SOBOL_REPLICATES, rays // SOBOL_REPLICATES
     dims = 2 if isinstance(incident, Directions) else 4
     means = np.zeros((R, outgoing.n, len(optics.channels)))
+    means_t = np.zeros_like(means)  # transmitted, when simulated
     total = _Tally(outgoing, max_bounces, len(optics.channels))
     segments = 0
     for r in range(R):
@@ -299,11 +311,13 @@ def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, 
         for first in range(0, n, BATCH):
             o, d = sobol_rays(tracer.tile, incident, cell, points[first : first + BATCH], margin)
             segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative)
-        means[r] = tally.sum_w / n
+        means[r], means_t[r] = tally.sum_w / n, tally.sum_t / n
         total.merge(tally)
     result = _result(cell, total, rays, segments, start, outgoing, optics.transmission)
     P = outgoing.projected_solid_angle[:, None]
     result.brdf, result.stderr = means.mean(axis=0) / P, means.std(axis=0, ddof=1) / np.sqrt(R) / P
+    if optics.transmission:
+        result.btdf, result.btdf_stderr = means_t.mean(axis=0) / P, means_t.std(axis=0, ddof=1) / np.sqrt(R) / P
     return result
 
 
@@ -320,6 +334,7 @@ class _Tally:
         self.sum_t = np.zeros((outgoing.n, channels))  # transmitted, binned on the lower hemisphere
         self.sum_t2 = np.zeros((outgoing.n, channels))
         self.transmitted = np.zeros(channels)
+        self._pending = {"w": [], "t": []}  # (primary, bin, weights) of split rays, until settle
         self.by_bounce = np.zeros((max_bounces, channels))
         self.absorbed = np.zeros(channels)
         self.trapped = np.zeros(channels)
@@ -352,19 +367,37 @@ class _Tally:
             books["transmitted"] = self.transmitted / rays
         return books
 
-    def sink(self, cells: np.ndarray, rays: np.ndarray, w: np.ndarray) -> None:
+    def sink(self, cells, rays, w, primary) -> None:
         """Rays that left through the bottom of the substrate, binned on the lower hemisphere."""
         we = w.take(rays, axis=0)
-        sums, squares = _bin_sums(cells, we, self.n_out)
-        self.sum_t += sums
-        self.sum_t2 += squares
+        self._pending["t"].append((primary.take(rays), cells, we))
         self.transmitted += we.sum(axis=0)
+
+    def settle(self) -> None:
+        """Add the pending copies: per (primary ray, bin) first, so that a primary's score is squared whole."""
+        for key, (total, squares) in {"w": ("sum_w", "sum_w2"), "t": ("sum_t", "sum_t2")}.items():
+            records = self._pending[key]
+            if not records:
+                continue
+            primary, cells, we = (np.concatenate(parts) for parts in zip(*records, strict=True))
+            pairs, inverse = np.unique(primary * self.n_out + cells, return_inverse=True)
+            scores = np.stack([np.bincount(inverse, weights=we[:, c]) for c in range(we.shape[1])], -1)
+            sums, sq = _bin_sums(pairs % self.n_out, scores, self.n_out)
+            getattr(self, total)[...] += sums
+            getattr(self, squares)[...] += sq
+            records.clear()
 
     def add(self, fate: str, rays: np.ndarray, w: np.ndarray | None) -> None:
         total = getattr(self, fate)
         total += len(rays) if w is None else np.sum(w.take(rays, axis=0), axis=0)
 
-    def escape(self, bounce: int, cells: np.ndarray, rays: np.ndarray, w: np.ndarray | None) -> None:
+    def escape(self, bounce, cells, rays, w, primary=None) -> None:
+        """Rays leaving upward into outgoing ``cells``; ``primary``: the launched ray each is a copy of."""
+        if primary is not None:
+            we = w.take(rays, axis=0)
+            self._pending["w"].append((primary.take(rays), cells, we))
+            self.by_bounce[bounce - 1] += we.sum(axis=0)
+            return
         if w is None:
             counts = np.bincount(cells, minlength=self.n_out)
             self.sum_w += counts[:, None]
@@ -493,7 +526,7 @@ def simulate(
                     scene.surface.get("margin", FINITE_MARGIN),
                     optics,
                     sim.get("target_error"),
-                    sim.get("max_rays_per_cell"),
+                    ray_cap(sim),
                     sim["sampler"],
                     scene.effects["symmetry"] == "isotropic",
                 )
@@ -531,7 +564,9 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     optics = Optics.from_effects(scene.effects)
     rays = min(rays, scene.simulation["rays_per_cell"])
-    cells = sorted({int(np.argmin(incident.theta_center)), int(np.argmax(incident.theta_center))})
+    wanted = scene.incident_cells()
+    theta = incident.theta_center[wanted]
+    cells = sorted({int(wanted[np.argmin(theta)]), int(wanted[np.argmax(theta)])})
     margin, bounces = scene.surface.get("margin", FINITE_MARGIN), scene.simulation["max_bounces"]
     rng = np.random.default_rng(0)
     began = time.perf_counter()

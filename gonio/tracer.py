@@ -198,7 +198,10 @@ class Tracer:
             ow -= eps * dw
 
             # Self-hits: step off the facet again and retry from there.
-            o_own = point.compress(own, axis=0) + eps * nf.compress(own, axis=0)
+            step = nf.compress(own, axis=0)
+            if submerged is not None:  # rays inside step off the facet downward, into the substrate
+                step = step * np.where(submerged.take(active.take(i_hit.compress(own))), -1.0, 1.0)[:, None]
+            o_own = point.compress(own, axis=0) + eps * step
 
             wrapped = active.take(i_miss.take(i_wrap))
             if ex is not None:

@@ -101,9 +101,9 @@ def test_without_fresnel_no_weights_are_carried(monkeypatch):
     seen = []
     escape = _Tally.escape
 
-    def spy(self, bounce, cells, rays, w):
+    def spy(self, bounce, cells, rays, w, primary=None):
         seen.append(w)
-        return escape(self, bounce, cells, rays, w)
+        return escape(self, bounce, cells, rays, w, primary)
 
     monkeypatch.setattr(Optics, "reflectance", refuse)
     monkeypatch.setattr(_Tally, "escape", spy)

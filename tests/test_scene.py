@@ -212,3 +212,28 @@ def test_presets_hold_what_their_comments_promise():
     assert brushed.alpha[0] / brushed.alpha[1] == pytest.approx(0.205, rel=0.05)
     aniso = surface_stats(Scene.from_toml(PRESETS[0].parent / "anisotropic_gaussian.toml").heightfield())
     np.testing.assert_allclose(aniso.alpha, (0.1, 0.4), rtol=0.06)
+
+
+def test_ray_cap_follows_the_rays_it_defaults_from():
+    s = Scene.from_dict({"simulation": {"rays_per_cell": 1000, "target_error": 0.05}})
+    assert "max_rays_per_cell" not in s.simulation
+    bigger = s.replace(rays_per_cell=200_000)
+    from gonio.scene import ray_cap
+
+    assert ray_cap(bigger.simulation) == 20_000_000
+
+
+@pytest.mark.parametrize(
+    ("effects", "message"),
+    [
+        ({"fresnel": "dielectric", "ior": [[1.5, 0.0]], "transmission": True}, "one real ior"),
+        ({"fresnel": "dielectric", "ior": [1.5, 0.0]}, "a real index must be positive"),
+    ],
+)
+def test_more_bad_indices_are_one_line_errors(effects, message):
+    with pytest.raises(GonioError, match=message):
+        Scene.from_dict({"effects": effects})
+
+
+def test_conductor_pair_with_no_absorption_is_accepted():
+    assert Scene.from_dict({"effects": {"fresnel": "conductor", "ior": [1.5, 0.0]}}).effects["ior"] == (1.5, 0.0)

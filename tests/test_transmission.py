@@ -83,3 +83,22 @@ def test_btdf_round_trips_and_transmission_keys_are_checked(tmp_path):
         gonio.Scene.from_dict({"effects": {"transmission": True}})
     with pytest.raises(gonio.GonioError, match="one real ior for every channel"):
         gonio.Scene.from_dict({"effects": DIELECTRIC | {"ior": [1.5, 1.6], "channels": [450.0, 650.0]}})
+
+
+def test_error_bars_of_split_rays_count_each_launched_ray_once():
+    """Copies of one ray that meet in a bin add before squaring: with one outgoing bin per side,
+    the BTDF's error is that of a mean of per-ray scores, checked against 40 independent runs."""
+    raw = {
+        "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.8},
+        "incident": {"scheme": "directions", "directions": [[75.0, 90.0]]},
+        "receiver": {"resolution": 1},
+        "simulation": {"rays_per_cell": 2000, "max_bounces": 8},
+        "effects": DIELECTRIC,
+    }
+    values, errors = [], []
+    for seed in range(40):
+        t = run(raw | {"simulation": raw["simulation"] | {"seed": seed}})
+        values.append(t.btdf[0, 0, 0])
+        errors.append(t.btdf_stderr[0, 0, 0])
+    assert np.mean(errors) > 0
+    assert 0.7 < np.std(values, ddof=1) / np.mean(errors) < 1.4
