@@ -12,11 +12,12 @@ threads.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from .effects import Optics
+from .heightfield import Heightfield
 from .scene import Scene, ray_cap
 from .tracer import resolve_threads
 
@@ -44,7 +45,6 @@ class Plan:
     threads: int
     calibration: dict | None = None
     seconds: tuple[float, float] | None = None
-    notes: list[str] = field(default_factory=list)
 
     def calibrated(self, calibration: dict) -> Plan:
         """With the time of the run estimated from a calibration (:func:`gonio.simulate.calibrate`)."""
@@ -78,7 +78,7 @@ class Plan:
             s_lo, s_hi = self.seconds
             when = f"{s_lo:,.1f} s" if lo == hi else f"{s_lo:,.1f} to {s_hi:,.1f} s"
             out.append(f"time: about {when} on {self.threads} threads (linear scaling assumed)")
-        return out + self.notes
+        return out
 
 
 def _stage(name: str, on: bool, detail_on, detail_off: str) -> Stage:
@@ -86,13 +86,16 @@ def _stage(name: str, on: bool, detail_on, detail_off: str) -> Stage:
     return Stage(name, bool(on), detail_on() if on else detail_off)
 
 
-def make_plan(scene: Scene, batch: int) -> Plan:
-    """The plan of ``scene``, whose rays are traced ``batch`` at a time per thread."""
+def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None) -> Plan:
+    """The plan of ``scene``, whose rays are traced ``batch`` at a time per thread.
+
+    ``hf``: the scene's heightfield if already built (it is built otherwise).
+    """
     sim, eff = scene.simulation, scene.effects
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     optics = Optics.from_effects(eff)
     C = len(optics.channels)
-    hf = scene.heightfield()
+    hf = scene.heightfield() if hf is None else hf
     ny, nx = hf.shape
     facets = 2 * (nx if hf.periodic else nx - 1) * (ny if hf.periodic else ny - 1)
     rays = sim["rays_per_cell"]

@@ -486,14 +486,15 @@ def simulate(
     table = BRDFTable.empty(
         incident, outgoing, optics.channels, sim["max_bounces"], scene.to_toml(), optics.transmission
     )
-    table.plan = make_plan(scene, BATCH).to_json()
     table.symmetry = scene.effects["symmetry"]
     if resume and output is None:
         raise GonioError("resume needs the output file of the interrupted run")
     if output is not None:
         _check_output(Path(output), scene, resume, overwrite)
     # Build (and so validate) the surface before any file is created.
-    tracer = Tracer(build_tile(scene.heightfield()))
+    hf = scene.heightfield()
+    table.plan = make_plan(scene, BATCH, hf).to_json()
+    tracer = Tracer(build_tile(hf))
     writer = None if output is None else _open_writer(Path(output), table, resume)
     try:
         if resume:

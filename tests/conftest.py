@@ -27,6 +27,19 @@ def rng():
     return np.random.default_rng(12345)
 
 
+def rough(effects: dict, rays: int, bounces: int) -> gonio.BRDFTable:
+    """A small rough Gaussian surface (alpha 0.6) with ``effects``: for energy books, not for lobes."""
+    return run(
+        {
+            "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.6},
+            "incident": {"resolution": 3},
+            "receiver": {"resolution": 8},
+            "simulation": {"rays_per_cell": rays, "max_bounces": bounces},
+            "effects": effects,
+        }
+    )
+
+
 def run(raw: dict, **kwargs) -> gonio.BRDFTable:
     """Simulate a scene given as a nested dict (as parsed from TOML)."""
     return gonio.simulate(gonio.Scene.from_dict(raw), **kwargs)

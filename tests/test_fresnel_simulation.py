@@ -11,7 +11,7 @@ from gonio.cli import main
 from gonio.effects import Optics
 from gonio.simulate import _Tally
 
-from .conftest import run
+from .conftest import rough, run
 from .test_fresnel import conductor_real_form, fresnel_sin_tan
 
 FLAT = {"generator": "flat", "resolution": 8}
@@ -77,15 +77,7 @@ def test_schlick_uses_the_normal_incidence_reflectance_of_the_index():
 
 
 def test_rough_conductor_closes_its_energy_books_per_channel():
-    table = run(
-        {
-            "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.6},
-            "incident": {"resolution": 3},
-            "receiver": {"resolution": 8},
-            "simulation": {"rays_per_cell": 5000, "max_bounces": 4},
-            "effects": {"fresnel": "conductor", "material": "Cu"},
-        }
-    )
+    table = rough({"fresnel": "conductor", "material": "Cu"}, rays=5000, bounces=4)
     np.testing.assert_allclose(table.energy_closure(), 0, atol=1e-12)
     np.testing.assert_allclose(table.energy["by_bounce"].sum(axis=1), table.energy["reflected"], rtol=1e-12)
     np.testing.assert_allclose(table.albedo(), table.energy["reflected"], rtol=1e-9)

@@ -6,7 +6,7 @@ import pytest
 import gonio
 from gonio.effects import refract
 
-from .conftest import run
+from .conftest import rough, run
 from .test_fresnel import fresnel_sin_tan
 
 ANGLES = [0.0, 30.0, 60.0, 85.0]
@@ -49,15 +49,7 @@ def test_refraction_vector_form_obeys_snell_both_ways(rng):
 
 
 def test_rough_dielectric_reflects_and_transmits_everything():
-    table = run(
-        {
-            "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.6},
-            "incident": {"resolution": 3},
-            "receiver": {"resolution": 8},
-            "simulation": {"rays_per_cell": 4000, "max_bounces": 8},
-            "effects": DIELECTRIC,
-        }
-    )
+    table = rough(DIELECTRIC, rays=4000, bounces=8)
     e = table.energy
     np.testing.assert_allclose(e["reflected"] + e["transmitted"] + e["trapped"] + e["unresolved"], 1, atol=1e-12)
     assert e["unresolved"].max() < 1e-3
