@@ -1,4 +1,4 @@
-"""Command line: ``gonio simulate | plan | info | lookup | surface | plot | compare | fit`` (DESIGN §9).
+"""Command line: ``gonio simulate | sweep | plan | info | lookup | surface | plot | compare | fit`` (DESIGN §9).
 
 No physics here.
 
@@ -9,10 +9,14 @@ Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 from __future__ import annotations
 
 import argparse
+import copy
+import itertools
 import json
 import os
+import re
 import sys
 import time
+import tomllib
 import warnings
 from pathlib import Path
 
@@ -25,7 +29,7 @@ from .mesh import build_tile
 from .plan import make_plan
 from .plot import brdf_figure, save, surface_figure
 from .scene import Scene, ray_cap
-from .simulate import BATCH, calibrate, resolve_threads, simulate
+from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many
 from .surface import analyse
 from .table import BRDFTable, partial_path
 from .vec import spherical
@@ -62,6 +66,23 @@ def _figure_file(text: str) -> Path:
     return path
 
 
+SCHEDULER_HELP = "trace on Dask: local:N (a local cluster of N processes) or tcp://HOST:PORT (needs gonio[dask])"
+
+
+def _vary(text: str) -> tuple[str, list]:
+    """``SECTION.KEY=V1,V2,...`` -> (``SECTION.KEY``, values); values are TOML, bare words are strings."""
+    key, sep, values = text.partition("=")
+    if not sep or not re.fullmatch(r"[a-z_]+\.[a-z_]+", key.strip()) or not values.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: must be SECTION.KEY=V1,V2,... (e.g. surface.alpha=0.1,0.2,0.4)")
+    try:
+        parsed = tomllib.loads(f"v = [{values}]")["v"]
+    except tomllib.TOMLDecodeError:  # bare words: effects.material=Au,Ag
+        parsed = [v.strip() for v in values.split(",")]
+    if len(parsed) == 0 or any(v == "" for v in parsed):
+        raise argparse.ArgumentTypeError(f"{text!r}: give at least one value, separated by commas")
+    return key.strip(), parsed
+
+
 def _positive_int(text: str) -> int:
     value = _non_negative_int(text)
     if value == 0:
@@ -92,6 +113,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run of the same scene")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--scheduler", help=SCHEDULER_HELP)
+
+    p = sub.add_parser("sweep", help="one table per value of scene keys, over one executor")
+    p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
+    p.add_argument(
+        "--vary",
+        action="append",
+        required=True,
+        type=_vary,
+        metavar="SECTION.KEY=V1,V2,...",
+        help="scene key and its values (TOML); repeat for a grid of every combination",
+    )
+    p.add_argument("-o", "--output-dir", type=Path, default=Path("outputs"), help="directory of the tables")
+    p.add_argument("--rays", type=_non_negative_int, help="rays per incident cell (overrides the scene)")
+    p.add_argument("--threads", type=_non_negative_int, help="worker threads, 0 = all cores (overrides the scene)")
+    p.add_argument("--seed", type=_non_negative_int, help="random seed of the rays (overrides the scene)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing tables")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep of the same scenes")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--scheduler", help=SCHEDULER_HELP)
 
     p = sub.add_parser("plan", help="what a scene will run and cost, before anything is traced")
     p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
@@ -315,16 +356,87 @@ def _cmd_simulate(args) -> int:
         output = DEFAULT_OUTPUT if args.scene is None else Path("outputs") / (Path(args.scene).stem + ".h5")
     start = time.perf_counter()
     try:
-        table = simulate(scene, progress=not args.quiet, output=output, resume=args.resume, overwrite=args.overwrite)
-    except KeyboardInterrupt:
-        tmp = partial_path(output)
-        kept = int(BRDFTable.load(tmp).stats["done"].sum()) if tmp.exists() else 0
-        print(
-            f"gonio: interrupted; {kept} finished incident cells kept in {tmp} (rerun with --resume)", file=sys.stderr
+        table = simulate(
+            scene,
+            progress=not args.quiet,
+            output=output,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            scheduler=args.scheduler,
         )
+    except KeyboardInterrupt:
+        _interrupted([output])
         return 130
     seconds = time.perf_counter() - start
-    _print_summary(table, scene, output, seconds, resolve_threads(scene.simulation["threads"]))
+    _print_summary(table, scene, output, seconds, _executor(args.scheduler, scene))
+    return 0
+
+
+def _executor(scheduler: str | None, scene: Scene) -> str:
+    return f"{resolve_threads(scene.simulation['threads'])} threads" if scheduler is None else f"Dask {scheduler}"
+
+
+def _interrupted(outputs: list[Path]) -> None:
+    """Say where the finished cells of an interrupted run are kept."""
+    for output in outputs:
+        tmp = partial_path(output)
+        if tmp.exists():
+            kept = int(BRDFTable.load(tmp).stats["done"].sum())
+            print(
+                f"gonio: interrupted; {kept} finished incident cells kept in {tmp} (rerun with --resume)",
+                file=sys.stderr,
+            )
+
+
+def sweep_points(raw: dict, varied: list[tuple[str, list]]) -> list[tuple[str, dict]]:
+    """Every combination of the varied values: (name suffix, raw scene with them set)."""
+    names = [key for key, _ in varied]
+    points = []
+    for values in itertools.product(*(v for _, v in varied)):
+        point = copy.deepcopy(raw)
+        for key, value in zip(names, values, strict=True):
+            section, name = key.split(".")
+            point.setdefault(section, {})[name] = value
+        suffix = "_".join(f"{key}={_tag(v)}" for key, v in zip(names, values, strict=True))
+        points.append((suffix, point))
+    return points
+
+
+def _tag(value) -> str:
+    """A value as it reads in a file name."""
+    text = ",".join(map(str, value)) if isinstance(value, list) else str(value)
+    return re.sub(r"[^A-Za-z0-9.,+-]", "-", text)
+
+
+def _cmd_sweep(args) -> int:
+    if args.scene is None:
+        text, base_dir, stem = Scene.default_toml(), Path("."), "default"
+    else:
+        path = Path(args.scene)
+        Scene.from_toml(path)  # one clear line if the file itself is bad
+        text, base_dir, stem = path.read_text(encoding="utf-8"), path.parent, path.stem
+    scenes, outputs = [], []
+    for suffix, raw in sweep_points(tomllib.loads(text), args.vary):
+        scene = Scene.from_dict(raw, base_dir=base_dir, source=f"{args.scene or '<built-in default scene>'} {suffix}")
+        scenes.append(scene.replace(rays_per_cell=args.rays, threads=args.threads, seed=args.seed))
+        outputs.append(args.output_dir / f"{stem}_{suffix}.h5")
+    if not args.output_dir.is_dir():
+        raise GonioError(f"--output-dir {str(args.output_dir)!r} is not a directory")
+    start = time.perf_counter()
+    try:
+        tables = simulate_many(scenes, outputs, not args.quiet, args.resume, args.overwrite, args.scheduler)
+    except KeyboardInterrupt:
+        _interrupted(outputs)
+        return 130
+    seconds = time.perf_counter() - start
+    print(f"sweep of {len(tables)} scenes on {_executor(args.scheduler, scenes[0])}: {seconds:.2f} s")
+    print(f"{'table':<48} {'albedo':>15}  {'rel.err':>7}  {'rays':>12}  {'seconds':>8}")
+    for table, output in zip(tables, outputs, strict=True):
+        albedo = table.albedo()[table.stats["done"]][:, 0]
+        print(
+            f"{output!s:<48} {albedo.min():7.4f}-{albedo.max():.4f}  {np.nanmax(table.relative_error()):7.2%}  "
+            f"{int(table.stats['rays'].sum()):12,}  {table.stats['seconds'].sum():8.2f}"
+        )
     return 0
 
 
@@ -589,6 +701,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         commands = {
             "simulate": _cmd_simulate,
+            "sweep": _cmd_sweep,
             "plan": _cmd_plan,
             "info": _cmd_info,
             "lookup": _cmd_lookup,

@@ -81,6 +81,29 @@ def grid_faces(nx: int, ny: int) -> np.ndarray:
     return np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)])
 
 
+def facet_planes(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(F, 4)`` unit normal and offset ``(n, c)`` of each face's plane ``n . x = c``.
+
+    A zero-area face (coincident or collinear vertices; a heightfield grid
+    has none, an imported mesh may) has no normal of its own: it gets +z and
+    the plane through its first vertex, so that nothing downstream sees nan.
+    Embree never reports a hit on such a face.
+    """
+    v0, v1, v2 = (vertices.take(faces[:, k], axis=0) for k in range(3))
+    e1, e2 = v1 - v0, v2 - v0
+    planes = np.empty((len(faces), 4))
+    planes[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]  # e1 x e2, by components (np.cross is 3x slower)
+    planes[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    planes[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    normals = planes[:, :3]
+    length = np.sqrt(dot(normals, normals))
+    flat = length == 0
+    normals[flat] = (0.0, 0.0, 1.0)
+    normals /= np.where(flat, 1.0, length)[:, None]
+    planes[:, 3] = dot(normals, v0)
+    return planes
+
+
 def build_tile(hf: Heightfield) -> Tile:
     """The periodic mesh tile of a heightfield (see the module docstring)."""
     scale = max(hf.size)
@@ -92,15 +115,7 @@ def build_tile(hf: Heightfield) -> Tile:
     y, x = np.meshgrid(np.arange(ny + 1) * dy, np.arange(nx + 1) * dx, indexing="ij")
     vertices = np.stack([x, y, z], -1).reshape(-1, 3).astype(_embree_dtype).astype(float)
     faces = grid_faces(nx, ny)
-    v0, v1, v2 = (vertices.take(faces[:, k], axis=0) for k in range(3))
-    e1, e2 = v1 - v0, v2 - v0
-    planes = np.empty((len(faces), 4))
-    planes[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]  # e1 x e2, by components (np.cross is 3x slower)
-    planes[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
-    planes[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    normals = planes[:, :3]
-    normals /= np.sqrt(dot(normals, normals))[:, None]
-    planes[:, 3] = dot(normals, v0)
+    planes = facet_planes(vertices, faces)
     mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
     z_lo, z_hi = vertices[:, 2].min(), vertices[:, 2].max()
     margin = 2.0**-16 * max(1.0, z_hi - z_lo)

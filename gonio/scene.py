@@ -470,8 +470,12 @@ class Scene:
     @classmethod
     def default(cls) -> Scene:
         """The built-in default scene: Gaussian alpha 0.3, 256 x 256, shirley-chiu 8 / 32."""
-        text = resources.files("gonio").joinpath("default_scene.toml").read_text(encoding="utf-8")
-        return cls.from_toml_text(text, source="<built-in default scene>")
+        return cls.from_toml_text(cls.default_toml(), source="<built-in default scene>")
+
+    @staticmethod
+    def default_toml() -> str:
+        """The TOML text of the built-in default scene."""
+        return resources.files("gonio").joinpath("default_scene.toml").read_text(encoding="utf-8")
 
     def to_dict(self) -> dict:
         return {

@@ -28,9 +28,12 @@ depend on the thread count or on the order in which cells finish.
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -154,6 +157,22 @@ class Cancelled(Exception):
     """A cell stopped early because the run is being interrupted."""
 
 
+def substream(seed: np.random.SeedSequence, k: int) -> np.random.Generator:
+    """The generator of batch (or replicate) ``k`` of a cell whose stream is ``seed``.
+
+    Keyed by position, not drawn in turn: a batch gets the same rays whichever
+    thread, process or machine traces it, and in whatever order.
+    """
+    return np.random.default_rng(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, k)))
+
+
+def _seed_of(rng: np.random.Generator | np.random.SeedSequence) -> np.random.SeedSequence:
+    """A cell's stream: given as such, or drawn from a generator."""
+    if isinstance(rng, np.random.SeedSequence):
+        return rng
+    return np.random.SeedSequence(rng.integers(0, 2**63, 4).tolist())
+
+
 def trace_cell(
     tracer: Tracer,
     incident: Partition,
@@ -161,7 +180,7 @@ def trace_cell(
     cell: int,
     rays: int,
     max_bounces: int,
-    rng: np.random.Generator,
+    rng: np.random.Generator | np.random.SeedSequence,
     stop: threading.Event | None = None,
     margin: float = FINITE_MARGIN,
     optics: Optics = ACHROMATIC,
@@ -169,33 +188,53 @@ def trace_cell(
     max_rays: int | None = None,
     sampler: str = "random",
     relative: bool = False,
+    map: Callable = map,
 ) -> CellResult:
     """Simulate one incident cell (see the module docstring).
+
+    The cell's rays come in batches of at most :data:`BATCH`, each from its
+    own generator (:func:`substream` of the cell's stream ``rng``) into its
+    own tally; ``map`` runs the batches of a round (an executor's ``map``
+    spreads one big cell over threads) and the tallies are added in batch
+    order, so the result is the same however the batches ran.
 
     ``stop``, when set, ends the cell at its next batch with :class:`Cancelled`.
     ``margin`` applies to finite patches (:func:`primary_rays`). ``optics``
     says what a hit does to a ray's power; without Fresnel terms no weights
     are carried and every estimate comes from counts.
 
-    With ``target_error``, ``rays`` is the first batch: batches of the same
+    With ``target_error``, ``rays`` is the first round: rounds of the same
     size follow until the relative error of the bins holding 90% of the
     reflected energy (:func:`gonio.table.relative_error`, worst channel) is
     at most the target, or ``max_rays`` are spent. Stopping on an estimated
     error favours runs whose noise happened to look small; checking after
-    whole batches keeps that bias well below the error itself.
+    whole rounds keeps that bias well below the error itself.
 
     ``sampler = "sobol"``: randomised quasi-Monte Carlo rays (:func:`_sobol_cell`).
     ``relative``: outgoing cells in azimuth from each ray's own incidence (``symmetry = "isotropic"``).
     """
+    seed = _seed_of(rng)
     if sampler == "sobol":
-        return _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics, relative)
+        return _sobol_cell(
+            tracer, incident, outgoing, cell, rays, max_bounces, seed, stop, margin, optics, relative, map
+        )
     start = time.perf_counter()
     tile = tracer.tile
     tally = _Tally(outgoing, max_bounces, len(optics.channels))
-    segments = launched = 0
+
+    def batch(job: tuple[int, int]) -> tuple[_Tally, int]:
+        k, n = job
+        if stop is not None and stop.is_set():
+            raise Cancelled
+        generator = substream(seed, k)
+        part = _Tally(outgoing, max_bounces, len(optics.channels))
+        o, d = primary_rays(tile, incident, cell, n, generator, margin)
+        return part, _follow(tracer, optics, o, d, max_bounces, outgoing, part, generator, relative)
+
+    segments = launched = batches = 0
     budget = rays if target_error is None else max(max_rays or rays, rays)
     while launched < budget:
-        if target_error is not None and launched >= rays and launched % rays == 0:
+        if target_error is not None and launched >= rays:
             r = _result(cell, tally, launched, segments, start, outgoing, optics.transmission)
             P = outgoing.projected_solid_angle
             worst = np.nanmax(relative_error(r.brdf[None], r.stderr[None], P), initial=0.0)
@@ -203,12 +242,12 @@ def trace_cell(
                 worst = max(worst, np.nanmax(relative_error(r.btdf[None], r.btdf_stderr[None], P), initial=0.0))
             if worst <= target_error:
                 break
-        if stop is not None and stop.is_set():
-            raise Cancelled
-        n = min(BATCH, rays - launched % rays, budget - launched)
-        launched += n
-        o, d = primary_rays(tile, incident, cell, n, rng, margin)
-        segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative)
+        size = min(rays, budget - launched)  # one round
+        jobs = [(batches + j, min(BATCH, size - first)) for j, first in enumerate(range(0, size, BATCH))]
+        for part, used in map(batch, jobs):
+            tally.merge(part)
+            segments += used
+        launched, batches = launched + size, batches + len(jobs)
     return _result(cell, tally, launched, segments, start, outgoing, optics.transmission)
 
 
@@ -286,7 +325,9 @@ def _frame(d: np.ndarray, rays: np.ndarray, phi_i: np.ndarray | None) -> np.ndar
     return out if phi_i is None else rotate_z(out, -phi_i.take(rays))
 
 
-def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, margin, optics, relative) -> CellResult:
+def _sobol_cell(
+    tracer, incident, outgoing, cell, rays, max_bounces, seed, stop, margin, optics, relative, map
+) -> CellResult:
     """One incident cell with randomised quasi-Monte Carlo rays: scrambled Sobol points (scipy.stats.qmc).
 
     The ``rays`` are :data:`SOBOL_REPLICATES` independent scrambles of a
@@ -294,26 +335,31 @@ def _sobol_cell(tracer, incident, outgoing, cell, rays, max_bounces, rng, stop, 
     of ``rays / 16`` points each, a power of 2. Each replicate is an unbiased
     estimate; the table holds their mean, and its standard error is their
     spread over sqrt(16) (Owen 1997), since QMC points are not independent
-    and the error formula of plain Monte Carlo would not hold.
+    and the error formula of plain Monte Carlo would not hold. Replicate r
+    scrambles with :func:`substream` r of the cell; ``map`` runs them.
     """
     start = time.perf_counter()
     R, n = SOBOL_REPLICATES, rays // SOBOL_REPLICATES
     dims = 2 if isinstance(incident, Directions) else 4
-    means = np.zeros((R, outgoing.n, len(optics.channels)))
-    means_t = np.zeros_like(means)  # transmitted, when simulated
-    total = _Tally(outgoing, max_bounces, len(optics.channels))
-    segments = 0
-    for r in range(R):
+
+    def replicate(r: int) -> tuple[_Tally, int]:
         if stop is not None and stop.is_set():
             raise Cancelled
-        points = qmc.Sobol(dims, scramble=True, seed=rng).random_base2(int(np.log2(n)))
-        tally = _Tally(outgoing, max_bounces, len(optics.channels))
+        generator = substream(seed, r)
+        points = qmc.Sobol(dims, scramble=True, seed=generator).random_base2(int(np.log2(n)))
+        tally, segments = _Tally(outgoing, max_bounces, len(optics.channels)), 0
         for first in range(0, n, BATCH):
             o, d = sobol_rays(tracer.tile, incident, cell, points[first : first + BATCH], margin)
-            segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative)
-        means[r], means_t[r] = tally.sum_w / n, tally.sum_t / n
+            segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, generator, relative)
+        return tally, segments
+
+    parts = list(map(replicate, range(R)))
+    total = _Tally(outgoing, max_bounces, len(optics.channels))
+    for tally, _ in parts:
         total.merge(tally)
-    result = _result(cell, total, rays, segments, start, outgoing, optics.transmission)
+    result = _result(cell, total, rays, sum(s for _, s in parts), start, outgoing, optics.transmission)
+    means = np.stack([tally.sum_w for tally, _ in parts]) / n
+    means_t = np.stack([tally.sum_t for tally, _ in parts]) / n
     P = outgoing.projected_solid_angle[:, None]
     result.brdf, result.stderr = means.mean(axis=0) / P, means.std(axis=0, ddof=1) / np.sqrt(R) / P
     if optics.transmission:
@@ -453,12 +499,128 @@ def _store(table: BRDFTable, r: CellResult) -> None:
     table.stats["seconds"][i], table.stats["done"][i] = r.seconds, True
 
 
+@dataclass
+class CellJob:
+    """Everything :func:`trace_cell` needs for one incident cell but the tracer (which lives where it runs)."""
+
+    incident: Partition
+    outgoing: Partition
+    cell: int
+    rays: int
+    max_bounces: int
+    rng: np.random.SeedSequence
+    margin: float
+    optics: Optics
+    target_error: float | None
+    max_rays: int
+    sampler: str
+    relative: bool
+
+    def run(self, tracer: Tracer, stop: threading.Event | None = None, map: Callable = map) -> CellResult:
+        return trace_cell(
+            tracer,
+            self.incident,
+            self.outgoing,
+            self.cell,
+            self.rays,
+            self.max_bounces,
+            self.rng,
+            stop,
+            self.margin,
+            self.optics,
+            self.target_error,
+            self.max_rays,
+            self.sampler,
+            self.relative,
+            map,
+        )
+
+
+class Run:
+    """One scene being simulated into one table (and, with ``output``, one file).
+
+    Everything that can be refused is refused here, before a ray is traced or
+    a file is created: the output (:func:`_check_output`), the surface (built
+    once; the tracer is built from it only when this process traces).
+    """
+
+    def __init__(self, scene: Scene, output=None, resume: bool = False, overwrite: bool = False):
+        sim = scene.simulation
+        self.scene = scene
+        self.incident, self.outgoing = scene.incident_partition(), scene.receiver_partition()
+        self.optics = Optics.from_effects(scene.effects)
+        self.table = table = BRDFTable.empty(
+            self.incident,
+            self.outgoing,
+            self.optics.channels,
+            sim["max_bounces"],
+            scene.to_toml(),
+            self.optics.transmission,
+        )
+        table.symmetry = scene.effects["symmetry"]
+        if resume and output is None:
+            raise GonioError("resume needs the output file of the interrupted run")
+        self.output = None if output is None else Path(output)
+        if self.output is not None:
+            _check_output(self.output, scene, resume, overwrite)
+        self.heightfield = scene.heightfield()
+        table.plan = make_plan(scene, BATCH, self.heightfield).to_json()
+        self.resume, self.writer = resume, None
+        self.streams = np.random.SeedSequence(sim["seed"]).spawn(self.incident.n)
+
+    def open(self) -> None:
+        """Create (or reopen, to resume) the partial file and read back its finished cells."""
+        if self.output is not None:
+            self.writer = _open_writer(self.output, self.table, self.resume)
+            if self.resume:
+                for i in np.flatnonzero(self.writer.done()):
+                    self.writer.read_cell(self.table, int(i))
+
+    def todo(self) -> list[CellJob]:
+        """The cells still to trace, as jobs."""
+        wanted = self.scene.incident_cells()
+        return [self.job(int(i)) for i in wanted[~self.table.stats["done"][wanted]]]
+
+    def job(self, i: int) -> CellJob:
+        sim = self.scene.simulation
+        return CellJob(
+            self.incident,
+            self.outgoing,
+            i,
+            sim["rays_per_cell"],
+            sim["max_bounces"],
+            self.streams[i],
+            self.scene.surface.get("margin", FINITE_MARGIN),
+            self.optics,
+            sim.get("target_error"),
+            ray_cap(sim),
+            sim["sampler"],
+            self.scene.effects["symmetry"] == "isotropic",
+        )
+
+    def store(self, result: CellResult) -> None:
+        """Keep a finished cell, and write it to the file at once (the checkpoint)."""
+        _store(self.table, result)
+        if self.writer is not None:
+            self.writer.write_cell(self.table, result.cell)
+
+    def finish(self) -> None:
+        self.table.complete = True
+        if self.writer is not None:
+            self.writer.finish()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
 def simulate(
     scene: Scene,
     progress: bool = False,
     output: Path | str | None = None,
     resume: bool = False,
     overwrite: bool = False,
+    scheduler: str | None = None,
 ) -> BRDFTable:
     """Run the virtual gonioreflectometer on a scene.
 
@@ -473,84 +635,130 @@ def simulate(
     resume : bool
         Continue an interrupted run from ``OUTPUT.partial``; its scene must
         match (the thread count may differ).
+    scheduler : str, optional
+        Trace the cells as tasks on Dask (:mod:`gonio.cluster`): ``"local:N"``
+        or a scheduler address ``"tcp://HOST:PORT"``. Default: threads here.
 
     Returns
     -------
     BRDFTable
         With ``[incident] theta`` only the cells in the range are simulated;
         the others stay not done (``/stats/done``) and look up as nan.
+        The table does not depend on threads or scheduler.
     """
-    sim = scene.simulation
-    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
-    optics = Optics.from_effects(scene.effects)
-    table = BRDFTable.empty(
-        incident, outgoing, optics.channels, sim["max_bounces"], scene.to_toml(), optics.transmission
-    )
-    table.symmetry = scene.effects["symmetry"]
-    if resume and output is None:
-        raise GonioError("resume needs the output file of the interrupted run")
-    if output is not None:
-        _check_output(Path(output), scene, resume, overwrite)
-    # Build (and so validate) the surface before any file is created.
-    hf = scene.heightfield()
-    table.plan = make_plan(scene, BATCH, hf).to_json()
-    tracer = Tracer(build_tile(hf))
-    writer = None if output is None else _open_writer(Path(output), table, resume)
+    return simulate_many([scene], [output], progress, resume, overwrite, scheduler)[0]
+
+
+def simulate_many(
+    scenes: list[Scene],
+    outputs: list,
+    progress: bool = False,
+    resume: bool = False,
+    overwrite: bool = False,
+    scheduler: str | None = None,
+) -> list[BRDFTable]:
+    """:func:`simulate` for several scenes at once, their cells fanned out over one executor."""
+    runs = [Run(scene, out, resume, overwrite) for scene, out in zip(scenes, outputs, strict=True)]
+    if scheduler is not None:
+        from . import cluster
+
+        client = cluster.connect(scheduler)  # refused before any file is written
     try:
-        if resume:
-            for i in np.flatnonzero(writer.done()):
-                writer.read_cell(table, int(i))
-        wanted = scene.incident_cells()
-        todo = wanted[~table.stats["done"][wanted]]
-        streams = np.random.SeedSequence(sim["seed"]).spawn(incident.n)
+        for run in runs:
+            run.open()
+        jobs = [(r, job) for r, run in enumerate(runs) for job in run.todo()]
+        total = sum(len(run.scene.incident_cells()) for run in runs)
         bar = tqdm(
-            total=len(wanted),
-            initial=len(wanted) - len(todo),
+            total=total,
+            initial=total - len(jobs),
             unit="cell",
             disable=not progress,
             desc="incident cells",
             leave=False,
         )
         stop = threading.Event()
-        with bar, ThreadPoolExecutor(max_workers=resolve_threads(sim["threads"])) as pool:
-            futures = [
-                pool.submit(
-                    trace_cell,
-                    tracer,
-                    incident,
-                    outgoing,
-                    int(i),
-                    sim["rays_per_cell"],
-                    sim["max_bounces"],
-                    np.random.default_rng(streams[i]),
-                    stop,
-                    scene.surface.get("margin", FINITE_MARGIN),
-                    optics,
-                    sim.get("target_error"),
-                    ray_cap(sim),
-                    sim["sampler"],
-                    scene.effects["symmetry"] == "isotropic",
-                )
-                for i in todo
-            ]
-            try:
-                for future in as_completed(futures):
-                    result = future.result()
-                    _store(table, result)
-                    if writer is not None:
-                        writer.write_cell(table, result.cell)
-                    bar.update()
-            except BaseException:
-                stop.set()  # cells in flight end at their next batch
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
-        table.complete = True
-        if writer is not None:
-            writer.finish()
+        with bar, _sigint_sets(stop):
+            if scheduler is None:
+                threads = resolve_threads(scenes[0].simulation["threads"])
+                results = _on_threads(runs, jobs, threads, stop)
+            else:
+                results = cluster.on_dask(runs, jobs, client, stop)
+            for r, result in results:
+                runs[r].store(result)
+                bar.update()
+                if stop.is_set():
+                    raise KeyboardInterrupt
+        for run in runs:
+            run.finish()
     finally:
-        if writer is not None:
-            writer.close()
-    return table
+        for run in runs:
+            run.close()
+        if scheduler is not None:
+            cluster.disconnect(client)
+    return [run.table for run in runs]
+
+
+@contextmanager
+def _sigint_sets(stop: threading.Event):
+    """While running, Ctrl-C sets ``stop`` rather than raising wherever the main thread is.
+
+    A KeyboardInterrupt raised inside a weakref or GC callback is printed and
+    lost, and the run would go on; instead the cells in flight end at their
+    next batch and the run raises KeyboardInterrupt where it stores results.
+    A second Ctrl-C raises at once.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, stop: threading.Event):
+    """Yield ``(run, CellResult)`` as cells finish, traced on ``threads`` threads here.
+
+    All tracing happens in one pool of ``threads`` workers, fed the batches of
+    the cells in flight (so one big cell uses every core too); another pool
+    holds the cells in flight. Once ``stop`` is set the cells in flight end
+    at their next batch and this raises KeyboardInterrupt.
+    """
+    pending = {r: sum(1 for q, _ in jobs if q == r) for r, _ in jobs}
+    tracers, lock = {}, threading.Lock()
+
+    def tracer(r: int) -> Tracer:  # built by the first cell of a run that needs it, dropped after its last
+        with lock:
+            if r not in tracers:
+                tracers[r] = Tracer(build_tile(runs[r].heightfield))
+            return tracers[r]
+
+    with ThreadPoolExecutor(threads) as batches, ThreadPoolExecutor(threads + 1) as cells:
+        futures = {cells.submit(lambda r=r, job=job: job.run(tracer(r), stop, batches.map)): r for r, job in jobs}
+        try:
+            for future in as_completed(futures):
+                r = futures[future]
+                try:
+                    result = future.result()
+                except Cancelled:
+                    raise KeyboardInterrupt from None
+                yield r, result
+                pending[r] -= 1
+                if pending[r] == 0:
+                    with lock:
+                        tracers.pop(r, None)
+        except BaseException:
+            stop.set()  # cells in flight end at their next batch
+            cells.shutdown(wait=False, cancel_futures=True)
+            batches.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def calibrate(scene: Scene, rays: int = 50_000) -> dict:

@@ -5,9 +5,15 @@ table entry ``brdf[i, j, c]`` is the projected-solid-angle average of f_r
 over incident cell i and outgoing cell j (DESIGN §3), in 1/sr.
 
 Files are written under a temporary name (``NAME.partial``), one incident
-cell at a time with ``/stats/done`` marking finished cells, and renamed to
-their final name only when complete: an interrupted run loses at most the
-cells in flight and can be resumed.
+cell at a time with ``/stats/done`` marking finished cells, and given their
+final name only when complete: an interrupted run loses at most the cells in
+flight and can be resumed, even after SIGKILL. The partial file is laid out
+so that a kill at any instant leaves it readable: every dataset is
+contiguous and written in full when the file is created, so adding a cell
+only overwrites raw data in place (no HDF5 metadata changes), and a cell's
+``done`` flag is written after its data is flushed. A complete table is then
+copied to its final name chunked and compressed (§7), through a staging name
+and an atomic rename.
 """
 
 from __future__ import annotations
@@ -39,6 +45,25 @@ def gonio_version() -> str:
         return version("gonio")
     except PackageNotFoundError:
         return "unknown"
+
+
+def _compact(src: h5py.File, dst: h5py.File) -> None:
+    """Copy a partial file into ``dst`` with the §7 storage: per-incident-cell chunks, gzip."""
+    dst.attrs.update(src.attrs)
+    for name in ("channels", "incident", "outgoing"):
+        src.copy(src[name], dst, name=name)
+
+    def copy(name, obj):
+        if not isinstance(obj, h5py.Dataset) or name.startswith(("channels", "incident", "outgoing")):
+            return
+        values = obj[()]
+        # Per-cell rows of /brdf and by_bounce are chunked one incident cell each; small books stay plain.
+        extra = {}
+        if values.ndim == 3:
+            extra = dict(chunks=(1, *values.shape[1:]), compression="gzip", compression_opts=4, shuffle=True)
+        dst.create_dataset(name, data=values, **extra)
+
+    src.visititems(copy)
 
 
 def partial_path(path: Path | str) -> Path:
@@ -313,7 +338,7 @@ def _read_partition(group: h5py.Group) -> Partition:
 
 
 class TableWriter:
-    """Writes a table to ``NAME.partial`` cell by cell; :meth:`finish` renames it to ``NAME``.
+    """Writes a table to ``NAME.partial`` cell by cell; :meth:`finish` puts it at ``NAME``.
 
     Open an existing partial file with ``resume=True`` to add cells to it.
     Used as a context manager: leaving it without :meth:`finish` keeps the
@@ -328,7 +353,6 @@ class TableWriter:
             return
         self.tmp.parent.mkdir(parents=True, exist_ok=True)
         self.file = f = h5py.File(self.tmp, "w")
-        n_in, n_out, nc = table.brdf.shape
         f.attrs.update(
             format=FORMAT,
             format_version=FORMAT_VERSION,
@@ -341,12 +365,12 @@ class TableWriter:
         if table.plan:
             f.attrs["plan"] = table.plan
         f.attrs["symmetry"] = table.symmetry
-        cell_chunks = dict(chunks=(1, n_out, nc), compression="gzip", compression_opts=4, shuffle=True)
-        f.create_dataset("brdf", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
-        f.create_dataset("stderr", shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
+        # Every dataset contiguous and written in full now: later writes change no metadata.
+        cells = {"brdf": table.brdf, "stderr": table.stderr}
         if table.btdf is not None:
-            for name in ("btdf", "btdf_stderr"):
-                f.create_dataset(name, shape=(n_in, n_out, nc), dtype="f8", fillvalue=0.0, **cell_chunks)
+            cells.update(btdf=table.btdf, btdf_stderr=table.btdf_stderr)
+        for name, values in cells.items():
+            f.create_dataset(name, data=np.zeros_like(values))
         channels = table.channels
         f["channels"] = channels.astype(h5py.string_dtype()) if channels.dtype.kind in "UO" else channels
         for name, part in (("incident", table.incident), ("outgoing", table.outgoing)):
@@ -356,11 +380,9 @@ class TableWriter:
             for key, values in part.arrays().items():
                 g[key] = values
         for term, values in table.energy.items():
-            # Per-cell rows of by_bounce are chunked like /brdf; the (n_in, C) books are small.
-            extra = dict(chunks=(1, *values.shape[1:]), compression="gzip", shuffle=True) if values.ndim == 3 else {}
-            f.create_dataset(f"energy/{term}", shape=values.shape, dtype="f8", fillvalue=0.0, **extra)
+            f.create_dataset(f"energy/{term}", data=np.zeros_like(values))
         for name, values in table.stats.items():
-            f.create_dataset(f"stats/{name}", shape=values.shape, dtype=values.dtype)
+            f.create_dataset(f"stats/{name}", data=np.zeros_like(values))
         f.flush()
 
     def done(self) -> np.ndarray:
@@ -379,7 +401,7 @@ class TableWriter:
             table.stats[name][i] = f["stats"][name][i]
 
     def write_cell(self, table: BRDFTable, i: int) -> None:
-        """Store incident cell ``i`` of ``table`` and mark it done, durably."""
+        """Store incident cell ``i`` of ``table``, flush it, then mark it done (a kill between leaves it not done)."""
         f = self.file
         f["brdf"][i], f["stderr"][i] = table.brdf[i], table.stderr[i]
         if table.btdf is not None:
@@ -389,14 +411,19 @@ class TableWriter:
         for name, values in table.stats.items():
             if name != "done":
                 f["stats"][name][i] = values[i]
+        f.flush()
         f["stats/done"][i] = True
         f.flush()
 
     def finish(self, complete: bool = True) -> None:
-        """Mark the file complete and move it to its final name."""
-        self.file.attrs["complete"] = bool(complete)
+        """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file."""
         self.file.close()
-        os.replace(self.tmp, self.path)
+        staging = self.path.with_name(self.path.name + ".staging")
+        with h5py.File(self.tmp, "r") as src, h5py.File(staging, "w") as dst:
+            _compact(src, dst)
+            dst.attrs["complete"] = bool(complete)
+        os.replace(staging, self.path)
+        os.remove(self.tmp)
 
     def close(self) -> None:
         """Close the file if still open; an unfinished file stays as ``NAME.partial``."""

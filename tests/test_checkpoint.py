@@ -1,0 +1,128 @@
+"""Checkpoints survive a real kill: SIGKILL (no chance to clean up) and Ctrl-C (SIGINT), in a child process."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+import gonio
+from gonio.mesh import build_tile
+from gonio.simulate import Run
+from gonio.table import BRDFTable
+from gonio.tracer import Tracer
+
+SCENE = """
+[surface]
+generator = "gaussian"
+resolution = 128
+alpha = 0.4
+correlation_length = 0.0625
+[incident]
+resolution = 6
+[receiver]
+resolution = 12
+[simulation]
+rays_per_cell = 120000
+threads = 1
+seed = 77
+"""
+
+
+def start(tmp_path, *extra):
+    (tmp_path / "s.toml").write_text(SCENE)
+    cmd = [sys.executable, "-m", "gonio", "simulate", "s.toml", "-o", "t.h5", "--quiet", *extra]
+    return subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def cells_done(path) -> int:
+    """Finished cells in a partial file another process is writing (0 while it cannot be read)."""
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f["stats/done"][()].sum())
+    except (OSError, KeyError):
+        return 0
+
+
+def wait_for_cells(tmp_path, proc, n, timeout=120.0):
+    partial = tmp_path / "t.h5.partial"
+    deadline = time.monotonic() + timeout
+    while cells_done(partial) < n:
+        assert proc.poll() is None, f"the run ended before {n} cells were done: {proc.communicate()}"
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+
+
+def reference(tmp_path) -> BRDFTable:
+    return gonio.simulate(gonio.Scene.from_toml(tmp_path / "s.toml"))
+
+
+def assert_same_table(a: BRDFTable, b: BRDFTable):
+    np.testing.assert_array_equal(a.brdf, b.brdf)
+    np.testing.assert_array_equal(a.stderr, b.stderr)
+    for term in b.energy:
+        np.testing.assert_array_equal(a.energy[term], b.energy[term])
+    np.testing.assert_array_equal(a.stats["rays"], b.stats["rays"])
+
+
+@pytest.mark.slow
+def test_kill_9_then_resume_gives_the_uninterrupted_table(tmp_path):
+    proc = start(tmp_path)
+    wait_for_cells(tmp_path, proc, 5)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (tmp_path / "t.h5").exists()
+    partial = BRDFTable.load(tmp_path / "t.h5.partial")  # readable after a kill at any instant
+    kept = int(partial.stats["done"].sum())
+    assert 5 <= kept < 36
+    assert not partial.complete
+
+    done = subprocess.run(
+        [sys.executable, "-m", "gonio", "simulate", "s.toml", "-o", "t.h5", "--quiet", "--resume", "--threads", "2"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert not (tmp_path / "t.h5.partial").exists()
+    resumed = BRDFTable.load(tmp_path / "t.h5")
+    assert resumed.complete
+    assert_same_table(resumed, reference(tmp_path))
+
+
+@pytest.mark.slow
+def test_ctrl_c_exits_130_with_one_line_and_keeps_the_checkpoint(tmp_path):
+    proc = start(tmp_path, "--threads", "2")
+    wait_for_cells(tmp_path, proc, 3)
+    proc.send_signal(signal.SIGINT)
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "--resume" in err
+    kept = BRDFTable.load(tmp_path / "t.h5.partial").stats["done"].sum()
+    assert f"{kept} finished incident cells" in err
+    assert not (tmp_path / "t.h5").exists()
+
+
+def test_partial_file_metadata_is_fixed_once_created(tmp_path):
+    """Adding a cell rewrites raw data in place: the file's size and layout do not change (a kill cannot tear them)."""
+    scene = gonio.Scene.from_toml_text(SCENE.replace("120000", "2000"))
+    run = Run(scene, tmp_path / "t.h5")
+    run.open()
+    size = os.path.getsize(run.writer.tmp)
+    brdf = run.writer.file["brdf"]
+    assert brdf.chunks is None  # contiguous, allocated at creation
+    assert brdf.id.get_storage_size() == brdf.nbytes
+    tracer = Tracer(build_tile(run.heightfield))
+    for job in run.todo()[:3]:
+        run.store(job.run(tracer))
+        assert os.path.getsize(run.writer.tmp) == size
+    run.close()
+    assert BRDFTable.load(tmp_path / "t.h5.partial").stats["done"].sum() == 3
