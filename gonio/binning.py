@@ -262,6 +262,9 @@ class ShirleyChiu(Partition):
         w = np.asarray(w, dtype=float)
         x, y, z = w[..., 0], w[..., 1], w[..., 2]
         norm = np.sqrt(x * x + y * y + z * z)
+        odd = ~((norm > 1e-150) & (norm < 1e150))  # squares under- or overflow: take the slow, exact norm
+        if odd.any():
+            norm = np.where(odd, np.hypot(np.hypot(x, y), z), norm)
         with np.errstate(divide="ignore", invalid="ignore"):
             a, b = disk_to_square(x / norm, y / norm)
         # a, b are in [-1, 1] so only the upper edge needs clamping.

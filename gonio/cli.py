@@ -26,7 +26,7 @@ from . import compare as cmp
 from .errors import GonioError, GonioWarning
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, SEAM_LIMIT, Heightfield
 from .mesh import build_tile
-from .plan import make_plan
+from .plan import check_memory, make_plan
 from .plot import brdf_figure, save, surface_figure
 from .scene import Scene, ray_cap
 from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many
@@ -238,6 +238,7 @@ def _load_surface(args) -> tuple[Heightfield, str]:
                 "a scene file sets its [surface] keys itself"
             )
         scene = Scene.from_toml(path)
+        check_memory(scene)
         return scene.heightfield(), f"{path} ({scene.surface['generator']})"
     if path.suffix.lower() in IMAGE_SUFFIXES:
         if "dataset" in given:
@@ -720,6 +721,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gonio: interrupted", file=sys.stderr)
         return 130
+    except MemoryError as err:  # what the estimate before allocating did not foresee (a huge image, say)
+        print(f"gonio: error: out of memory ({err or 'allocation failed'}); try a smaller scene", file=sys.stderr)
+        return 2
     except BrokenPipeError:  # output piped into `head` and the like
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keep the interpreter's final flush quiet
         return 0

@@ -12,16 +12,69 @@ threads.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from .effects import Optics
+from .errors import GonioError
 from .heightfield import Heightfield
 from .scene import Scene, ray_cap
 from .tracer import resolve_threads
 
-BYTES_PER_FACET = 160  # mesh, facet planes and Embree's float32 copy, measured order of magnitude
+BYTES_PER_FACET = 230  # mesh, facet planes, Embree's copy and BVH: peak RSS of a 4096^2 run over its 33.5 M facets
+BYTES_PER_SAMPLE = 96  # making a heightfield: the height and the FFT arrays of the Gaussian generator
+
+
+def _cells(section) -> int:
+    """Cells of a partition section, without building it."""
+    if section["scheme"] == "directions":
+        return len(section["directions"])
+    res = section["resolution"]
+    return int(res) ** 2 if section["scheme"] == "shirley-chiu" else int(np.prod(res))
+
+
+def memory_needed(scene: Scene) -> dict:
+    """Bytes the run will hold at its peak, from the scene's keys alone (nothing is built).
+
+    A surface read from a file (``image``, ``file``) is counted when read; its
+    grid is not known before.
+    """
+    n_in, n_out = _cells(scene.incident), _cells(scene.receiver)
+    C = len(Optics.from_effects(scene.effects).channels)
+    res = scene.surface.get("resolution")
+    samples = 0 if res is None else int(np.prod(res)) if isinstance(res, (list, tuple)) else int(res) ** 2
+    per_cell = 2 * (2 if scene.effects["transmission"] else 1) * n_out * C  # estimate and error (BRDF, BTDF)
+    return {
+        "surface": BYTES_PER_SAMPLE * samples,
+        "mesh": BYTES_PER_FACET * 2 * samples,
+        "table": 8 * (n_in * per_cell + 16 * (n_in + n_out)),
+    }
+
+
+def available_memory() -> int:
+    """Bytes this machine can give a new allocation now (``MemAvailable``), or its physical memory."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_memory(scene: Scene, available: int | None = None) -> None:
+    """Refuse, before allocating, a scene that would not fit in memory (one line with the estimate)."""
+    need = memory_needed(scene)
+    total, available = sum(need.values()), available_memory() if available is None else available
+    if total > available:
+        parts = ", ".join(f"{k} {v / 2**30:.1f} GiB" for k, v in need.items() if v >= 0.01 * total)
+        raise GonioError(
+            f"scene needs about {total / 2**30:.1f} GiB ({parts}), more than the {available / 2**30:.1f} GiB "
+            "available; lower surface.resolution, receiver.resolution or incident.resolution"
+        )
 
 
 @dataclass(frozen=True)
@@ -91,6 +144,7 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None) -> Plan:
 
     ``hf``: the scene's heightfield if already built (it is built otherwise).
     """
+    check_memory(scene)
     sim, eff = scene.simulation, scene.effects
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     optics = Optics.from_effects(eff)

@@ -45,7 +45,7 @@ from .binning import Directions, Partition
 from .effects import Optics
 from .errors import GonioError
 from .mesh import Tile, build_tile
-from .plan import make_plan
+from .plan import check_memory, make_plan
 from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene, ray_cap
 from .table import BRDFTable, TableWriter, partial_path, relative_error
 from .tracer import Tracer, resolve_threads
@@ -545,6 +545,7 @@ class Run:
     """
 
     def __init__(self, scene: Scene, output=None, resume: bool = False, overwrite: bool = False):
+        check_memory(scene)
         sim = scene.simulation
         self.scene = scene
         self.incident, self.outgoing = scene.incident_partition(), scene.receiver_partition()

@@ -35,7 +35,7 @@ def angles(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(theta, phi)`` of directions ``(..., 3)``; phi in [0, 2 pi)."""
     w = np.asarray(w, dtype=float)
     x, y, z = w[..., 0], w[..., 1], w[..., 2]
-    theta = np.arctan2(np.sqrt(x * x + y * y), z)
+    theta = np.arctan2(np.hypot(x, y), z)  # hypot: no under- or overflow for tiny or huge vectors
     phi = np.mod(np.arctan2(y, x), 2 * np.pi)
     return theta, phi
 

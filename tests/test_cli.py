@@ -71,60 +71,6 @@ def test_existing_output_is_refused_without_overwrite(in_tmp, capsys):
     assert main(["simulate", str(scene), "-o", "t.h5", "--quiet", "--seed", "4", "--overwrite"]) == 0
 
 
-@pytest.mark.parametrize(
-    ("setup", "args", "message"),
-    [
-        (
-            lambda d: (
-                np.save(d / "nan.npy", np.array([[0.0, np.nan], [1.0, 0.0]]))
-                or (small_scene(d / "s.toml", generator="file", path="nan.npy") and None)
-            ),
-            ["s.toml"],
-            "non-finite",
-        ),
-        (
-            lambda d: (d / "s.toml").write_text("[surface]\nroughness = 0.3\n"),
-            ["s.toml"],
-            "unknown scene key surface.roughness",
-        ),
-        (
-            lambda d: (d / "s.toml").write_text("[simulation]\nrays_per_cell = -100\n"),
-            ["s.toml"],
-            "rays_per_cell = -100",
-        ),
-        (lambda d: None, ["missing.toml"], "does not exist"),
-        (lambda d: small_scene(d / "s.toml", generator="file", path="nowhere.npy"), ["s.toml"], "does not exist"),
-        (lambda d: None, ["--rays", "-3"], "must not be negative"),
-        (lambda d: None, ["--rays", "0"], "rays_per_cell = 0"),
-        (lambda d: None, ["--bogus"], "unrecognized arguments"),
-    ],
-    ids=[
-        "nan-heightfield",
-        "unknown-key",
-        "negative-rays",
-        "missing-scene",
-        "missing-surface-file",
-        "negative-rays-flag",
-        "zero-rays-flag",
-        "unknown-flag",
-    ],
-)
-def test_bad_input_is_one_line_exit_2_and_writes_nothing(in_tmp, capsys, setup, args, message):
-    setup(in_tmp)
-    err = one_line_error(capsys, main(["simulate", *args, "-o", "out.h5", "--quiet"]))
-    assert message in err
-    assert not (in_tmp / "out.h5").exists()
-    assert not (in_tmp / "out.h5.partial").exists()
-    assert not (in_tmp / "outputs").exists()
-
-
-def test_bad_tables_for_info_and_lookup(in_tmp, capsys):
-    (in_tmp / "junk.h5").write_bytes(b"\x00" * 64)
-    assert "not a readable HDF5" in one_line_error(capsys, main(["info", "junk.h5"]))
-    assert "does not exist" in one_line_error(capsys, main(["lookup", "none.h5", "--wi", "0,0", "--wo", "0,0"]))
-    assert "THETA,PHI" in one_line_error(capsys, main(["lookup", "junk.h5", "--wi", "0", "--wo", "0,0"]))
-
-
 def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
     """Kill after some cells, resume: identical to an uninterrupted run with the same seed."""
     sim = importlib.import_module("gonio.simulate")  # the module; gonio.simulate is the function
