@@ -441,7 +441,7 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float, threads: int) -> None:
+def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float, executor: str) -> None:
     albedo, absorbed = table.albedo(), table.energy["absorbed"]
     rel = table.relative_error()[:, 0]
     inc, names = table.incident, [str(c) for c in table.channels]
@@ -480,7 +480,7 @@ def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float,
     rays, segments = int(table.stats["rays"].sum()), int(table.stats["segments"].sum())
     print(
         f"rays: {rays:,} primary, {segments:,} segments; {rays / seconds / 1e6:.3f} M rays/s, "
-        f"{segments / seconds / 1e6:.3f} M segments/s; {seconds:.2f} s on {threads} threads"
+        f"{segments / seconds / 1e6:.3f} M segments/s; {seconds:.2f} s on {executor}"
     )
     print(
         f"error: largest relative stderr {np.nanmax(rel):.2%} over the bins holding 90% of each cell's "

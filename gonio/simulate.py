@@ -218,7 +218,6 @@ def trace_cell(
         return _sobol_cell(
             tracer, incident, outgoing, cell, rays, max_bounces, seed, stop, margin, optics, relative, map
         )
-    start = time.perf_counter()
     tile = tracer.tile
     tally = _Tally(outgoing, max_bounces, len(optics.channels))
 
@@ -226,16 +225,19 @@ def trace_cell(
         k, n = job
         if stop is not None and stop.is_set():
             raise Cancelled
+        start = time.perf_counter()
         generator = substream(seed, k)
         part = _Tally(outgoing, max_bounces, len(optics.channels))
         o, d = primary_rays(tile, incident, cell, n, generator, margin)
-        return part, _follow(tracer, optics, o, d, max_bounces, outgoing, part, generator, relative)
+        segments = _follow(tracer, optics, o, d, max_bounces, outgoing, part, generator, relative)
+        part.seconds = time.perf_counter() - start
+        return part, segments
 
     segments = launched = batches = 0
     budget = rays if target_error is None else max(max_rays or rays, rays)
     while launched < budget:
         if target_error is not None and launched >= rays:
-            r = _result(cell, tally, launched, segments, start, outgoing, optics.transmission)
+            r = _result(cell, tally, launched, segments, outgoing, optics.transmission)
             P = outgoing.projected_solid_angle
             worst = np.nanmax(relative_error(r.brdf[None], r.stderr[None], P), initial=0.0)
             if r.btdf is not None:  # the transmitted lobe counts as much as the reflected one
@@ -248,16 +250,16 @@ def trace_cell(
             tally.merge(part)
             segments += used
         launched, batches = launched + size, batches + len(jobs)
-    return _result(cell, tally, launched, segments, start, outgoing, optics.transmission)
+    return _result(cell, tally, launched, segments, outgoing, optics.transmission)
 
 
-def _result(cell, tally, rays, segments, start, outgoing, transmission) -> CellResult:
-    """One cell's estimates and energy books from its tally."""
+def _result(cell, tally, rays, segments, outgoing, transmission) -> CellResult:
+    """One cell's estimates and energy books from its tally; its seconds are the tracing time of its batches."""
     P = outgoing.projected_solid_angle
     brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, rays, P)
     btdf, btdf_stderr = bin_estimate(tally.sum_t, tally.sum_t2, rays, P) if transmission else (None, None)
     energy = tally.energy(rays, transmission)
-    return CellResult(cell, brdf, stderr, energy, rays, segments, time.perf_counter() - start, btdf, btdf_stderr)
+    return CellResult(cell, brdf, stderr, energy, rays, segments, tally.seconds, btdf, btdf_stderr)
 
 
 def _follow(tracer, optics, o, d, max_bounces, outgoing, tally, rng, relative=False) -> int:
@@ -338,26 +340,27 @@ def _sobol_cell(
     and the error formula of plain Monte Carlo would not hold. Replicate r
     scrambles with :func:`substream` r of the cell; ``map`` runs them.
     """
-    start = time.perf_counter()
     R, n = SOBOL_REPLICATES, rays // SOBOL_REPLICATES
     dims = 2 if isinstance(incident, Directions) else 4
 
     def replicate(r: int) -> tuple[_Tally, int]:
         if stop is not None and stop.is_set():
             raise Cancelled
+        start = time.perf_counter()
         generator = substream(seed, r)
         points = qmc.Sobol(dims, scramble=True, seed=generator).random_base2(int(np.log2(n)))
         tally, segments = _Tally(outgoing, max_bounces, len(optics.channels)), 0
         for first in range(0, n, BATCH):
             o, d = sobol_rays(tracer.tile, incident, cell, points[first : first + BATCH], margin)
             segments += _follow(tracer, optics, o, d, max_bounces, outgoing, tally, generator, relative)
+        tally.seconds = time.perf_counter() - start
         return tally, segments
 
     parts = list(map(replicate, range(R)))
     total = _Tally(outgoing, max_bounces, len(optics.channels))
     for tally, _ in parts:
         total.merge(tally)
-    result = _result(cell, total, rays, sum(s for _, s in parts), start, outgoing, optics.transmission)
+    result = _result(cell, total, rays, sum(s for _, s in parts), outgoing, optics.transmission)
     means = np.stack([tally.sum_w for tally, _ in parts]) / n
     means_t = np.stack([tally.sum_t for tally, _ in parts]) / n
     P = outgoing.projected_solid_angle[:, None]
@@ -385,8 +388,10 @@ class _Tally:
         self.absorbed = np.zeros(channels)
         self.trapped = np.zeros(channels)
         self.unresolved = np.zeros(channels)
+        self.seconds = 0.0  # time spent tracing these rays (thread-seconds)
 
     def merge(self, other: _Tally) -> None:
+        self.seconds += other.seconds
         for name in (
             "sum_w",
             "sum_w2",

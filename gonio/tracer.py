@@ -197,15 +197,17 @@ class Tracer:
             ow[:, :2] = np.where(leaving, np.where(dxy > 0, 0.0, period), np.mod(ow[:, :2], period))
             ow -= eps * dw
 
+            wrapped = active.take(i_miss.take(i_wrap))
+            if ex is not None:
+                ex[wrapped] = -1  # in the next tile the same facet index is another facet
+            if not own.any():  # the common case: skip the (strided, slow) selections below
+                active, o = wrapped, ow
+                continue
             # Self-hits: step off the facet again and retry from there.
             step = nf.compress(own, axis=0)
             if submerged is not None:  # rays inside step off the facet downward, into the substrate
                 step = step * np.where(submerged.take(active.take(i_hit.compress(own))), -1.0, 1.0)[:, None]
             o_own = point.compress(own, axis=0) + eps * step
-
-            wrapped = active.take(i_miss.take(i_wrap))
-            if ex is not None:
-                ex[wrapped] = -1  # in the next tile the same facet index is another facet
             active = np.concatenate([wrapped, active.take(i_hit.compress(own))])
             o = np.concatenate([ow, o_own])
         # Rays still active after MAX_WRAPS are among the lost.

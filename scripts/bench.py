@@ -1,29 +1,42 @@
-"""Pipeline throughput against raw Embree on the same mesh, in one run.
+"""Pipeline throughput against raw Embree on the same mesh, how the cost grows, and memory per triangle; one run.
 
-All timings use the same thread count, the same 512 x 512 mesh and the same
-primary rays (drawn from the streams gonio.simulate uses):
+1. Throughput, single and multiple scattering, same thread count, same mesh
+   (a Gaussian surface, alpha 0.4) and the same primary rays (the streams
+   gonio.simulate uses):
 
-  raw embreex  : embreex intersection of every incident cell's primary rays
-                 (facet index only, the cheapest full query), no gonio code;
-  tracing      : gonio's per-cell worker (trace_cell: sampling, wrap tracing,
-                 reflection, binning) on an Embree scene built beforehand;
-  end to end   : gonio.simulate, which also builds the heightfield and the mesh
-                 and uploads it to Embree.
+     raw embreex : embreex intersection of every incident cell's primary rays
+                   (facet index only, the cheapest full query), no gonio code;
+     tracing     : gonio's per-cell worker (sampling, wrap tracing,
+                   reflection, binning) on an Embree scene built beforehand;
+     end to end  : gonio.simulate, which also builds the heightfield and the
+                   mesh and uploads it to Embree.
 
-Throughput is segments per second: every query sent to Embree (primary,
-wrapped and reflected rays). The ratios are pipeline segments/s over raw rays/s on the same rays in the
-same (spatially coherent) order; the rate on the same rays shuffled is printed
-for context only.
+   Throughput is segments per second: every query sent to Embree (primary,
+   wrapped and reflected rays). The ratio is pipeline segments/s over raw
+   rays/s; "cores busy" is process CPU time over wall time.
+2. Time against the number of rays per cell, on the same mesh.
+3. Time and peak memory against the number of triangles, each size in a
+   fresh process: peak RSS once the surface, mesh and Embree scene are built,
+   less that of a 16 x 16 surface, per triangle; and the peak of the whole run
+   (which adds the rays in flight, about 0.5 GB per thread).
 
-    python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0] [--bounces 1]
+    python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0]
+                            [--sizes 128,256,512,1024,2048] [--ray-counts 10000,30000,100000,300000]
+
+Writes outputs/bench.md (the tables) and outputs/bench.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import resource
+import subprocess
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
@@ -32,91 +45,221 @@ from gonio.mesh import build_tile
 from gonio.simulate import primary_rays, resolve_threads, trace_cell
 from gonio.tracer import Tracer
 
+OUT = Path(__file__).resolve().parent.parent / "outputs"
+
 
 def interleaved_best(repeat, *fns):
-    """Shortest wall time of each function over ``repeat`` rounds, run in turn, and their last results.
+    """Shortest wall time (and CPU time of that round) of each function over ``repeat`` rounds, run in turn.
 
     Interleaving keeps drift in the machine's speed out of the ratios.
     """
-    best, out = [float("inf")] * len(fns), [None] * len(fns)
+    best, cpu, out = [float("inf")] * len(fns), [0.0] * len(fns), [None] * len(fns)
     for _ in range(repeat):
         for k, fn in enumerate(fns):
-            start = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             out[k] = fn()
-            best[k] = min(best[k], time.perf_counter() - start)
-    return best, out
+            wall = time.perf_counter() - t0
+            if wall < best[k]:
+                best[k], cpu[k] = wall, time.process_time() - c0
+    return best, cpu, out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--resolution", type=int, default=512, help="heightfield samples per side")
-    ap.add_argument("--incident", type=int, default=8, help="shirley-chiu N of the incident side")
-    ap.add_argument("--rays", type=int, default=100_000, help="rays per incident cell")
-    ap.add_argument("--threads", type=int, default=0, help="0 = all cores")
-    ap.add_argument("--bounces", type=int, default=1, help="max_bounces")
-    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings")
-    args = ap.parse_args()
-    threads = resolve_threads(args.threads)
-    scene = gonio.Scene.from_dict(
+def scene_for(resolution: int, incident: int, rays: int, bounces: int, threads: int) -> gonio.Scene:
+    return gonio.Scene.from_dict(
         {
             "surface": {
                 "generator": "gaussian",
-                "resolution": args.resolution,
-                "correlation_length": 8 / args.resolution,
+                "resolution": resolution,
+                "correlation_length": 8 / resolution,
                 "alpha": 0.4,
             },
-            "incident": {"scheme": "shirley-chiu", "resolution": args.incident},
+            "incident": {"scheme": "shirley-chiu", "resolution": incident},
             "receiver": {"scheme": "shirley-chiu", "resolution": 32},
-            "simulation": {"rays_per_cell": args.rays, "max_bounces": args.bounces, "threads": threads},
+            "simulation": {"rays_per_cell": rays, "max_bounces": bounces, "threads": threads},
         }
     )
+
+
+def throughput(args, threads: int, bounces: int) -> dict:
+    """Section 1 for one max_bounces: raw, tracing and end-to-end rates on one mesh."""
+    scene = scene_for(args.resolution, args.incident, args.rays, bounces, threads)
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     tile = build_tile(scene.heightfield())
     tracer = Tracer(tile)
     cells = range(incident.n)
     streams = np.random.SeedSequence(scene.simulation["seed"]).spawn(incident.n)
-
-    def rng(i):
-        return np.random.default_rng(streams[i])
-
-    rays = [primary_rays(tile, incident, i, args.rays, rng(i)) for i in cells]
+    rays = [primary_rays(tile, incident, i, args.rays, np.random.default_rng(streams[i])) for i in cells]
     rays = [(o.astype(np.float32), d.astype(np.float32)) for o, d in rays]
 
-    def raw(ray_sets=rays):
+    def raw():
         with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(lambda od: tracer.scene.run(*od), ray_sets))
-
-    # The same rays in random order: what the spatial ordering of origins buys Embree.
-    order = [np.random.default_rng(i).permutation(args.rays) for i in cells]
-    shuffled = [(o[p], d[p]) for (o, d), p in zip(rays, order, strict=True)]
+            list(pool.map(lambda od: tracer.scene.run(*od), rays))
 
     def tracing():
         with ThreadPoolExecutor(threads) as pool:
             return list(
-                pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, args.rays, args.bounces, rng(i)), cells)
+                pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, args.rays, bounces, streams[i]), cells)
             )
 
     n_primary = incident.n * args.rays
-    (t_raw, t_shuffled, t_trace, t_sim), (_, _, results, table) = interleaved_best(
-        args.repeat, raw, lambda: raw(shuffled), tracing, lambda: gonio.simulate(scene)
+    (t_raw, t_trace, t_sim), (c_raw, c_trace, c_sim), (_, results, table) = interleaved_best(
+        args.repeat, raw, tracing, lambda: gonio.simulate(scene)
     )
     segments = int(table.stats["segments"].sum())
-    assert segments == sum(r.segments for r in results)
+    assert segments == sum(r.segments for r in results)  # the same work, whichever way it ran
     raw_rate = n_primary / t_raw
+    row = {"bounces": bounces, "triangles": len(tile.mesh.faces), "primary": n_primary, "segments": segments}
+    row["raw"] = {"rays_per_s": raw_rate, "seconds": t_raw, "cores_busy": c_raw / t_raw}
+    for name, t, c in (("tracing", t_trace, c_trace), ("end_to_end", t_sim, c_sim)):
+        row[name] = {
+            "segments_per_s": segments / t,
+            "primary_per_s": n_primary / t,
+            "seconds": t,
+            "ratio": segments / t / raw_rate,
+            "cores_busy": c / t,
+        }
+    return row
 
-    print(f"machine: {os.cpu_count()} cores; threads: {threads}")
-    print(f"mesh: {len(tile.mesh.faces):,} triangles ({args.resolution}^2 heightfield); max_bounces: {args.bounces}")
-    print(
-        f"primary rays: {n_primary:,} ({incident.n} cells x {args.rays:,}); segments: {segments:,} "
-        f"({segments / n_primary:.2f} per primary ray)"
+
+def versus_rays(args, threads: int) -> list[dict]:
+    """Section 2: end-to-end time of gonio.simulate against rays per cell (mesh built each time)."""
+    rows = []
+    for rays in args.ray_counts:
+        scene = scene_for(args.resolution, args.incident, rays, 1, threads)
+        (t,), _, (table,) = interleaved_best(args.repeat, lambda s=scene: gonio.simulate(s))
+        n = int(table.stats["rays"].sum())
+        rows.append({"rays_per_cell": rays, "primary": n, "seconds": t, "primary_per_s": n / t})
+    return rows
+
+
+def one_size(resolution: int, threads: int, rays: int) -> dict:
+    """Section 3 for one mesh, in this (fresh) process: build times, peak memory, raw and tracing rates."""
+    scene = scene_for(resolution, 4, rays, 1, threads)
+    t0 = time.perf_counter()
+    hf = scene.heightfield()
+    t1 = time.perf_counter()
+    tile = build_tile(hf)
+    t2 = time.perf_counter()
+    tracer = Tracer(tile)
+    t3 = time.perf_counter()
+    built = peak_rss()  # surface, mesh and Embree scene, before any ray
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    streams = np.random.SeedSequence(1).spawn(incident.n)
+    cells = range(incident.n)
+    rays_od = [primary_rays(tile, incident, i, rays, np.random.default_rng(streams[i])) for i in cells]
+    with ThreadPoolExecutor(threads) as pool:
+        t4 = time.perf_counter()
+        list(pool.map(lambda od: tracer.intersect(*od), rays_od))
+        t5 = time.perf_counter()
+        results = list(pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, rays, 1, streams[i]), cells))
+        t6 = time.perf_counter()
+    segments = sum(r.segments for r in results)
+    n = incident.n * rays
+    return {
+        "resolution": resolution,
+        "triangles": len(tile.mesh.faces),
+        "heightfield_s": t1 - t0,
+        "mesh_s": t2 - t1,
+        "embree_build_s": t3 - t2,
+        "raw_rays_per_s": n / (t5 - t4),
+        "tracing_segments_per_s": segments / (t6 - t5),
+        "ratio": segments / (t6 - t5) / (n / (t5 - t4)),
+        "built_rss_bytes": built,
+        "peak_rss_bytes": peak_rss(),
+    }
+
+
+def peak_rss() -> int:
+    """Peak resident memory of this process so far, in bytes."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def versus_triangles(args, threads: int) -> list[dict]:
+    """Section 3: each size in a child process, so that its peak memory is its own."""
+    rows = []
+    for size in [16, *args.sizes]:
+        cmd = [sys.executable, __file__, "--one-size", str(size), "--threads", str(threads), "--rays", str(args.rays)]
+        done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        rows.append(json.loads(done.stdout))
+    base = rows.pop(0)["built_rss_bytes"]  # the interpreter, numpy and Embree themselves
+    for row in rows:
+        row["bytes_per_triangle"] = (row["built_rss_bytes"] - base) / row["triangles"]
+    return rows
+
+
+def markdown(report: dict) -> str:
+    cores, threads = report["cores"], report["threads"]
+    out = [f"# gonio benchmark\n\nmachine: {cores} cores; threads: {threads}; numbers from one run.\n"]
+    out.append("## Throughput against raw embreex (same mesh, same rays, same threads)\n")
+    out.append(
+        "| max_bounces | triangles | segments / primary | raw embreex M rays/s | tracing M seg/s | ratio "
+        "| end to end M seg/s | ratio | M primary rays/s (end to end) | cores busy (raw / tracing / e2e) |"
     )
-    print(f"raw embreex : {raw_rate / 1e6:7.3f} M rays/s     ({t_raw:.3f} s)")
-    print(f"  (same rays shuffled: {n_primary / t_shuffled / 1e6:.3f} M rays/s; not the baseline)")
-    for name, t in (("tracing", t_trace), ("end to end", t_sim)):
-        print(
-            f"{name:<12}: {segments / t / 1e6:7.3f} M segments/s ({t:.3f} s, {n_primary / t / 1e6:.3f} M primary "
-            f"rays/s)  ratio {segments / t / raw_rate:.3f}"
+    out.append("|---|---|---|---|---|---|---|---|---|---|")
+    for r in report["throughput"]:
+        tr, e2e, raw = r["tracing"], r["end_to_end"], r["raw"]
+        out.append(
+            f"| {r['bounces']} | {r['triangles']:,} | {r['segments'] / r['primary']:.2f} "
+            f"| {raw['rays_per_s'] / 1e6:.3f} "
+            f"| {tr['segments_per_s'] / 1e6:.3f} | {tr['ratio']:.2f} | {e2e['segments_per_s'] / 1e6:.3f} "
+            f"| {e2e['ratio']:.2f} | {e2e['primary_per_s'] / 1e6:.3f} "
+            f"| {raw['cores_busy']:.2f} / {tr['cores_busy']:.2f} / {e2e['cores_busy']:.2f} |"
         )
+    out.append("\n## End-to-end time against rays per cell\n")
+    out.append("| rays per cell | primary rays | seconds | M primary rays/s |")
+    out.append("|---|---|---|---|")
+    for r in report["versus_rays"]:
+        out.append(
+            f"| {r['rays_per_cell']:,} | {r['primary']:,} | {r['seconds']:.2f} | {r['primary_per_s'] / 1e6:.3f} |"
+        )
+    fit = report["rays_fit"]
+    out.append(f"\nLeast squares: seconds = {fit['fixed_s']:.3f} + {fit['us_per_ray']:.3f} us x primary rays.\n")
+    out.append("## Time and memory against triangles\n")
+    out.append(
+        "| heightfield | triangles | heightfield s | mesh s | Embree build s | raw M rays/s | tracing M seg/s "
+        "| ratio | peak MiB | bytes / triangle |"
+    )
+    out.append("|---|---|---|---|---|---|---|---|---|---|")
+    for r in report["versus_triangles"]:
+        out.append(
+            f"| {r['resolution']}^2 | {r['triangles']:,} | {r['heightfield_s']:.2f} | {r['mesh_s']:.2f} "
+            f"| {r['embree_build_s']:.2f} | {r['raw_rays_per_s'] / 1e6:.3f} | {r['tracing_segments_per_s'] / 1e6:.3f} "
+            f"| {r['ratio']:.2f} | {r['built_rss_bytes'] / 2**20:,.0f} | {r['peak_rss_bytes'] / 2**20:,.0f} "
+            f"| {r['bytes_per_triangle']:.0f} |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolution", type=int, default=512, help="heightfield samples per side (sections 1, 2)")
+    ap.add_argument("--incident", type=int, default=8, help="shirley-chiu N of the incident side")
+    ap.add_argument("--rays", type=int, default=100_000, help="rays per incident cell")
+    ap.add_argument("--threads", type=int, default=0, help="0 = all cores")
+    ap.add_argument("--bounces", type=int, default=8, help="max_bounces of the multiple-scattering row")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings")
+    ap.add_argument("--sizes", default="128,256,512,1024,2048", help="heightfield sides for section 3")
+    ap.add_argument("--ray-counts", default="10000,30000,100000,300000", help="rays per cell for section 2")
+    ap.add_argument("--one-size", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    threads = resolve_threads(args.threads)
+    if args.one_size:
+        print(json.dumps(one_size(args.one_size, threads, args.rays)))
+        return
+    args.sizes = [int(s) for s in args.sizes.split(",")]
+    args.ray_counts = [int(s) for s in args.ray_counts.split(",")]
+    report = {"cores": os.cpu_count(), "threads": threads}
+    report["throughput"] = [throughput(args, threads, b) for b in (1, args.bounces)]
+    report["versus_rays"] = rows = versus_rays(args, threads)
+    slope, fixed = np.polyfit([r["primary"] for r in rows], [r["seconds"] for r in rows], 1)
+    report["rays_fit"] = {"fixed_s": float(fixed), "us_per_ray": float(slope * 1e6)}
+    report["versus_triangles"] = versus_triangles(args, threads)
+    text = markdown(report)
+    print(text)
+    OUT.mkdir(exist_ok=True)
+    (OUT / "bench.md").write_text(text)
+    (OUT / "bench.json").write_text(json.dumps(report, indent=2))
+    print(f"wrote {OUT / 'bench.md'} and {OUT / 'bench.json'}")
 
 
 if __name__ == "__main__":
