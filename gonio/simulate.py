@@ -254,7 +254,7 @@ def trace_cell(
 
 
 def _result(cell, tally, rays, segments, outgoing, transmission) -> CellResult:
-    """One cell's estimates and energy books from its tally; its seconds are the tracing time of its batches."""
+    """One cell's estimates and energy books from its tally; its seconds: the wall time of its batches, summed."""
     P = outgoing.projected_solid_angle
     brdf, stderr = bin_estimate(tally.sum_w, tally.sum_w2, rays, P)
     btdf, btdf_stderr = bin_estimate(tally.sum_t, tally.sum_t2, rays, P) if transmission else (None, None)
@@ -388,7 +388,7 @@ class _Tally:
         self.absorbed = np.zeros(channels)
         self.trapped = np.zeros(channels)
         self.unresolved = np.zeros(channels)
-        self.seconds = 0.0  # time spent tracing these rays (thread-seconds)
+        self.seconds = 0.0  # wall time spent tracing these rays (summed over batches run in parallel)
 
     def merge(self, other: _Tally) -> None:
         self.seconds += other.seconds

@@ -39,6 +39,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
 
 import gonio
 from gonio.mesh import build_tile
@@ -143,6 +145,12 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
     tracer = Tracer(tile)
     t3 = time.perf_counter()
     built = peak_rss()  # surface, mesh and Embree scene, before any ray
+    # Of the Embree build, how much is embreex copying the mesh in (element by element) before Embree's BVH build.
+    vertices = np.ascontiguousarray(tile.mesh.vertices, dtype=np.float32)
+    faces = np.ascontiguousarray(tile.mesh.faces, dtype=np.int32)
+    t_up = time.perf_counter()
+    TriangleMesh(rtcore_scene.EmbreeScene(), vertices, faces)
+    upload = time.perf_counter() - t_up
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     streams = np.random.SeedSequence(1).spawn(incident.n)
     cells = range(incident.n)
@@ -161,6 +169,7 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
         "heightfield_s": t1 - t0,
         "mesh_s": t2 - t1,
         "embree_build_s": t3 - t2,
+        "embreex_upload_s": upload,
         "raw_rays_per_s": n / (t5 - t4),
         "tracing_segments_per_s": segments / (t6 - t5),
         "ratio": segments / (t6 - t5) / (n / (t5 - t4)),
@@ -216,16 +225,16 @@ def markdown(report: dict) -> str:
     out.append(f"\nLeast squares: seconds = {fit['fixed_s']:.3f} + {fit['us_per_ray']:.3f} us x primary rays.\n")
     out.append("## Time and memory against triangles\n")
     out.append(
-        "| heightfield | triangles | heightfield s | mesh s | Embree build s | raw M rays/s | tracing M seg/s "
-        "| ratio | peak MiB | bytes / triangle |"
+        "| heightfield | triangles | heightfield s | mesh s | Embree build s (embreex upload) | raw M rays/s "
+        "| tracing M seg/s | ratio | MiB built | MiB at peak | bytes / triangle |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in report["versus_triangles"]:
         out.append(
             f"| {r['resolution']}^2 | {r['triangles']:,} | {r['heightfield_s']:.2f} | {r['mesh_s']:.2f} "
-            f"| {r['embree_build_s']:.2f} | {r['raw_rays_per_s'] / 1e6:.3f} | {r['tracing_segments_per_s'] / 1e6:.3f} "
-            f"| {r['ratio']:.2f} | {r['built_rss_bytes'] / 2**20:,.0f} | {r['peak_rss_bytes'] / 2**20:,.0f} "
-            f"| {r['bytes_per_triangle']:.0f} |"
+            f"| {r['embree_build_s']:.2f} ({r['embreex_upload_s']:.2f}) | {r['raw_rays_per_s'] / 1e6:.3f} "
+            f"| {r['tracing_segments_per_s'] / 1e6:.3f} | {r['ratio']:.2f} | {r['built_rss_bytes'] / 2**20:,.0f} "
+            f"| {r['peak_rss_bytes'] / 2**20:,.0f} | {r['bytes_per_triangle']:.0f} |"
         )
     return "\n".join(out) + "\n"
 
