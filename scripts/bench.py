@@ -179,7 +179,18 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
 
 
 def peak_rss() -> int:
-    """Peak resident memory of this process so far, in bytes."""
+    """Peak resident memory of this process so far, in bytes.
+
+    VmHWM belongs to this program's memory map; getrusage's ru_maxrss would
+    carry the parent's peak over exec and hide small sizes.
+    """
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
