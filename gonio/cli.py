@@ -378,15 +378,11 @@ def _executor(scheduler: str | None, scene: Scene) -> str:
 
 
 def _interrupted(outputs: list[Path]) -> None:
-    """Say where the finished cells of an interrupted run are kept."""
-    for output in outputs:
-        tmp = partial_path(output)
-        if tmp.exists():
-            kept = int(BRDFTable.load(tmp).stats["done"].sum())
-            print(
-                f"gonio: interrupted; {kept} finished incident cells kept in {tmp} (rerun with --resume)",
-                file=sys.stderr,
-            )
+    """Say, in one line, where the finished cells of an interrupted run are kept."""
+    partials = [partial_path(output) for output in outputs if partial_path(output).exists()]
+    kept = sum(int(BRDFTable.load(p).stats["done"].sum()) for p in partials)
+    where = ", ".join(map(str, partials)) or "no file"
+    print(f"gonio: interrupted; {kept} finished incident cells kept in {where} (rerun with --resume)", file=sys.stderr)
 
 
 def sweep_points(raw: dict, varied: list[tuple[str, list]]) -> list[tuple[str, dict]]:
@@ -423,14 +419,33 @@ def _cmd_sweep(args) -> int:
         outputs.append(args.output_dir / f"{stem}_{suffix}.h5")
     if not args.output_dir.is_dir():
         raise GonioError(f"--output-dir {str(args.output_dir)!r} is not a directory")
+    finished = {}  # with --resume: points whose table is already complete are kept as they are
+    if args.resume:
+        for k, (scene, output) in enumerate(zip(scenes, outputs, strict=True)):
+            if output.exists() and not partial_path(output).exists():
+                table = BRDFTable.load(output)
+                if Scene.from_toml_text(table.scene).physics_key() != scene.physics_key():
+                    raise GonioError(f"{str(output)!r} was written for a different scene; resume needs the same sweep")
+                finished[k] = table
+    todo = [k for k in range(len(scenes)) if k not in finished]
+    resume = [partial_path(outputs[k]).exists() for k in todo] if args.resume else False
     start = time.perf_counter()
     try:
-        tables = simulate_many(scenes, outputs, not args.quiet, args.resume, args.overwrite, args.scheduler)
+        traced = simulate_many(
+            [scenes[k] for k in todo],
+            [outputs[k] for k in todo],
+            not args.quiet,
+            resume,
+            args.overwrite,
+            args.scheduler,
+        )
     except KeyboardInterrupt:
         _interrupted(outputs)
         return 130
     seconds = time.perf_counter() - start
-    print(f"sweep of {len(tables)} scenes on {_executor(args.scheduler, scenes[0])}: {seconds:.2f} s")
+    tables = [finished[k] if k in finished else traced[todo.index(k)] for k in range(len(scenes))]
+    kept = f" ({len(finished)} finished before)" if finished else ""
+    print(f"sweep of {len(tables)} scenes{kept} on {_executor(args.scheduler, scenes[0])}: {seconds:.2f} s")
     print(f"{'table':<48} {'albedo':>15}  {'rel.err':>7}  {'rays':>12}  {'seconds':>8}")
     for table, output in zip(tables, outputs, strict=True):
         albedo = table.albedo()[table.stats["done"]][:, 0]

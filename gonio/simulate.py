@@ -659,12 +659,20 @@ def simulate_many(
     scenes: list[Scene],
     outputs: list,
     progress: bool = False,
-    resume: bool = False,
+    resume: bool | list[bool] = False,
     overwrite: bool = False,
     scheduler: str | None = None,
 ) -> list[BRDFTable]:
-    """:func:`simulate` for several scenes at once, their cells fanned out over one executor."""
-    runs = [Run(scene, out, resume, overwrite) for scene, out in zip(scenes, outputs, strict=True)]
+    """:func:`simulate` for several scenes at once, their cells fanned out over one executor.
+
+    ``resume``: for every scene, or a list with one flag per scene. Each
+    table is finished (written to its final name) as soon as its last cell
+    is in, so an interruption keeps every finished table.
+    """
+    if not scenes:
+        return []
+    resumes = resume if isinstance(resume, list) else [resume] * len(scenes)
+    runs = [Run(*args, overwrite) for args in zip(scenes, outputs, resumes, strict=True)]
     if scheduler is not None:
         from . import cluster
 
@@ -682,6 +690,9 @@ def simulate_many(
             desc="incident cells",
             leave=False,
         )
+        left = [sum(1 for q, _ in jobs if q == r) for r in range(len(runs))]
+        for r in np.flatnonzero(np.array(left) == 0):
+            runs[r].finish()  # resumed with every cell done
         stop = threading.Event()
         with bar, _sigint_sets(stop):
             if scheduler is None:
@@ -691,11 +702,12 @@ def simulate_many(
                 results = cluster.on_dask(runs, jobs, client, stop)
             for r, result in results:
                 runs[r].store(result)
+                left[r] -= 1
+                if left[r] == 0:
+                    runs[r].finish()
                 bar.update()
                 if stop.is_set():
                     raise KeyboardInterrupt
-        for run in runs:
-            run.finish()
     finally:
         for run in runs:
             run.close()

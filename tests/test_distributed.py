@@ -1,5 +1,7 @@
 """Incident cells as Dask tasks (a local cluster), sweeps, and tables that do not depend on the executor."""
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -111,3 +113,46 @@ def test_sweep_grid_is_every_combination(in_tmp):
 def test_bad_scheduler_and_sweep_arguments(in_tmp, capsys, args, message):
     assert message in one_line_error(capsys, main(args))
     assert list(in_tmp.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_a_running_scheduler_by_address_gives_the_threads_table(threads_table):
+    """--scheduler tcp://HOST:PORT joins a cluster it did not start, and leaves it running."""
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, worker_dashboard_address=None) as lc:
+        table = gonio.simulate(gonio.Scene.from_dict(RAW), scheduler=lc.scheduler_address)
+        same(table, threads_table)
+        assert lc.scheduler_address.startswith("tcp://")
+        assert lc.status.name == "running"
+
+
+def test_an_interrupted_sweep_keeps_finished_tables_and_resumes(in_tmp, capsys, monkeypatch):
+    sim = importlib.import_module("gonio.simulate")  # the module; gonio.simulate is the function
+    (in_tmp / "s.toml").write_text(
+        '[surface]\ngenerator = "gaussian"\nresolution = 32\ncorrelation_length = 0.25\n'
+        "[incident]\nresolution = 2\n[receiver]\nresolution = 4\n[simulation]\nrays_per_cell = 1000\nthreads = 1\n"
+    )
+    (in_tmp / "full").mkdir()
+    (in_tmp / "cut").mkdir()
+    vary = ["--vary", "surface.alpha=0.2,0.5", "--quiet"]
+    assert main(["sweep", "s.toml", "-o", "full", *vary]) == 0
+    real_store, stored = sim._store, []
+
+    def store_then_interrupt(table, result):
+        real_store(table, result)
+        stored.append(result.cell)
+        if len(stored) == 6:  # the first point's 4 cells and 2 of the second's
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sim, "_store", store_then_interrupt)
+    assert main(["sweep", "s.toml", "-o", "cut", *vary]) == 130
+    names = ["s_surface.alpha=0.2.h5", "s_surface.alpha=0.5.h5"]
+    assert (in_tmp / "cut" / names[0]).exists()  # finished as soon as its last cell was in
+    assert (in_tmp / "cut" / (names[1] + ".partial")).exists()
+    monkeypatch.setattr(sim, "_store", real_store)
+    capsys.readouterr()
+    assert main(["sweep", "s.toml", "-o", "cut", *vary, "--resume"]) == 0
+    assert "1 finished before" in capsys.readouterr().out
+    for name in names:
+        same(BRDFTable.load(in_tmp / "cut" / name), BRDFTable.load(in_tmp / "full" / name))
