@@ -31,6 +31,7 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -690,8 +691,8 @@ def simulate_many(
             desc="incident cells",
             leave=False,
         )
-        left = [sum(1 for q, _ in jobs if q == r) for r in range(len(runs))]
-        for r in np.flatnonzero(np.array(left) == 0):
+        left = Counter(r for r, _ in jobs)  # cells still to come, per run
+        for r in [r for r in range(len(runs)) if left[r] == 0]:
             runs[r].finish()  # resumed with every cell done
         stop = threading.Event()
         with bar, _sigint_sets(stop):
@@ -749,7 +750,7 @@ def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, 
     holds the cells in flight. Once ``stop`` is set the cells in flight end
     at their next batch and this raises KeyboardInterrupt.
     """
-    pending = {r: sum(1 for q, _ in jobs if q == r) for r, _ in jobs}
+    pending = Counter(r for r, _ in jobs)
     tracers, lock = {}, threading.Lock()
 
     def tracer(r: int) -> Tracer:  # built by the first cell of a run that needs it, dropped after its last
