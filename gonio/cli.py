@@ -29,7 +29,7 @@ from .mesh import build_tile
 from .plan import check_memory, make_plan
 from .plot import brdf_figure, save, surface_figure
 from .scene import Scene, ray_cap
-from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many
+from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many, written_for
 from .surface import analyse
 from .table import BRDFTable, partial_path
 from .vec import spherical
@@ -100,6 +100,17 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _run_arguments(p: argparse.ArgumentParser, outputs: str, interrupted: str) -> None:
+    """The options of a command that traces: overrides of the scene, files, executor."""
+    p.add_argument("--rays", type=_non_negative_int, help="rays per incident cell (overrides the scene)")
+    p.add_argument("--threads", type=_non_negative_int, help="worker threads, 0 = all cores (overrides the scene)")
+    p.add_argument("--seed", type=_non_negative_int, help="random seed of the rays (overrides the scene)")
+    p.add_argument("--overwrite", action="store_true", help=f"replace {outputs}")
+    p.add_argument("--resume", action="store_true", help=f"continue {interrupted}")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--scheduler", help=SCHEDULER_HELP)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gonio", description="A virtual gonioreflectometer: BRDF tables from microgeometry.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -107,13 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="trace a scene and write its BRDF table")
     p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
     p.add_argument("-o", "--output", help="output HDF5 file (default: outputs/<scene name>.h5)")
-    p.add_argument("--rays", type=_non_negative_int, help="rays per incident cell (overrides the scene)")
-    p.add_argument("--threads", type=_non_negative_int, help="worker threads, 0 = all cores (overrides the scene)")
-    p.add_argument("--seed", type=_non_negative_int, help="random seed of the rays (overrides the scene)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted run of the same scene")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--scheduler", help=SCHEDULER_HELP)
+    _run_arguments(p, "an existing output", "an interrupted run of the same scene")
 
     p = sub.add_parser("sweep", help="one table per value of scene keys, over one executor")
     p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
@@ -126,13 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="scene key and its values (TOML); repeat for a grid of every combination",
     )
     p.add_argument("-o", "--output-dir", type=Path, default=Path("outputs"), help="directory of the tables")
-    p.add_argument("--rays", type=_non_negative_int, help="rays per incident cell (overrides the scene)")
-    p.add_argument("--threads", type=_non_negative_int, help="worker threads, 0 = all cores (overrides the scene)")
-    p.add_argument("--seed", type=_non_negative_int, help="random seed of the rays (overrides the scene)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing tables")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep of the same scenes")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--scheduler", help=SCHEDULER_HELP)
+    _run_arguments(p, "existing tables", "an interrupted sweep of the same scenes")
 
     p = sub.add_parser("plan", help="what a scene will run and cost, before anything is traced")
     p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
@@ -424,7 +423,7 @@ def _cmd_sweep(args) -> int:
         for k, (scene, output) in enumerate(zip(scenes, outputs, strict=True)):
             if output.exists() and not partial_path(output).exists():
                 table = BRDFTable.load(output)
-                if Scene.from_toml_text(table.scene).physics_key() != scene.physics_key():
+                if not written_for(table, scene):
                     raise GonioError(f"{str(output)!r} was written for a different scene; resume needs the same sweep")
                 finished[k] = table
     todo = [k for k in range(len(scenes)) if k not in finished]

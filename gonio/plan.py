@@ -53,16 +53,22 @@ def memory_needed(scene: Scene) -> dict:
     }
 
 
-def available_memory() -> int:
-    """Bytes this machine can give a new allocation now (``MemAvailable``), or its physical memory."""
+def proc_bytes(path: str, key: str) -> int | None:
+    """A ``key: N kB`` line of a Linux /proc file (``/proc/meminfo``, ``/proc/self/status``) in bytes, or None."""
     try:
-        with open("/proc/meminfo") as f:
+        with open(path) as f:
             for line in f:
-                if line.startswith("MemAvailable:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) * 1024
     except OSError:
         pass
-    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return None
+
+
+def available_memory() -> int:
+    """Bytes this machine can give a new allocation now (``MemAvailable``), or its physical memory."""
+    available = proc_bytes("/proc/meminfo", "MemAvailable")
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") if available is None else available
 
 
 def check_memory(scene: Scene, available: int | None = None) -> None:

@@ -812,6 +812,11 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
     }
 
 
+def written_for(table: BRDFTable, scene: Scene) -> bool:
+    """Whether ``table`` was simulated from ``scene`` (up to what cannot change results: threads)."""
+    return Scene.from_toml_text(table.scene).physics_key() == scene.physics_key()
+
+
 def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> None:
     """Refuse, before anything is traced or written, what would lose or mix up results."""
     tmp = partial_path(output)
@@ -820,8 +825,7 @@ def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> 
     if resume:
         if not tmp.exists():
             raise GonioError(f"nothing to resume: {str(tmp)!r} does not exist")
-        stored = BRDFTable.load(tmp)
-        if Scene.from_toml_text(stored.scene).physics_key() != scene.physics_key():
+        if not written_for(BRDFTable.load(tmp), scene):
             raise GonioError(f"{str(tmp)!r} was written for a different scene; resume needs the same scene")
     elif tmp.exists() and not overwrite:
         raise GonioError(

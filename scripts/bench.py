@@ -44,6 +44,7 @@ from embreex.mesh_construction import TriangleMesh
 
 import gonio
 from gonio.mesh import build_tile
+from gonio.plan import proc_bytes
 from gonio.simulate import primary_rays, resolve_threads, trace_cell
 from gonio.tracer import Tracer
 
@@ -184,13 +185,9 @@ def peak_rss() -> int:
     VmHWM belongs to this program's memory map; getrusage's ru_maxrss would
     carry the parent's peak over exec and hide small sizes.
     """
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
+    peak = proc_bytes("/proc/self/status", "VmHWM")
+    if peak is not None:
+        return peak
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
