@@ -142,7 +142,8 @@ class Tracer:
             cos_in = dot(nf, dh)
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (plane[:, 3] - dot(nf, oh)) / cos_in
-            point = oh + np.maximum(t, 0.0)[:, None] * dh
+            point = dh * np.maximum(t, 0.0)[:, None]
+            point += oh  # (in place: one temporary fewer, the same sums)
             own = np.zeros(len(f), bool) if ex is None else f == ex.take(active.take(i_hit))
             self_hits += int(np.count_nonzero(own))
             if submerged is None:
@@ -168,7 +169,8 @@ class Tracer:
             dz = dm[:, 2]
             with np.errstate(divide="ignore", invalid="ignore"):
                 t_z = ((dz > 0) * (tile.z_top - tile.z_bottom) + (tile.z_bottom - om[:, 2])) / dz  # +-inf if dz = 0
-                exit_xy = om[:, :2] + t_z[:, None] * dm[:, :2]  # nan or inf when dz = 0: not inside
+                exit_xy = dm[:, :2] * t_z[:, None]  # nan or inf when dz = 0: not inside
+                exit_xy += om[:, :2]
             inside = (exit_xy[:, 0] >= 0) & (exit_xy[:, 0] <= px) & (exit_xy[:, 1] >= 0) & (exit_xy[:, 1] <= py)
             up = inside & (dz > 0)
             if submerged is not None:

@@ -13,7 +13,11 @@
 
    Throughput is segments per second: every query sent to Embree (primary,
    wrapped and reflected rays). The ratio is pipeline segments/s over raw
-   rays/s; "cores busy" is process CPU time over wall time.
+   rays/s; "cores busy" is process CPU time over wall time. Where the time
+   goes: the segments the tracing run sent to Embree are recorded and sent
+   again, Embree alone; their time over the tracing time is Embree's share,
+   the rest is gonio's own array work (sampling, hit points, wrapping,
+   reflection, binning).
 2. Time against the number of rays per cell, on the same mesh.
 3. Time and peak memory against the number of triangles, each size in a
    fresh process: peak RSS once the surface, mesh and Embree scene are built,
@@ -110,9 +114,12 @@ def throughput(args, threads: int, bounces: int) -> dict:
     )
     segments = int(table.stats["segments"].sum())
     assert segments == sum(r.segments for r in results)  # the same work, whichever way it ran
+    sent = recorded_segments(tracer, tracing)
+    (t_replay,), _, _ = interleaved_best(args.repeat, lambda: replay(tracer, sent, threads))
     raw_rate = n_primary / t_raw
     row = {"bounces": bounces, "triangles": len(tile.mesh.faces), "primary": n_primary, "segments": segments}
     row["raw"] = {"rays_per_s": raw_rate, "seconds": t_raw, "cores_busy": c_raw / t_raw}
+    row["embree_alone"] = {"segments_per_s": segments / t_replay, "seconds": t_replay, "share": t_replay / t_trace}
     for name, t, c in (("tracing", t_trace, c_trace), ("end_to_end", t_sim, c_sim)):
         row[name] = {
             "segments_per_s": segments / t,
@@ -122,6 +129,28 @@ def throughput(args, threads: int, bounces: int) -> dict:
             "cores_busy": c / t,
         }
     return row
+
+
+def recorded_segments(tracer: Tracer, tracing) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The float32 (origins, directions) of every Embree query one run of ``tracing()`` makes."""
+    sent = []
+
+    def keep(origins, directions):
+        o, d = np.ascontiguousarray(origins, np.float32), np.ascontiguousarray(directions, np.float32)
+        sent.append((o, d))  # list.append is atomic: safe from the pool's threads
+        return tracer.scene.run(o, d)
+
+    tracer.intersect = keep  # shadows the method on this instance only
+    try:
+        tracing()
+    finally:
+        del tracer.intersect
+    return sent
+
+
+def replay(tracer: Tracer, sent, threads: int) -> None:
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(lambda od: tracer.scene.run(*od), sent))
 
 
 def versus_rays(args, threads: int) -> list[dict]:
@@ -210,9 +239,10 @@ def markdown(report: dict) -> str:
     out.append("## Throughput against raw embreex (same mesh, same rays, same threads)\n")
     out.append(
         "| max_bounces | triangles | segments / primary | raw embreex M rays/s | tracing M seg/s | ratio "
-        "| end to end M seg/s | ratio | M primary rays/s (end to end) | cores busy (raw / tracing / e2e) |"
+        "| end to end M seg/s | ratio | M primary rays/s (end to end) | cores busy (raw / tracing / e2e) "
+        "| Embree alone on these segments M seg/s | Embree's share of tracing time |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in report["throughput"]:
         tr, e2e, raw = r["tracing"], r["end_to_end"], r["raw"]
         out.append(
@@ -220,7 +250,8 @@ def markdown(report: dict) -> str:
             f"| {raw['rays_per_s'] / 1e6:.3f} "
             f"| {tr['segments_per_s'] / 1e6:.3f} | {tr['ratio']:.2f} | {e2e['segments_per_s'] / 1e6:.3f} "
             f"| {e2e['ratio']:.2f} | {e2e['primary_per_s'] / 1e6:.3f} "
-            f"| {raw['cores_busy']:.2f} / {tr['cores_busy']:.2f} / {e2e['cores_busy']:.2f} |"
+            f"| {raw['cores_busy']:.2f} / {tr['cores_busy']:.2f} / {e2e['cores_busy']:.2f} "
+            f"| {r['embree_alone']['segments_per_s'] / 1e6:.3f} | {r['embree_alone']['share']:.0%} |"
         )
     out.append("\n## End-to-end time against rays per cell\n")
     out.append("| rays per cell | primary rays | seconds | M primary rays/s |")

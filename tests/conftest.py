@@ -1,9 +1,35 @@
+import os
+
 import numpy as np
 import pytest
 
 import gonio
 from gonio.compare import project
 from gonio.table import BRDFTable
+
+_FIGURES: list[tuple[str, str]] = []
+
+
+def record(name: str, text: str) -> None:
+    """Record a number the running test measured; all of them are printed after the run.
+
+    The assertions say what must hold; the figures say by how much it held in this run.
+    """
+    test = os.environ.get("PYTEST_CURRENT_TEST", "?").split("::")[-1].removesuffix(" (call)")
+    _FIGURES.append((test, f"{name}: {text}"))
+
+
+@pytest.fixture
+def figure():
+    """:func:`record`, for a test to ask for by name."""
+    return record
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _FIGURES:
+        terminalreporter.section("measured figures")
+        for test, line in _FIGURES:
+            terminalreporter.write_line(f"{test}  {line}")
 
 
 @pytest.fixture

@@ -179,14 +179,16 @@ def test_phong_and_blinn_phong_break_reciprocity_by_cos_ratio(cls, angles):
 
 
 @pytest.mark.parametrize("cls", [m.Phong, m.BlinnPhong])
-def test_phong_and_blinn_phong_gain_energy_toward_grazing(cls):
+def test_phong_and_blinn_phong_gain_energy_toward_grazing(cls, figure):
     """The lecture notes: not energy conserving. A lobe reflecting 0.4 at normal incidence reflects > 1 near grazing."""
     n = 20.0
     ks = 0.4 / albedo(cls(1.0, 0.0, n), 0.0)
     model = cls(ks, 0.0, n)
     assert albedo(model, 0.0) == pytest.approx(0.4, rel=1e-6)
-    assert albedo(model, np.radians(89.5)) > 1.0
-    assert albedo(model, np.radians(89.9)) > 2 * albedo(model, np.radians(89.5))
+    grazing = albedo(model, np.radians(89.5)), albedo(model, np.radians(89.9))
+    figure(cls.__name__, f"albedo 0.4 at normal incidence, {grazing[0]:.2f} at 89.5 deg, {grazing[1]:.2f} at 89.9 deg")
+    assert grazing[0] > 1.0
+    assert grazing[1] > 2 * grazing[0]
 
 
 def test_modified_blinn_phong_normalisation_is_approximate():

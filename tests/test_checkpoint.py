@@ -70,7 +70,7 @@ def assert_same_table(a: BRDFTable, b: BRDFTable):
 
 
 @pytest.mark.slow
-def test_kill_9_then_resume_gives_the_uninterrupted_table(tmp_path):
+def test_kill_9_then_resume_gives_the_uninterrupted_table(tmp_path, figure):
     proc = start(tmp_path)
     wait_for_cells(tmp_path, proc, 5)
     proc.send_signal(signal.SIGKILL)
@@ -94,6 +94,10 @@ def test_kill_9_then_resume_gives_the_uninterrupted_table(tmp_path):
     resumed = BRDFTable.load(tmp_path / "t.h5")
     assert resumed.complete
     assert_same_table(resumed, reference(tmp_path))
+    figure(
+        "SIGKILL, then --resume on 2 threads",
+        f"{kept} of 36 cells kept; the resumed table equals an uninterrupted run bit for bit",
+    )
 
 
 @pytest.mark.slow

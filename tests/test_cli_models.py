@@ -33,11 +33,15 @@ def test_compare_a_table_with_its_own_model_gives_zero(beckmann_file, capsys):
     assert "chi2/dof" in text
 
 
-def test_compare_lambert_projection_is_exact(in_tmp, capsys):
+def test_compare_lambert_projection_is_exact(in_tmp, capsys, figure):
     table = synthetic_table(m.Lambert(0.6), ShirleyChiu(3), ShirleyChiu(8))
     table.save(in_tmp / "l.h5")
     assert main(["compare", "l.h5", "--model", "lambert", "--albedo", "0.6", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
+    figure(
+        "Lambert projected, then compared",
+        f"relative L2 {report['relative_l2']:.1e}, max albedo difference {report['max_albedo_difference']:.1e}",
+    )
     assert report["relative_l2"] < 1e-14
     assert report["max_albedo_difference"] < 1e-14
 

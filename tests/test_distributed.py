@@ -38,10 +38,11 @@ def threads_table():
 
 
 @pytest.mark.slow
-def test_dask_local_cluster_gives_the_threads_table(threads_table):
+def test_dask_local_cluster_gives_the_threads_table(threads_table, figure):
     dask_table = gonio.simulate(gonio.Scene.from_dict(RAW), scheduler="local:2")
     assert dask_table.complete
     same(dask_table, threads_table)
+    figure("Dask local:2 vs 2 threads", f"{dask_table.incident.n} cells, 3 channels, 3 bounces: equal bit for bit")
 
 
 def test_one_thread_gives_the_two_thread_table(threads_table):

@@ -30,7 +30,7 @@ def flat_table(effects, angles=ANGLES, rays=2000):
     )
 
 
-def test_flat_dielectric_reflects_the_fresnel_fraction():
+def test_flat_dielectric_reflects_the_fresnel_fraction(figure):
     table = flat_table({"fresnel": "dielectric", "ior": 1.5})
     albedo = table.albedo()[:, 0]
     theta = np.radians(ANGLES)
@@ -38,6 +38,11 @@ def test_flat_dielectric_reflects_the_fresnel_fraction():
     assert albedo[0] == pytest.approx(0.04, rel=1e-12)  # 4.0% at normal incidence
     np.testing.assert_allclose(albedo, expected, rtol=1e-9)
     assert 0.97 < albedo[-1] < 1  # finite, and tending to 1 at grazing
+    figure(
+        "flat n = 1.5",
+        f"albedo {albedo[0]:.6f} at normal incidence, {albedo[-1]:.4f} at {ANGLES[-1]} deg; "
+        f"worst relative error to the exact formula {np.abs(albedo / expected - 1).max():.1e}",
+    )
     np.testing.assert_allclose(table.energy["absorbed"][:, 0], 1 - expected, rtol=1e-9)
     np.testing.assert_allclose(table.energy_closure(), 0, atol=1e-12)
 
@@ -47,7 +52,7 @@ def read_material(name):
     return np.loadtxt(path, delimiter=",", comments="#", skiprows=3)
 
 
-def test_flat_aluminium_matches_the_conductor_formula_per_channel():
+def test_flat_aluminium_matches_the_conductor_formula_per_channel(figure):
     wavelengths = [450.0, 550.0, 650.0]
     table = flat_table({"fresnel": "conductor", "material": "Al", "channels": wavelengths})
     assert table.channels.tolist() == wavelengths
@@ -56,6 +61,11 @@ def test_flat_aluminium_matches_the_conductor_formula_per_channel():
     theta = np.radians(ANGLES)[:, None]
     expected = conductor_real_form(np.maximum(theta, 1e-9), n[None, :], k[None, :])
     np.testing.assert_allclose(table.albedo(), expected, rtol=1e-9)
+    figure(
+        "flat Al, 450/550/650 nm",
+        f"normal incidence {', '.join(f'{a:.4f}' for a in table.albedo()[0])}; "
+        f"worst relative error to the conductor formula {np.abs(table.albedo() / expected - 1).max():.1e}",
+    )
     assert np.all(table.albedo()[0] > 0.85)
     assert np.all(np.diff(table.albedo()[0]) < 0)  # aluminium reflects blue best
     np.testing.assert_allclose(table.energy_closure(), 0, atol=1e-12)

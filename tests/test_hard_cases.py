@@ -21,6 +21,8 @@ from gonio.simulate import trace_cell
 from gonio.tracer import MAX_WRAPS, Tracer
 from gonio.vec import spherical
 
+from .conftest import record
+
 
 def shoot(surface, theta_deg, rays=20_000, bounces=1, receiver=None, unresolved=1e-3, seconds=60.0, phi_deg=0.0):
     """One collimated incident direction on ``surface`` (a Heightfield or a Tile); the checked CellResult."""
@@ -38,6 +40,12 @@ def shoot(surface, theta_deg, rays=20_000, bounces=1, receiver=None, unresolved=
     np.testing.assert_allclose(closure, 1.0, rtol=0, atol=1e-12)
     P = receiver.projected_solid_angle[:, None]
     np.testing.assert_allclose((r.brdf * P).sum(axis=0), books["reflected"], rtol=1e-12, atol=1e-15)
+    record(
+        f"theta_i {theta_deg:g}, {bounces} bounce(s)",
+        f"reflected {books['reflected'].max():.4f}, trapped {books['trapped'].max():.1e}, "
+        f"unresolved {books['unresolved'].max():.1e}, |closure - 1| {np.abs(closure - 1).max():.1e}, "
+        f"{r.segments / rays:.2f} segments per ray, {elapsed:.2f} s",
+    )
     assert books["unresolved"].max() <= unresolved, books
     assert elapsed < seconds, f"took {elapsed:.1f} s"
     return r

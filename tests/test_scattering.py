@@ -43,7 +43,7 @@ def test_flat_lambertian_facets_are_lambert_within_the_error_bars():
 
 
 @pytest.mark.parametrize("facet", ["mirror", "lambertian"])
-def test_white_furnace_multiple_scattering_loses_nothing(facet):
+def test_white_furnace_multiple_scattering_loses_nothing(facet, figure):
     """F = 1 (or albedo 1): reflected + trapped + unresolved = 1, and trapped falls as bounces grow."""
     trapped = []
     for bounces in (1, 2, 4, 16):
@@ -61,6 +61,10 @@ def test_white_furnace_multiple_scattering_loses_nothing(facet):
         np.testing.assert_allclose(e["by_bounce"].sum(axis=1), e["reflected"], rtol=1e-12)
         assert np.all(e["absorbed"] == 0)
         trapped.append(e["trapped"].max())
+    figure(
+        f"white furnace, {facet} facets, alpha 1",
+        f"trapped at 1/2/4/16 bounces {', '.join(f'{t:.2e}' for t in trapped)}",
+    )
     assert trapped == sorted(trapped, reverse=True)
     assert trapped[0] > 0.05
     assert trapped[-1] < 2e-3

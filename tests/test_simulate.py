@@ -43,7 +43,7 @@ def gaussian(resolution=128, alpha=0.5, seed=0, **extra):
     ],
     ids=["shirley-chiu", "uniform"],
 )
-def test_flat_surface_is_a_mirror(partition, mirror):
+def test_flat_surface_is_a_mirror(partition, mirror, figure):
     """Every incident cell sends all its power into the mirror cell, with f = 1 / P_j there."""
     t = run(
         {
@@ -61,6 +61,9 @@ def test_flat_surface_is_a_mirror(partition, mirror):
         assert np.all(others == 0)
         assert t.stderr[i, j, 0] == 0
     assert np.abs(t.energy_closure()).max() < 1e-12
+    mirror_cells = [mirror(i) for i in range(t.incident.n)]
+    worst = np.abs(t.brdf[np.arange(t.incident.n), mirror_cells, 0] * P[mirror_cells] - 1).max()
+    figure("flat mirror", f"worst |f P_j - 1| {worst:.1e}, worst |closure| {np.abs(t.energy_closure()).max():.1e}")
     np.testing.assert_allclose(t.energy["reflected"], 1, rtol=1e-12)
     np.testing.assert_allclose(t.albedo(), 1, rtol=1e-12)
     assert t.energy["unresolved"].max() == 0
@@ -71,7 +74,7 @@ def test_flat_surface_is_a_mirror(partition, mirror):
 
 
 @pytest.mark.parametrize("max_bounces", [1, 4])
-def test_energy_closes_on_a_rough_surface(max_bounces):
+def test_energy_closes_on_a_rough_surface(max_bounces, figure):
     """reflected + trapped + unresolved = 1 per cell; unresolved < 1e-4 up to theta_i = 80 deg."""
     scene = {
         "surface": gaussian(alpha=0.8),
@@ -92,6 +95,12 @@ def test_energy_closes_on_a_rough_surface(max_bounces):
     assert rings.energy["unresolved"][up_to_80].max() < 1e-4
     assert directions.energy["unresolved"].max() < 1e-4
     assert cells.energy["unresolved"].max() < 1e-3  # the outer ring reaches the horizon
+    closure = max(np.abs(t.energy_closure()).max() for t in (rings, cells, directions))
+    figure(
+        f"alpha 0.8, {max_bounces} bounce(s)",
+        f"worst |closure| {closure:.1e}, unresolved up to 80 deg {rings.energy['unresolved'][up_to_80].max():.1e}, "
+        f"to the horizon {cells.energy['unresolved'].max():.1e}",
+    )
     if max_bounces == 4:  # interreflection returns the masked light: far less is trapped
         assert directions.energy["trapped"].max() < 0.01
 
@@ -99,7 +108,7 @@ def test_energy_closes_on_a_rough_surface(max_bounces):
 # -- invariances -------------------------------------------------------------
 
 
-def test_cyclic_shift_of_the_surface_leaves_the_brdf_unchanged(tmp_path):
+def test_cyclic_shift_of_the_surface_leaves_the_brdf_unchanged(tmp_path, figure):
     """np.roll of the heightfield: same table within the error bars (chi-square); a rougher surface is not."""
     hf = Heightfield.gaussian(resolution=128, correlation_length=8 / 128, alpha=0.5, seed=5)
     np.save(tmp_path / "h.npy", hf.height)
@@ -121,10 +130,11 @@ def test_cyclic_shift_of_the_surface_leaves_the_brdf_unchanged(tmp_path):
     assert dof > 200
     assert p > 1e-3, p
     p_control, _ = chi2_test(original, table("rougher.npy", 1))
+    figure("np.roll by (37, 101)", f"chi-square p = {p:.3f} over {dof} bins; 15% rougher control p = {p_control:.1e}")
     assert p_control < 1e-6  # the test can tell a 15% rougher surface apart
 
 
-def test_reciprocity():
+def test_reciprocity(figure):
     """With equal Shirley-Chiu partitions, f_ij - f_ji is consistent with the error bars."""
     t = run(
         {
@@ -135,6 +145,7 @@ def test_reciprocity():
         }
     )
     r = t.reciprocity_error()
+    figure("reciprocity f_ij - f_ji", f"p = {r.p_value:.3f} over {r.dof} pairs, max |z| = {r.max_abs_z:.2f}")
     assert r.dof > 150
     assert r.p_value > 1e-3, r
     assert r.max_abs_z < 5
@@ -156,7 +167,7 @@ def test_thread_count_does_not_change_results():
     np.testing.assert_array_equal(one.stats["segments"], two.stats["segments"])
 
 
-def test_error_bars_match_the_spread_between_seeds():
+def test_error_bars_match_the_spread_between_seeds(figure):
     """Over independent seeds the scatter of f_ij is what stderr says (stratification may only lower it)."""
     scene = {
         "surface": gaussian(resolution=64, alpha=0.4),
@@ -168,6 +179,7 @@ def test_error_bars_match_the_spread_between_seeds():
     s = np.array([t.stderr for t in runs])
     use = np.mean([t.rays_per_bin() for t in runs], axis=0) > 30
     ratio = f.std(0, ddof=1)[use] / s.mean(0)[use]
+    figure("12 seeds", f"median spread / stderr = {np.median(ratio):.3f}")
     assert 0.8 < np.median(ratio) < 1.1, np.median(ratio)
 
 
@@ -195,7 +207,7 @@ def beckmann_smith(wi, wo, alpha):
 
 
 @pytest.mark.slow
-def test_gaussian_surface_matches_beckmann_smith(capsys):
+def test_gaussian_surface_matches_beckmann_smith(figure):
     """alpha 0.4, 512^2, l = 8 samples, theta_i = 30 deg, single scattering, F = 1: relative L2 < 6%."""
     N = 16
     t = run(
@@ -212,8 +224,7 @@ def test_gaussian_surface_matches_beckmann_smith(capsys):
     P = t.outgoing.projected_solid_angle
     rel_l2 = np.sqrt(np.sum(P * (f - reference) ** 2) / np.sum(P * reference**2))
     noise = np.sqrt(np.sum(P * t.stderr[0, :, 0] ** 2) / np.sum(P * reference**2))
-    with capsys.disabled():
-        print(f"\n  Beckmann-Smith relative L2 difference: {rel_l2:.2%} (Monte Carlo part {noise:.2%})")
+    figure("Beckmann-Smith, alpha 0.4, theta_i 30", f"relative L2 {rel_l2:.2%} (Monte Carlo part {noise:.2%})")
     assert rel_l2 < 0.06
     # Uncorrelated Smith over-counts shadowing: the real surface reflects a little more.
     assert t.albedo()[0, 0] == pytest.approx(np.sum(P * reference), abs=0.01)
@@ -224,7 +235,7 @@ def _mirror(d, n):
 
 
 @pytest.mark.parametrize("orientation", ["x", "y"])
-def test_v_grooves_reflect_into_the_two_mirror_directions(orientation):
+def test_v_grooves_reflect_into_the_two_mirror_directions(orientation, figure):
     """beta = 20 deg at normal incidence: half the power at theta = 2 beta on either side, nothing else."""
     beta = np.radians(20)
     t = run(
@@ -243,12 +254,13 @@ def test_v_grooves_reflect_into_the_two_mirror_directions(orientation):
     fraction = t.brdf[0, :, 0] * t.outgoing.projected_solid_angle
     assert fraction[cells].sum() == pytest.approx(1, rel=1e-12)
     sigma = np.sqrt(0.25 / 40000)
+    figure("V-grooves 20 deg", f"shares {fraction[cells[0]]:.4f} + {fraction[cells[1]]:.4f} (expected 0.5 each)")
     for j in cells:
         assert abs(fraction[j] - 0.5) < 4 * sigma
     assert t.energy["trapped"][0, 0] == 0  # beta < 30 deg: no second bounce
 
 
-def test_v_grooves_follow_torrance_sparrow_masking():
+def test_v_grooves_follow_torrance_sparrow_masking(figure):
     """beta = 40 deg at normal incidence: a share 2 cos(2 beta) escapes after one bounce, the rest after two."""
     beta = np.radians(40)
     rays = 50000
@@ -280,6 +292,10 @@ def test_v_grooves_follow_torrance_sparrow_masking():
         np.testing.assert_allclose(np.degrees(np.arccos([once[2], twice[2]])), [80, 20], atol=1e-9)
         expected |= {int(multiple.outgoing.cell_of(once)), int(multiple.outgoing.cell_of(twice))}
     assert fraction[sorted(expected)].sum() == pytest.approx(1, rel=1e-12)
+    figure(
+        "V-grooves 40 deg",
+        f"one bounce {by_bounce[0]:.4f} (Torrance-Sparrow 2 cos 2 beta = {G:.4f}), two bounces {by_bounce[1]:.4f}",
+    )
 
 
 def test_bin_estimate_is_the_mean_and_standard_error_of_ray_scores(rng):
@@ -298,7 +314,7 @@ def test_bin_estimate_is_the_mean_and_standard_error_of_ray_scores(rng):
         np.testing.assert_allclose(s[j], score.std(0, ddof=1) / np.sqrt(rays) / P[j], rtol=1e-9)
 
 
-def test_target_error_stops_at_the_target_and_its_error_bars_are_honest():
+def test_target_error_stops_at_the_target_and_its_error_bars_are_honest(figure):
     """Each cell runs until its error meets the target; an independent 10x run agrees within the bars."""
     common = {
         "surface": {"generator": "gaussian", "resolution": 128, "correlation_length": 1 / 16, "alpha": 0.4},
@@ -314,6 +330,11 @@ def test_target_error_stops_at_the_target_and_its_error_bars_are_honest():
     reference = run(common | {"simulation": {"rays_per_cell": int(10 * rays.max()), "seed": 2}})
     main = table.rays_per_bin()[..., 0] > 100  # bins with Gaussian error bars
     z = (table.brdf - reference.brdf)[..., 0][main] / np.hypot(table.stderr, reference.stderr)[..., 0][main]
+    figure(
+        "target_error 0.06",
+        f"achieved {table.relative_error()[:, 0].min():.4f}..{table.relative_error()[:, 0].max():.4f} with "
+        f"{rays.min():,}..{rays.max():,} rays; z against a 10x run: mean {np.mean(z):+.3f}, std {np.std(z):.3f}",
+    )
     assert abs(np.std(z) - 1) < 0.1
     assert abs(np.mean(z)) < 0.1
 
@@ -331,7 +352,7 @@ def test_ray_cap_bounds_a_target_that_cannot_be_met():
     assert np.all(table.relative_error()[:, 0] > 0.001)
 
 
-def test_sobol_sampler_estimates_and_error_bars_agree_with_a_reference():
+def test_sobol_sampler_estimates_and_error_bars_agree_with_a_reference(figure):
     """Randomised QMC: 16 scrambles, error bars from their spread; z against an independent 8x run is N(0, 1)."""
     common = {
         "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.5},
@@ -345,6 +366,10 @@ def test_sobol_sampler_estimates_and_error_bars_agree_with_a_reference():
     main = reference.rays_per_bin()[..., 0] > 800  # >= 100 rays per bin in the Sobol run
     z = (table.brdf - reference.brdf)[..., 0][main] / np.hypot(table.stderr, reference.stderr)[..., 0][main]
     assert z.size > 100
+    figure(
+        "Sobol, 16 scrambles",
+        f"z against an 8x random run over {z.size} bins: mean {np.mean(z):+.3f}, std {np.std(z):.3f}",
+    )
     assert abs(np.std(z) - 1) < 0.2
     assert abs(np.mean(z)) < 0.2
 

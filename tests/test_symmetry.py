@@ -36,7 +36,7 @@ def isotropic(rings: int, rays: int, surface=SURFACE, **effects):
     )
 
 
-def test_isotropic_table_agrees_with_the_full_table_within_error_bars():
+def test_isotropic_table_agrees_with_the_full_table_within_error_bars(figure):
     iso = isotropic(4, 40_000)
     full = run(
         {
@@ -54,6 +54,12 @@ def test_isotropic_table_agrees_with_the_full_table_within_error_bars():
     assert np.mean(z**2) < 2
     assert np.abs(z).max() < 4
     assert iso.stats["rays"].sum() * 8 == full.stats["rays"].sum()  # an eighth of the rays for the same bins
+    cost = iso.stats["seconds"].sum() / full.stats["seconds"].sum()
+    figure(
+        "isotropic 3D vs full 4D",
+        f"mean z^2 {np.mean(z**2):.2f}, max |z| {np.abs(z).max():.2f} over {z.size} bins; "
+        f"1/8 of the rays, {cost:.3f} of the tracing time",
+    )
 
 
 def test_isotropic_table_answers_any_pair_of_directions(rng):

@@ -13,7 +13,7 @@ ANGLES = [0.0, 30.0, 60.0, 85.0]
 DIELECTRIC = {"fresnel": "dielectric", "ior": 1.5, "transmission": True}
 
 
-def test_flat_interface_splits_by_fresnel_and_bends_by_snell():
+def test_flat_interface_splits_by_fresnel_and_bends_by_snell(figure):
     table = run(
         {
             "surface": {"generator": "flat", "resolution": 8},
@@ -35,6 +35,12 @@ def test_flat_interface_splits_by_fresnel_and_bends_by_snell():
         mirrored = np.array([np.sin(t_t) * np.cos(phi), np.sin(t_t) * np.sin(phi), np.cos(t_t)])
         j = table.outgoing.cell_of(mirrored)
         assert table.btdf[i, j, 0] * P[j] == pytest.approx(1 - F[i], rel=1e-12)  # all of it in Snell's cell
+    split = np.abs(table.energy["reflected"][:, 0] / F - 1).max()
+    figure(
+        "flat n = 1.5, transmission",
+        f"Fresnel split worst relative error {split:.1e}, all transmitted power in Snell's cell at "
+        f"{len(ANGLES)} angles, |closure| {np.abs(table.energy_closure()).max():.1e}",
+    )
 
 
 def test_refraction_vector_form_obeys_snell_both_ways(rng):
@@ -48,12 +54,18 @@ def test_refraction_vector_form_obeys_snell_both_ways(rng):
     np.testing.assert_allclose(back, -d, atol=1e-12)
 
 
-def test_rough_dielectric_reflects_and_transmits_everything():
+def test_rough_dielectric_reflects_and_transmits_everything(figure):
     table = rough(DIELECTRIC, rays=4000, bounces=8)
     e = table.energy
     np.testing.assert_allclose(e["reflected"] + e["transmitted"] + e["trapped"] + e["unresolved"], 1, atol=1e-12)
     assert e["unresolved"].max() < 1e-3
     assert e["trapped"].max() < 1e-3
+    figure(
+        "rough n = 1.5, 8 bounces",
+        f"reflected {e['reflected'].min():.4f}..{e['reflected'].max():.4f} + transmitted "
+        f"{e['transmitted'].min():.4f}..{e['transmitted'].max():.4f}; trapped <= {e['trapped'].max():.1e}, "
+        f"unresolved <= {e['unresolved'].max():.1e}",
+    )
     P = table.outgoing.projected_solid_angle
     np.testing.assert_allclose(np.einsum("ijc,j->ic", table.btdf, P), e["transmitted"], rtol=1e-12)
     assert np.all(e["transmitted"] > 0.85)
