@@ -83,10 +83,18 @@ class Dielectric:
 class Conductor:
     """Exact unpolarised reflectance of a conductor of complex index ``n + i k``.
 
-    ``r_s = (c - sqrt(eta^2 - s^2)) / (c + sqrt(eta^2 - s^2))``,
-    ``r_p = (eta^2 c - sqrt(eta^2 - s^2)) / (eta^2 c + sqrt(eta^2 - s^2))``,
-    ``F = (|r_s|^2 + |r_p|^2) / 2`` with ``eta = n + i k``, ``s = sin theta``
-    (Born & Wolf §13.2). With k = 0 it is :class:`Dielectric`.
+    In real arithmetic (Born & Wolf §13.2; Cook & Torrance 1982, appendix),
+    with ``c = cos theta``, ``s^2 = 1 - c^2`` and ``eta cos(theta_t) = a + i b``:
+
+        a^2 + b^2 = sqrt((n^2 - k^2 - s^2)^2 + 4 n^2 k^2),  a^2 = (a^2 + b^2 + n^2 - k^2 - s^2) / 2,
+        R_s = (a^2 + b^2 - 2 a c + c^2) / (a^2 + b^2 + 2 a c + c^2),
+        R_p = R_s ((a^2 + b^2) c^2 - 2 a c s^2 + s^4) / ((a^2 + b^2) c^2 + 2 a c s^2 + s^4),
+        F = (R_s + R_p) / 2,
+
+    the p factor written without tan theta so that it is finite at normal
+    incidence and 1 at grazing. Real square roots and divisions only: half
+    the time of the complex amplitudes, which counts when every ray carries
+    tens of spectral channels. With k = 0 it is :class:`Dielectric`.
     """
 
     n: float
@@ -98,10 +106,15 @@ class Conductor:
 
     def __call__(self, cos_theta) -> np.ndarray:
         c = np.abs(_cosine(cos_theta))
-        eta2 = complex(self.n, self.k) ** 2
-        root = np.sqrt(eta2 - (1 - c * c) + 0j)  # eta cos(theta_t), principal branch
-        rs = (c - root) / (c + root)
-        rp = (eta2 * c - root) / (eta2 * c + root)
-        with np.errstate(invalid="ignore"):
-            f = 0.5 * (np.abs(rs) ** 2 + np.abs(rp) ** 2)
-        return np.nan_to_num(f, nan=1.0)
+        c2 = c * c
+        s2 = 1 - c2
+        n2, k2 = self.n * self.n, self.k * self.k
+        t = n2 - k2 - s2
+        ab2 = np.sqrt(t * t + 4 * n2 * k2)  # a^2 + b^2 = |eta cos(theta_t)|^2
+        two_ac = 2 * np.sqrt(np.maximum(0.5 * (ab2 + t), 0.0)) * c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rs = (ab2 - two_ac + c2) / (ab2 + two_ac + c2)
+            q, r = ab2 * c2 + s2 * s2, two_ac * s2
+            f = 0.5 * rs * (1 + (q - r) / (q + r))
+        # 0 / 0 only for n = 1, k = 0 at grazing: no interface, nothing reflected (as for Dielectric(1)).
+        return np.nan_to_num(f, nan=0.0 if (self.n, self.k) == (1.0, 0.0) else 1.0)

@@ -1,4 +1,5 @@
-"""Fresnel terms against the lecture notes' sin/tan form and Born & Wolf's real form for conductors."""
+"""Fresnel terms against the lecture notes' sin/tan form, and conductors against Born & Wolf's sin/tan real form
+and their complex amplitudes."""
 
 import numpy as np
 import pytest
@@ -57,6 +58,26 @@ def test_conductor_matches_the_real_form(n, k):
     normal = ((n - 1) ** 2 + k * k) / ((n + 1) ** 2 + k * k)
     assert Conductor(n, k)(1.0) == pytest.approx(normal, rel=1e-12)
     assert Conductor(n, k)(0.0) == pytest.approx(1.0, abs=1e-12)
+
+
+def conductor_amplitudes(cos_theta, n, k):
+    """Unpolarised conductor reflectance from the complex Fresnel amplitudes r_s, r_p (Born & Wolf §13.2)."""
+    eta2 = complex(n, k) ** 2
+    root = np.sqrt(eta2 - (1 - cos_theta**2) + 0j)  # eta cos(theta_t), principal branch
+    rs = (cos_theta - root) / (cos_theta + root)
+    rp = (eta2 * cos_theta - root) / (eta2 * cos_theta + root)
+    return 0.5 * (np.abs(rs) ** 2 + np.abs(rp) ** 2)
+
+
+@pytest.mark.parametrize(("n", "k"), [(0.27, 2.78), (1.2, 7.3), (0.05, 3.9), (1.5, 0.0), (0.6, 0.0), (2.5, 1e-6)])
+def test_conductor_matches_the_complex_amplitudes_from_pole_to_horizon(n, k):
+    """Including n < 1 with k = 0 (total reflection beyond the critical angle) and the end points."""
+    c = np.r_[0.0, 1e-12, np.cos(np.linspace(0, np.pi / 2, 200)), 1.0]
+    np.testing.assert_allclose(Conductor(n, k)(c), conductor_amplitudes(c, n, k), rtol=1e-10, atol=1e-14)
+
+
+def test_conductor_without_an_interface_reflects_nothing():
+    np.testing.assert_array_equal(Conductor(1.0, 0.0)(np.array([0.0, 0.5, 1.0])), 0.0)
 
 
 def test_conductor_without_absorption_is_the_dielectric():
