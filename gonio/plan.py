@@ -71,15 +71,40 @@ def available_memory() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") if available is None else available
 
 
-def check_memory(scene: Scene, available: int | None = None) -> None:
-    """Refuse, before allocating, a scene that would not fit in memory (one line with the estimate)."""
-    need = memory_needed(scene)
+def sweep_memory_needed(scenes: list[Scene]) -> dict:
+    """Bytes at the peak of several scenes run together (a sweep), from their keys alone.
+
+    Every table is held until the end, and so is every heightfield (8 bytes a
+    sample, checked and built before anything is traced); one surface is
+    made at a time; and the cells in flight may span two runs, so the two
+    largest meshes can be alive at once.
+    """
+    needs = [memory_needed(s) for s in scenes]
+    surfaces = [n["surface"] for n in needs]
+    return {
+        "surface": max(surfaces) + sum(surfaces) * 8 // BYTES_PER_SAMPLE,
+        "mesh": sum(sorted((n["mesh"] for n in needs), reverse=True)[:2]),
+        "table": sum(n["table"] for n in needs),
+    }
+
+
+def check_memory(scene: Scene | list[Scene], available: int | None = None) -> None:
+    """Refuse, before allocating, a scene (or scenes run together) that would not fit in memory.
+
+    One line with the estimate; a single scene is :func:`memory_needed`, several :func:`sweep_memory_needed`.
+    """
+    several = isinstance(scene, list) and len(scene) > 1
+    if isinstance(scene, list) and not several:
+        scene = scene[0]
+    need = sweep_memory_needed(scene) if several else memory_needed(scene)
     total, available = sum(need.values()), available_memory() if available is None else available
     if total > available:
         parts = ", ".join(f"{k} {v / 2**30:.1f} GiB" for k, v in need.items() if v >= 0.01 * total)
+        what = f"{len(scene)} scenes run together need" if several else "scene needs"
         raise GonioError(
-            f"scene needs about {total / 2**30:.1f} GiB ({parts}), more than the {available / 2**30:.1f} GiB "
+            f"{what} about {total / 2**30:.1f} GiB ({parts}), more than the {available / 2**30:.1f} GiB "
             "available; lower surface.resolution, receiver.resolution or incident.resolution"
+            + (", or sweep fewer points at a time" if several else "")
         )
 
 

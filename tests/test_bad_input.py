@@ -7,6 +7,7 @@ import pytest
 from skimage import io
 
 import gonio
+from gonio import plan
 from gonio.cli import main
 from gonio.plan import check_memory, memory_needed
 
@@ -104,6 +105,23 @@ def test_absurd_sizes_are_refused_before_allocating():
     with pytest.raises(gonio.GonioError, match=r"needs about .* GiB .* more than the 1.0 GiB available"):
         check_memory(scene, available=2**30)
     check_memory(gonio.Scene.default(), available=2**30)  # the default scene fits in 1 GiB
+
+
+def test_a_sweep_is_refused_when_its_points_fit_alone_but_not_together(in_tmp, capsys, monkeypatch):
+    """Every table and heightfield is held to the end and two meshes can be alive at once (cells of two
+    points in flight): checking each point alone would let the sweep run out of memory half way."""
+    (in_tmp / "s.toml").write_text('[surface]\ngenerator = "gaussian"\nresolution = 2048\ncorrelation_length = 0.01\n')
+    alone = memory_needed(gonio.Scene.from_toml(in_tmp / "s.toml"))
+    available = int(1.5 * sum(alone.values()))  # one point fits, two meshes do not
+    monkeypatch.setattr(plan, "available_memory", lambda: available)
+    check_memory(gonio.Scene.from_toml(in_tmp / "s.toml"))
+    (in_tmp / "out").mkdir()
+    code = main(["sweep", "s.toml", "--vary", "surface.alpha=0.1,0.2,0.4", "-o", "out", "--quiet"])
+    err = one_line_error(capsys, code)
+    assert "3 scenes run together need about" in err
+    assert f"mesh {2 * alone['mesh'] / 2**30:.1f} GiB" in err
+    assert "sweep fewer points at a time" in err
+    assert not any((in_tmp / "out").iterdir())  # no table, no partial file
 
 
 def test_output_that_cannot_be_written(in_tmp, capsys):
