@@ -93,14 +93,13 @@ def check_memory(scene: Scene | list[Scene], available: int | None = None) -> No
 
     One line with the estimate; a single scene is :func:`memory_needed`, several :func:`sweep_memory_needed`.
     """
-    several = isinstance(scene, list) and len(scene) > 1
-    if isinstance(scene, list) and not several:
-        scene = scene[0]
-    need = sweep_memory_needed(scene) if several else memory_needed(scene)
+    scenes = scene if isinstance(scene, list) else [scene]
+    several = len(scenes) > 1
+    need = sweep_memory_needed(scenes) if several else memory_needed(scenes[0])
     total, available = sum(need.values()), available_memory() if available is None else available
     if total > available:
         parts = ", ".join(f"{k} {v / 2**30:.1f} GiB" for k, v in need.items() if v >= 0.01 * total)
-        what = f"{len(scene)} scenes run together need" if several else "scene needs"
+        what = f"{len(scenes)} scenes run together need" if several else "scene needs"
         raise GonioError(
             f"{what} about {total / 2**30:.1f} GiB ({parts}), more than the {available / 2**30:.1f} GiB "
             "available; lower surface.resolution, receiver.resolution or incident.resolution"

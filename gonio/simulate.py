@@ -673,7 +673,8 @@ def simulate_many(
     if not scenes:
         return []
     resumes = resume if isinstance(resume, list) else [resume] * len(scenes)
-    check_memory(scenes)  # together: each Run checks its own scene alone
+    if len(scenes) > 1:
+        check_memory(scenes)  # together; each Run checks its own scene alone
     runs = [Run(*args, overwrite) for args in zip(scenes, outputs, resumes, strict=True)]
     if scheduler is not None:
         from . import cluster
