@@ -22,15 +22,13 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
+from .embree import TriangleScene, first_hit, first_hits, rayhit_record
 from .mesh import Tile
-from .vec import dot
 
 MAX_WRAPS = 1024  # bound on tile crossings per trace; beyond it a ray is `unresolved`
-_embree_dtype = np.float32  # embree takes float32 origins and directions only
 
 
 @dataclass
@@ -66,23 +64,15 @@ class Trace:
 class Tracer:
     """An Embree scene over one tile; thread-safe after construction."""
 
-    def __init__(self, tile: Tile, robust: bool = True):
+    def __init__(self, tile: Tile):
         self.tile = tile
-        self.scene = rtcore_scene.EmbreeScene(robust=robust)
-        self._geometry = TriangleMesh(
-            self.scene,
-            np.ascontiguousarray(tile.mesh.vertices, dtype=_embree_dtype),
-            np.ascontiguousarray(tile.mesh.faces, dtype=np.int32),
-        )
-        # The first query commits (builds the BVH); do it here, on one thread.
-        self.scene.run(np.zeros((1, 3), _embree_dtype), np.array([[0, 0, -1]], _embree_dtype))
+        self.scene = TriangleScene(tile.mesh.vertices, tile.mesh.faces)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Raw Embree query: facet index of the first hit or -1. ``(n, 3), (n, 3) -> (n,)``"""
-        return self.scene.run(
-            np.ascontiguousarray(origins, dtype=_embree_dtype),
-            np.ascontiguousarray(directions, dtype=_embree_dtype),
-        )
+        prim = np.empty(len(origins), np.int32)
+        first_hits(self.scene.handle, np.asarray(origins, float), np.asarray(directions, float), prim)
+        return prim
 
     def trace(
         self,
@@ -108,129 +98,132 @@ class Tracer:
             front-face one a crack) and leave through the bottom plane (sunk).
         """
         tile = self.tile
-        period = np.array(tile.period)
-        px, py = tile.period
-        eps = tile.epsilon
         n = len(origins)
-        o = np.asarray(origins, dtype=float)
-        d = np.asarray(directions, dtype=float)
-        ex = None if exclude is None else np.array(exclude, dtype=np.int64)
-        submerged = None if inside is None else np.asarray(inside, dtype=bool)
-        active = np.arange(n)
-        none, nowhere = np.zeros(0, np.int64), np.zeros((0, 3))  # so that zero rays concatenate too
-        hits, prims, points, normals, escaped = [none], [none.astype(np.int32)], [nowhere], [nowhere], [none]
-        sunk = [none]
-        segments = self_hits = 0
-        # Row selection below uses take/compress: 3-8x faster than fancy indexing.
-        # A for loop, not a while: every ray ends within MAX_WRAPS crossings.
-        for crossing in range(MAX_WRAPS):
-            m = len(active)
-            if m == 0:
-                break
-            da = d if crossing == 0 else d.take(active, axis=0)  # later passes hold a reordered subset
-            prim = self.intersect(o, da)
-            segments += m
-            got = prim >= 0
-
-            # Hits: recompute the point on the facet's plane in float64.
-            i_hit = np.flatnonzero(got)
-            all_hit = len(i_hit) == m
-            f = prim if all_hit else prim.take(i_hit)
-            plane = tile.planes.take(f, axis=0)
-            nf = plane[:, :3]
-            oh, dh = (o, da) if all_hit else (o.take(i_hit, axis=0), da.take(i_hit, axis=0))
-            cos_in = dot(nf, dh)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (plane[:, 3] - dot(nf, oh)) / cos_in
-            point = dh * np.maximum(t, 0.0)[:, None]
-            point += oh  # (in place: one temporary fewer, the same sums)
-            own = np.zeros(len(f), bool) if ex is None else f == ex.take(active.take(i_hit))
-            self_hits += int(np.count_nonzero(own))
-            if submerged is None:
-                front = (cos_in < 0) & ~own  # a back-face hit means the ray got under the surface
-            else:  # from below, the back face is the one a ray inside meets
-                front = ((cos_in < 0) != submerged.take(active.take(i_hit))) & ~own
-            if front.all():
-                hits.append(active.take(i_hit))
-                prims.append(f)
-                points.append(point)
-                normals.append(nf)
-            else:
-                hits.append(active.take(i_hit.compress(front)))
-                prims.append(f.compress(front))
-                points.append(point.compress(front, axis=0))
-                normals.append(nf.compress(front, axis=0))
-
-            # Misses leave the tile through the top (escape), the bottom (lost
-            # under the surface) or a side (wrap). Test the likely exit first:
-            # where the ray meets the top (rising) or bottom (falling) plane.
-            i_miss = np.flatnonzero(~got)
-            om, dm = (o, da) if len(i_miss) == m else (o.take(i_miss, axis=0), da.take(i_miss, axis=0))
-            dz = dm[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_z = ((dz > 0) * (tile.z_top - tile.z_bottom) + (tile.z_bottom - om[:, 2])) / dz  # +-inf if dz = 0
-                exit_xy = dm[:, :2] * t_z[:, None]  # nan or inf when dz = 0: not inside
-                exit_xy += om[:, :2]
-            inside = (exit_xy[:, 0] >= 0) & (exit_xy[:, 0] <= px) & (exit_xy[:, 1] >= 0) & (exit_xy[:, 1] <= py)
-            up = inside & (dz > 0)
-            if submerged is not None:
-                below = submerged.take(active.take(i_miss))
-                sunk.append(active.take(i_miss.compress(inside & (dz < 0) & below)))
-                up &= ~below
-            escaped.append(active.take(i_miss.compress(up)))
-            i_wrap = np.flatnonzero(~inside)  # (inside & falling: lost, unless in the substrate: sunk)
-            if not tile.periodic:
-                i_wrap = i_wrap[:0]  # nothing to wrap into: the ray left the patch and is lost
-
-            # Wrapped rays re-enter through the opposite side, a hair outside
-            # it, so the boundary edge is crossed inside the query, not at tnear.
-            ow, dw = om.take(i_wrap, axis=0), dm.take(i_wrap, axis=0)
-            dxy = dw[:, :2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_xy = ((dxy > 0) * period - ow[:, :2]) / dxy  # +-inf or nan where d = 0
-            t_xy[dxy == 0] = np.inf
-            t_side = np.maximum(np.minimum(t_xy[:, 0], t_xy[:, 1]), 0.0)  # (not .min(axis=1): 40x slower)
-            # A vertical ray that started outside the tile (an offset origin at an
-            # edge) never reaches a side: it only needs its x, y folded back.
-            t_side[np.isinf(t_side)] = 0.0
-            t_side = t_side[:, None]
-            ow += t_side * dw
-            leaving = (t_xy <= t_side) & (dxy != 0)
-            ow[:, :2] = np.where(leaving, np.where(dxy > 0, 0.0, period), np.mod(ow[:, :2], period))
-            ow -= eps * dw
-
-            wrapped = active.take(i_miss.take(i_wrap))
-            if ex is not None:
-                ex[wrapped] = -1  # in the next tile the same facet index is another facet
-            if not own.any():  # the common case: skip the (strided, slow) selections below
-                active, o = wrapped, ow
-                continue
-            # Self-hits: step off the facet again and retry from there.
-            step = nf.compress(own, axis=0)
-            if submerged is not None:  # rays inside step off the facet downward, into the substrate
-                step = step * np.where(submerged.take(active.take(i_hit.compress(own))), -1.0, 1.0)[:, None]
-            o_own = point.compress(own, axis=0) + eps * step
-            active = np.concatenate([wrapped, active.take(i_hit.compress(own))])
-            o = np.concatenate([ow, o_own])
-        # Rays still active after MAX_WRAPS are among the lost.
-        hit = np.concatenate(hits)
-        escaped = np.concatenate(escaped)
-        sunk = np.concatenate(sunk)
-        done = np.zeros(n, bool)
-        done[hit] = True
-        done[escaped] = True
-        done[sunk] = True
+        fate = np.empty(n, np.int8)
+        hit, prim = np.empty(n, np.int64), np.empty(n, np.int32)
+        point, normal = np.empty((n, 3)), np.empty((n, 3))
+        h, segments, self_hits = _trace(
+            self.scene.handle,
+            np.asarray(origins, float),
+            np.asarray(directions, float),
+            np.full(n, -1, np.int64) if exclude is None else np.asarray(exclude, np.int64),
+            np.zeros(n, bool) if inside is None else np.asarray(inside, bool),
+            tile.planes,
+            *tile.period,
+            tile.z_top,
+            tile.z_bottom,
+            tile.epsilon,
+            tile.periodic,
+            fate,
+            hit,
+            prim,
+            point,
+            normal,
+        )
         return Trace(
-            hit=hit,
-            prim=np.concatenate(prims),
-            point=np.concatenate(points),
-            normal=np.concatenate(normals),
-            escaped=escaped,
-            lost=np.flatnonzero(~done),
+            hit=hit[:h],
+            prim=prim[:h],
+            point=point[:h],
+            normal=normal[:h],
+            escaped=np.flatnonzero(fate == ESCAPED),
+            lost=np.flatnonzero(fate == LOST),
             segments=segments,
             self_hits=self_hits,
-            sunk=sunk,
+            sunk=np.flatnonzero(fate == SUNK),
         )
+
+
+HIT, ESCAPED, SUNK, LOST = 0, 1, 2, 3  # a traced ray's fate
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _trace(
+    scene, o, d, exclude, inside, planes, px, py, z_top, z_bottom, eps, periodic, fate, hit, prim, point, normal
+):
+    """Each ray's crossings of the tile, one ray after another (see :meth:`Tracer.trace`).
+
+    Writes each ray's ``fate`` (n,) int8 and, for the ``h`` rays that hit, in
+    ray order: ``hit`` (the ray), ``prim``, ``point`` and ``normal``.
+    Returns ``(h, segments, self_hits)``. Divisions by zero give inf or nan as
+    in numpy: a ray with d_z = 0 never meets the top or bottom plane, one with
+    d_x = 0 never a side in x.
+
+    Two passes. The first follows each ray through Embree until it meets a
+    facet other than the one it left, escapes or is lost; the second looks up
+    the facets met, whose planes (16 MB at 512^2, met once or so each) come
+    from memory: independent loads, which the CPU overlaps, instead of one
+    stall per ray between two Embree calls.
+    """
+    record = rayhit_record()
+    words = record.view(np.uint32)
+    met = np.empty(len(o), np.int32)  # the facet a ray ended on, or -1
+    at = np.empty((len(o), 3))  # the origin of the segment that met it
+    segments = self_hits = 0
+    for i in range(len(o)):
+        ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        left, below = exclude[i], inside[i]
+        fate[i], met[i] = LOST, -1  # unless it ends otherwise within MAX_WRAPS crossings
+        for _ in range(MAX_WRAPS):
+            f = first_hit(scene, record, words, ox, oy, oz, dx, dy, dz)
+            segments += 1
+            if f >= 0:
+                if f != left:  # a hit or a crack: the second pass tells which
+                    met[i], at[i, 0], at[i, 1], at[i, 2] = f, ox, oy, oz
+                    break
+                # The facet just left: step off it again (downward if inside) and retry.
+                self_hits += 1
+                qx, qy, qz, nx, ny, nz, _ = _on_plane(planes, f, ox, oy, oz, dx, dy, dz)
+                side = -eps if below else eps
+                ox, oy, oz = qx + side * nx, qy + side * ny, qz + side * nz
+                continue
+            # A miss leaves through the top (escape), the bottom (lost, or sunk
+            # from inside) or a side (wrap). Where does it meet the top or bottom plane?
+            t_z = ((z_top - z_bottom if dz > 0 else 0.0) + (z_bottom - oz)) / dz
+            ex, ey = dx * t_z + ox, dy * t_z + oy
+            if ex >= 0 and ex <= px and ey >= 0 and ey <= py:  # (false for nan)
+                if dz > 0 and not below:
+                    fate[i] = ESCAPED
+                elif dz < 0 and below:
+                    fate[i] = SUNK
+                break
+            if not periodic:
+                break  # nothing to wrap into: the ray left the patch and is lost
+            # Re-enter through the opposite side, a hair outside it, so that the
+            # boundary edge is crossed inside the next query, not at tnear.
+            t_x = ((px if dx > 0 else 0.0) - ox) / dx if dx != 0 else np.inf
+            t_y = ((py if dy > 0 else 0.0) - oy) / dy if dy != 0 else np.inf
+            t_side = max(min(t_x, t_y), 0.0)
+            if t_side == np.inf:  # vertical, from outside the tile (an offset origin at an edge): fold x, y back
+                t_side = 0.0
+            wx, wy, wz = ox + t_side * dx, oy + t_side * dy, oz + t_side * dz
+            wx = (0.0 if dx > 0 else px) if t_x <= t_side and dx != 0 else np.mod(wx, px)
+            wy = (0.0 if dy > 0 else py) if t_y <= t_side and dy != 0 else np.mod(wy, py)
+            ox, oy, oz = wx - eps * dx, wy - eps * dy, wz - eps * dz
+            left = -1  # in the next tile the same facet index is another facet
+    h = 0
+    for i in range(len(o)):
+        f = met[i]
+        if f < 0:
+            continue
+        qx, qy, qz, nx, ny, nz, cos_in = _on_plane(planes, f, at[i, 0], at[i, 1], at[i, 2], d[i, 0], d[i, 1], d[i, 2])
+        if (cos_in < 0) != inside[i]:  # the front face from above, the back face from inside
+            fate[i], hit[h], prim[h] = HIT, i, f
+            point[h, 0], point[h, 1], point[h, 2] = qx, qy, qz
+            normal[h, 0], normal[h, 1], normal[h, 2] = nx, ny, nz
+            h += 1
+        # else the ray got under the surface through a crack: lost
+    return h, segments, self_hits
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _on_plane(planes, f, ox, oy, oz, dx, dy, dz):
+    """Where a ray meets the plane of facet ``f``, in float64: ``(point, unit normal, cos_in = n . d)``."""
+    nx, ny, nz, c = planes[f, 0], planes[f, 1], planes[f, 2], planes[f, 3]
+    cos_in = nx * dx + ny * dy + nz * dz
+    t = (c - (nx * ox + ny * oy + nz * oz)) / cos_in
+    t = t if t > 0.0 or t != t else 0.0  # (max(t, 0), nan kept)
+    return dx * t + ox, dy * t + oy, dz * t + oz, nx, ny, nz, cos_in
 
 
 def resolve_threads(threads: int) -> int:

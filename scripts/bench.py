@@ -4,25 +4,27 @@
    (a Gaussian surface, alpha 0.4) and the same primary rays (the streams
    gonio.simulate uses):
 
-     raw embreex : embreex intersection of every incident cell's primary rays
-                   (facet index only, the cheapest full query), no gonio code;
-     tracing     : gonio's per-cell worker (sampling, wrap tracing,
-                   reflection, binning) on an Embree scene built beforehand;
-     end to end  : gonio.simulate, which also builds the heightfield and the
-                   mesh and uploads it to Embree.
+     raw embreex   : embreex's ``EmbreeScene.run`` on every incident cell's
+                     primary rays (facet index only, the cheapest full
+                     query), no gonio code;
+     raw Embree    : the same rays through ``rtcIntersect1`` in a compiled
+                     loop (gonio.embree.first_hits), no gonio code: the
+                     same library without embreex's per-call conversions;
+     tracing       : gonio's per-cell worker (sampling, wrap tracing,
+                     reflection, binning) on an Embree scene built beforehand;
+     end to end    : gonio.simulate, which also builds the heightfield and
+                     the mesh and the Embree scene.
 
    Throughput is segments per second: every query sent to Embree (primary,
    wrapped and reflected rays). The ratio is pipeline segments/s over raw
-   rays/s; "cores busy" is process CPU time over wall time. Where the time
-   goes: the segments the tracing run sent to Embree are recorded and sent
-   again, Embree alone; their time over the tracing time is Embree's share,
-   the rest is gonio's own array work (sampling, hit points, wrapping,
-   reflection, binning).
+   embreex rays/s (and, stricter, over raw Embree rays/s); "cores busy" is
+   process CPU time over wall time.
 2. Time against the number of rays per cell, on the same mesh.
 3. Time and peak memory against the number of triangles, each size in a
    fresh process: peak RSS once the surface, mesh and Embree scene are built,
    less that of a 16 x 16 surface, per triangle; and the peak of the whole run
-   (which adds the rays in flight, about 0.5 GB per thread).
+   (which adds the rays in flight, about 0.5 GB per thread). The embreex
+   scene of the raw column is built after that reading, and timed apart.
 
     python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0]
                             [--sizes 128,256,512,1024,2048] [--ray-counts 10000,30000,100000,300000]
@@ -92,7 +94,7 @@ def throughput(args, threads: int, bounces: int) -> dict:
     scene = scene_for(args.resolution, args.incident, args.rays, bounces, threads)
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     tile = build_tile(scene.heightfield())
-    tracer = Tracer(tile)
+    tracer, embreex_scene = Tracer(tile), embreex_scene_of(tile)
     cells = range(incident.n)
     streams = np.random.SeedSequence(scene.simulation["seed"]).spawn(incident.n)
     rays = [primary_rays(tile, incident, i, args.rays, np.random.default_rng(streams[i])) for i in cells]
@@ -100,7 +102,11 @@ def throughput(args, threads: int, bounces: int) -> dict:
 
     def raw():
         with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(lambda od: tracer.scene.run(*od), rays))
+            list(pool.map(lambda od: embreex_scene.run(*od), rays))
+
+    def raw_embree():
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(lambda od: tracer.intersect(*od), rays))
 
     def tracing():
         with ThreadPoolExecutor(threads) as pool:
@@ -109,48 +115,33 @@ def throughput(args, threads: int, bounces: int) -> dict:
             )
 
     n_primary = incident.n * args.rays
-    (t_raw, t_trace, t_sim), (c_raw, c_trace, c_sim), (_, results, table) = interleaved_best(
-        args.repeat, raw, tracing, lambda: gonio.simulate(scene)
+    (t_raw, t_embree, t_trace, t_sim), (c_raw, c_embree, c_trace, c_sim), (_, _, results, table) = interleaved_best(
+        args.repeat, raw, raw_embree, tracing, lambda: gonio.simulate(scene)
     )
     segments = int(table.stats["segments"].sum())
     assert segments == sum(r.segments for r in results)  # the same work, whichever way it ran
-    sent = recorded_segments(tracer, tracing)
-    (t_replay,), _, _ = interleaved_best(args.repeat, lambda: replay(tracer, sent, threads))
-    raw_rate = n_primary / t_raw
+    raw_rate, embree_rate = n_primary / t_raw, n_primary / t_embree
     row = {"bounces": bounces, "triangles": len(tile.mesh.faces), "primary": n_primary, "segments": segments}
     row["raw"] = {"rays_per_s": raw_rate, "seconds": t_raw, "cores_busy": c_raw / t_raw}
-    row["embree_alone"] = {"segments_per_s": segments / t_replay, "seconds": t_replay, "share": t_replay / t_trace}
+    row["raw_embree"] = {"rays_per_s": embree_rate, "seconds": t_embree, "cores_busy": c_embree / t_embree}
     for name, t, c in (("tracing", t_trace, c_trace), ("end_to_end", t_sim, c_sim)):
         row[name] = {
             "segments_per_s": segments / t,
             "primary_per_s": n_primary / t,
             "seconds": t,
             "ratio": segments / t / raw_rate,
+            "ratio_embree": segments / t / embree_rate,
             "cores_busy": c / t,
         }
     return row
 
 
-def recorded_segments(tracer: Tracer, tracing) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The float32 (origins, directions) of every Embree query one run of ``tracing()`` makes."""
-    sent = []
-
-    def keep(origins, directions):
-        o, d = np.ascontiguousarray(origins, np.float32), np.ascontiguousarray(directions, np.float32)
-        sent.append((o, d))  # list.append is atomic: safe from the pool's threads
-        return tracer.scene.run(o, d)
-
-    tracer.intersect = keep  # shadows the method on this instance only
-    try:
-        tracing()
-    finally:
-        del tracer.intersect
-    return sent
-
-
-def replay(tracer: Tracer, sent, threads: int) -> None:
-    with ThreadPoolExecutor(threads) as pool:
-        list(pool.map(lambda od: tracer.scene.run(*od), sent))
+def embreex_scene_of(tile) -> rtcore_scene.EmbreeScene:
+    """The tile's mesh in an embreex scene (robust, as gonio's), committed by a first query."""
+    scene = rtcore_scene.EmbreeScene(robust=True)
+    TriangleMesh(scene, np.ascontiguousarray(tile.mesh.vertices, np.float32), tile.mesh.faces.astype(np.int32))
+    scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, -1]], np.float32))
+    return scene
 
 
 def versus_rays(args, threads: int) -> list[dict]:
@@ -175,19 +166,17 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
     tracer = Tracer(tile)
     t3 = time.perf_counter()
     built = peak_rss()  # surface, mesh and Embree scene, before any ray
-    # Of the Embree build, how much is embreex copying the mesh in (element by element) before Embree's BVH build.
-    vertices = np.ascontiguousarray(tile.mesh.vertices, dtype=np.float32)
-    faces = np.ascontiguousarray(tile.mesh.faces, dtype=np.int32)
-    t_up = time.perf_counter()
-    TriangleMesh(rtcore_scene.EmbreeScene(), vertices, faces)
-    upload = time.perf_counter() - t_up
+    t_x = time.perf_counter()
+    embreex_scene = embreex_scene_of(tile)  # for the raw column (its build: embreex copies the mesh element-wise)
+    embreex_build = time.perf_counter() - t_x
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     streams = np.random.SeedSequence(1).spawn(incident.n)
     cells = range(incident.n)
     rays_od = [primary_rays(tile, incident, i, rays, np.random.default_rng(streams[i])) for i in cells]
+    rays_od = [(o.astype(np.float32), d.astype(np.float32)) for o, d in rays_od]
     with ThreadPoolExecutor(threads) as pool:
         t4 = time.perf_counter()
-        list(pool.map(lambda od: tracer.intersect(*od), rays_od))
+        list(pool.map(lambda od: embreex_scene.run(*od), rays_od))
         t5 = time.perf_counter()
         results = list(pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, rays, 1, streams[i]), cells))
         t6 = time.perf_counter()
@@ -199,7 +188,7 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
         "heightfield_s": t1 - t0,
         "mesh_s": t2 - t1,
         "embree_build_s": t3 - t2,
-        "embreex_upload_s": upload,
+        "embreex_build_s": embreex_build,
         "raw_rays_per_s": n / (t5 - t4),
         "tracing_segments_per_s": segments / (t6 - t5),
         "ratio": segments / (t6 - t5) / (n / (t5 - t4)),
@@ -238,20 +227,20 @@ def markdown(report: dict) -> str:
     out = [f"# gonio benchmark\n\nmachine: {cores} cores; threads: {threads}; numbers from one run.\n"]
     out.append("## Throughput against raw embreex (same mesh, same rays, same threads)\n")
     out.append(
-        "| max_bounces | triangles | segments / primary | raw embreex M rays/s | tracing M seg/s | ratio "
-        "| end to end M seg/s | ratio | M primary rays/s (end to end) | cores busy (raw / tracing / e2e) "
-        "| Embree alone on these segments M seg/s | Embree's share of tracing time |"
+        "| max_bounces | triangles | segments / primary | raw embreex M rays/s | raw Embree M rays/s "
+        "| tracing M seg/s | ratio (to raw Embree) | end to end M seg/s | ratio (to raw Embree) "
+        "| M primary rays/s (end to end) | cores busy (raw / tracing / e2e) |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in report["throughput"]:
         tr, e2e, raw = r["tracing"], r["end_to_end"], r["raw"]
         out.append(
             f"| {r['bounces']} | {r['triangles']:,} | {r['segments'] / r['primary']:.2f} "
-            f"| {raw['rays_per_s'] / 1e6:.3f} "
-            f"| {tr['segments_per_s'] / 1e6:.3f} | {tr['ratio']:.2f} | {e2e['segments_per_s'] / 1e6:.3f} "
-            f"| {e2e['ratio']:.2f} | {e2e['primary_per_s'] / 1e6:.3f} "
-            f"| {raw['cores_busy']:.2f} / {tr['cores_busy']:.2f} / {e2e['cores_busy']:.2f} "
-            f"| {r['embree_alone']['segments_per_s'] / 1e6:.3f} | {r['embree_alone']['share']:.0%} |"
+            f"| {raw['rays_per_s'] / 1e6:.3f} | {r['raw_embree']['rays_per_s'] / 1e6:.3f} "
+            f"| {tr['segments_per_s'] / 1e6:.3f} | {tr['ratio']:.2f} ({tr['ratio_embree']:.2f}) "
+            f"| {e2e['segments_per_s'] / 1e6:.3f} | {e2e['ratio']:.2f} ({e2e['ratio_embree']:.2f}) "
+            f"| {e2e['primary_per_s'] / 1e6:.3f} "
+            f"| {raw['cores_busy']:.2f} / {tr['cores_busy']:.2f} / {e2e['cores_busy']:.2f} |"
         )
     out.append("\n## End-to-end time against rays per cell\n")
     out.append("| rays per cell | primary rays | seconds | M primary rays/s |")
@@ -264,14 +253,14 @@ def markdown(report: dict) -> str:
     out.append(f"\nLeast squares: seconds = {fit['fixed_s']:.3f} + {fit['us_per_ray']:.3f} us x primary rays.\n")
     out.append("## Time and memory against triangles\n")
     out.append(
-        "| heightfield | triangles | heightfield s | mesh s | Embree build s (embreex upload) | raw M rays/s "
+        "| heightfield | triangles | heightfield s | mesh s | Embree build s (embreex's) | raw embreex M rays/s "
         "| tracing M seg/s | ratio | MiB built | MiB at peak | bytes / triangle |"
     )
     out.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in report["versus_triangles"]:
         out.append(
             f"| {r['resolution']}^2 | {r['triangles']:,} | {r['heightfield_s']:.2f} | {r['mesh_s']:.2f} "
-            f"| {r['embree_build_s']:.2f} ({r['embreex_upload_s']:.2f}) | {r['raw_rays_per_s'] / 1e6:.3f} "
+            f"| {r['embree_build_s']:.2f} ({r['embreex_build_s']:.2f}) | {r['raw_rays_per_s'] / 1e6:.3f} "
             f"| {r['tracing_segments_per_s'] / 1e6:.3f} | {r['ratio']:.2f} | {r['built_rss_bytes'] / 2**20:,.0f} "
             f"| {r['peak_rss_bytes'] / 2**20:,.0f} | {r['bytes_per_triangle']:.0f} |"
         )

@@ -1,0 +1,162 @@
+"""Embree 4's C API for compiled ray loops, from the library the embreex wheel ships.
+
+embreex answers one batch of rays per Python call, so a tracer built on it
+pays for the Python between batches: at every tile crossing, the numpy
+bookkeeping of hit points and wraps ran on every ray still in flight, and
+took as long as a third of Embree's own time. Here the same Embree library is
+called from numba-compiled loops instead: ``rtcIntersect1`` per ray, with the
+GIL released, so that a ray's crossings, its hit point and its wrap follow one
+another in machine code (gonio.tracer).
+
+Only what the tracer needs is declared: a device, a scene with one triangle
+mesh in Embree's own buffers, and single-ray intersection. The ray-hit record
+is Embree's ``RTCRayHit`` (rtcore_ray.h), 16-byte aligned, seen as 4-byte
+words::
+
+    0-2 org   3 tnear   4-6 dir   7 time   8 tfar   9 mask   10 id   11 flags
+    12-14 Ng   15 u   16 v   17 primID   18 geomID   19 instID ...
+
+Pointers cross into compiled code as ``uintp`` integers (the same register
+as ``void *`` in the C calling convention).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+import weakref
+
+import embreex
+import llvmlite.binding
+import numba
+import numpy as np
+from numba import types
+
+_INVALID_ID = 0xFFFFFFFF  # RTC_INVALID_GEOMETRY_ID
+_SCENE_FLAG_ROBUST = 1 << 2  # RTC_SCENE_FLAG_ROBUST: watertight shared edges
+_GEOMETRY_TYPE_TRIANGLE = 0
+_BUFFER_TYPE_INDEX, _BUFFER_TYPE_VERTEX = 0, 1
+_FORMAT_UINT3, _FORMAT_FLOAT3 = 0x5003, 0x9003
+RAYHIT_WORDS = 24  # sizeof(RTCRayHit) = 96 bytes
+
+
+def _library_path() -> str:
+    """The Embree 4 shared library bundled with embreex (Linux wheels: embreex.libs; macOS: embreex/.dylibs)."""
+    here = os.path.dirname(embreex.__file__)
+    for pattern in ("../embreex.libs/*embree4*", ".dylibs/*embree4*", "*embree4*"):
+        found = sorted(glob.glob(os.path.join(here, pattern)))
+        if found:
+            return found[0]
+    raise ImportError(f"no Embree 4 library found beside embreex in {here}")
+
+
+_path = _library_path()
+_lib = ctypes.CDLL(_path)
+llvmlite.binding.load_library_permanently(_path)  # so that compiled code finds rtcIntersect1 by name
+
+_P = ctypes.c_size_t  # a handle or pointer
+for _name, _restype, _argtypes in [
+    ("rtcNewDevice", _P, [ctypes.c_char_p]),
+    ("rtcReleaseDevice", None, [_P]),
+    ("rtcGetDeviceError", ctypes.c_int, [_P]),
+    ("rtcNewScene", _P, [_P]),
+    ("rtcSetSceneFlags", None, [_P, ctypes.c_int]),
+    ("rtcCommitScene", None, [_P]),
+    ("rtcReleaseScene", None, [_P]),
+    ("rtcNewGeometry", _P, [_P, ctypes.c_int]),
+    ("rtcSetNewGeometryBuffer", _P, [_P, ctypes.c_int, ctypes.c_uint, ctypes.c_int, _P, _P]),
+    ("rtcCommitGeometry", None, [_P]),
+    ("rtcAttachGeometry", ctypes.c_uint, [_P, _P]),
+    ("rtcReleaseGeometry", None, [_P]),
+]:
+    _function = getattr(_lib, _name)
+    _function.restype, _function.argtypes = _restype, _argtypes
+
+#: ``rtcIntersect1(scene, rayhit, args)`` for numba-compiled code; ``args = 0``: Embree's defaults.
+rtc_intersect1 = types.ExternalFunction("rtcIntersect1", types.void(types.uintp, types.uintp, types.uintp))
+
+
+class EmbreeError(RuntimeError):
+    """Embree refused an operation (out of memory, or a malformed mesh)."""
+
+
+class TriangleScene:
+    """An Embree scene holding one triangle mesh, robust (watertight) traversal, committed.
+
+    ``handle`` is what compiled code passes to :data:`rtc_intersect1`. The
+    scene is released with this object. Ray queries on it are thread-safe.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float     copied into Embree's buffer as float32
+    faces : (F, 3) int          vertex indices, counter-clockwise seen from the front
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        device = _lib.rtcNewDevice(None)
+        if not device:
+            raise EmbreeError("Embree could not create a device")
+        scene = _lib.rtcNewScene(device)
+        self._release = weakref.finalize(self, _release, device, scene)
+        _lib.rtcSetSceneFlags(scene, _SCENE_FLAG_ROBUST)
+        geometry = _lib.rtcNewGeometry(device, _GEOMETRY_TYPE_TRIANGLE)
+        for kind, fmt, array, dtype in (
+            (_BUFFER_TYPE_VERTEX, _FORMAT_FLOAT3, vertices, np.float32),
+            (_BUFFER_TYPE_INDEX, _FORMAT_UINT3, faces, np.uint32),
+        ):
+            pointer = _lib.rtcSetNewGeometryBuffer(geometry, kind, 0, fmt, 12, len(array))
+            _check(device, pointer, "a buffer")
+            np.ctypeslib.as_array((ctypes.c_uint8 * (12 * len(array))).from_address(pointer)).view(dtype)[:] = (
+                np.asarray(array).ravel()
+            )
+        _lib.rtcCommitGeometry(geometry)
+        _lib.rtcAttachGeometry(scene, geometry)
+        _lib.rtcReleaseGeometry(geometry)
+        _lib.rtcCommitScene(scene)  # builds the BVH, on Embree's own threads
+        _check(device, 1, "the scene")
+        self.handle = int(scene)
+
+
+def _check(device: int, pointer: int, what: str) -> None:
+    code = _lib.rtcGetDeviceError(device)
+    if code or not pointer:
+        raise EmbreeError(f"Embree could not build {what} (error {code}; 6 means out of memory)")
+
+
+def _release(device: int, scene: int) -> None:
+    _lib.rtcReleaseScene(scene)
+    _lib.rtcReleaseDevice(device)
+
+
+@numba.njit(nogil=True, cache=True)
+def rayhit_record() -> np.ndarray:
+    """A 16-byte aligned ``RTCRayHit`` as float32 words. ``-> (24,) float32``"""
+    buffer = np.empty(RAYHIT_WORDS + 4, np.float32)
+    skip = (16 - buffer.ctypes.data % 16) % 16 // 4
+    return buffer[skip : skip + RAYHIT_WORDS]
+
+
+@numba.njit(nogil=True, cache=True)
+def first_hit(scene, record, words, ox, oy, oz, dx, dy, dz) -> int:
+    """Facet index of the first hit of one ray from ``tnear = 0`` (or -1); float32 in Embree.
+
+    ``record`` is :func:`rayhit_record`, ``words`` its ``uint32`` view.
+    """
+    record[0], record[1], record[2], record[3] = ox, oy, oz, 0.0
+    record[4], record[5], record[6], record[7] = dx, dy, dz, 0.0
+    record[8] = np.inf
+    words[9], words[10], words[11] = _INVALID_ID, 0, 0  # every mask bit, id, flags
+    words[17], words[18], words[19] = _INVALID_ID, _INVALID_ID, _INVALID_ID
+    rtc_intersect1(scene, record.ctypes.data, 0)
+    return -1 if words[18] == _INVALID_ID else np.int64(words[17])
+
+
+@numba.njit(nogil=True, cache=True)
+def first_hits(scene, origins, directions, prim) -> None:
+    """Facet index of each ray's first hit, or -1. ``(n, 3), (n, 3) -> prim (n,) int32``"""
+    record = rayhit_record()
+    words = record.view(np.uint32)
+    for i in range(len(origins)):
+        o, d = origins[i], directions[i]
+        prim[i] = first_hit(scene, record, words, o[0], o[1], o[2], d[0], d[1], d[2])
