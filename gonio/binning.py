@@ -19,12 +19,16 @@ References
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from .errors import GonioError
 from .vec import angles, spherical
 
 _QUARTER_PI = np.pi / 4
+_WEDGES = {None: 0, "wide": 1, "tall": 2}  # square_to_hemisphere's choice of formula
 
 
 def _stratified_unit_square(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -37,12 +41,17 @@ def _stratified_unit_square(n: int, rng: np.random.Generator) -> np.ndarray:
     """
     k = int(np.sqrt(n))
     points = rng.random((n, 2))
-    stratum = rng.permutation(k * k).astype(float)
-    i = np.floor((stratum + 0.5) * (1 / k))  # = stratum // k, exactly, and 5x faster than int64 divmod
-    points[: k * k, 0] += i
-    points[: k * k, 1] += stratum - k * i
-    points[: k * k] /= k
+    _into_strata(points, rng.permutation(k * k), k)
     return points
+
+
+@numba.njit(nogil=True, cache=True)
+def _into_strata(points, stratum, k):
+    """In place: point ``s`` moves from [0, 1)^2 into cell ``stratum[s]`` of the k x k grid, row by row."""
+    for s in range(len(stratum)):
+        row, column = divmod(stratum[s], k)
+        points[s, 0] = (points[s, 0] + row) / k
+        points[s, 1] = (points[s, 1] + column) / k
 
 
 def lift(disk_xy: np.ndarray) -> np.ndarray:
@@ -79,36 +88,74 @@ def square_to_hemisphere(a: np.ndarray, b: np.ndarray, wedge: str | None = None)
     ``(n,), (n,) -> (n, 3)``. ``wedge = "wide"`` (all |a| > |b|) or ``"tall"``
     (all |b| >= |a|) skips the per-point choice of formula.
     """
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if wedge == "wide":
-        r, phi = a, b * (_QUARTER_PI / a)
-    elif wedge == "tall":
-        r, phi = b, 2 * _QUARTER_PI - a * (_QUARTER_PI / b)
-    else:
-        r, phi = _concentric_polar(a, b)
-    # Written column by column into one array: half the time of stacking temporaries.
-    out = np.empty((len(r), 3))
-    x, y, z = out[:, 0], out[:, 1], out[:, 2]
-    np.multiply(np.cos(phi, out=x), r, out=x)
-    np.multiply(np.sin(phi, out=y), r, out=y)
-    np.sqrt(np.maximum(np.subtract(1.0, np.multiply(r, r, out=z), out=z), 0.0, out=z), out=z)
+    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    out = np.empty((len(a), 3))
+    _square_to_hemisphere(a, b, _WEDGES[wedge], out)
     return out
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _square_to_hemisphere(a, b, wedge, out):
+    for i in range(len(a)):
+        ai, bi = a[i], b[i]
+        if wedge == 1 or (wedge == 0 and abs(ai) > abs(bi)):  # wide: r = a, phi = pi/4 b/a
+            r, phi = ai, bi * (_QUARTER_PI / ai)
+        elif bi != 0:  # tall: r = b, phi = pi/2 - pi/4 a/b
+            r, phi = bi, 2 * _QUARTER_PI - ai * (_QUARTER_PI / bi)
+        else:  # the centre
+            r, phi = 0.0, 0.0
+        out[i, 0] = math.cos(phi) * r
+        out[i, 1] = math.sin(phi) * r
+        out[i, 2] = math.sqrt(max(1.0 - r * r, 0.0))
 
 
 def disk_to_square(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`square_to_disk`. ``(...), (...) -> (a, b)``, each in [-1, 1]."""
     x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-    r = np.minimum(np.sqrt(x * x + y * y), 1.0)
-    wide = np.abs(x) >= np.abs(y)
-    # The wedge's axis coordinate is +-r; the other follows from the angle
-    # to that axis, arctan of a ratio whose magnitude is at most 1.
-    # (Arithmetic selects instead of np.where: branch-free, several times faster.)
-    major = y + wide * (x - y)
-    ratio = (x + y - major) / (major + (major == 0))  # |minor| <= |major|; 0 at the centre
-    signed_r = np.copysign(r, major)
-    along = signed_r * np.arctan(ratio) * (1 / _QUARTER_PI)
-    a = along + wide * (signed_r - along)
-    return a, signed_r + along - a
+    xy = np.stack([x.ravel(), y.ravel(), np.ones(x.size)], -1)
+    ab = np.empty((x.size, 2))
+    _to_square(*_wedge_angles(xy, False), ab)
+    return ab[:, 0].reshape(x.shape), ab[:, 1].reshape(x.shape)
+
+
+def _wedge_angles(w: np.ndarray, normalise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where directions ``w`` (n, 3) (or disk points (x, y, 1)) fall in the wedges of the concentric map.
+
+    Returns the signed radius (+-r on the wedge's axis), the angle to that
+    axis in units of pi/4, and whether the wedge is |x| >= |y| ("wide").
+    The arctan runs on the whole array (numpy's SIMD arctan: 5x faster than
+    a compiled scalar loop), the rest in compiled loops.
+    """
+    signed_r, angle, wide = np.empty(len(w)), np.empty(len(w)), np.empty(len(w), np.bool_)
+    _wedge_ratios(np.ascontiguousarray(w), normalise, signed_r, angle, wide)
+    np.arctan(angle, out=angle)
+    angle *= 1 / _QUARTER_PI
+    return signed_r, angle, wide
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _wedge_ratios(w, normalise, signed_r, ratio, wide):
+    """Per point: the signed radius, minor / major coordinate (|ratio| <= 1, 0 at the centre), the wedge."""
+    for i in range(len(w)):
+        x, y = w[i, 0], w[i, 1]
+        if normalise:
+            z = w[i, 2]
+            norm = math.sqrt(x * x + y * y + z * z)
+            if not (norm > 1e-150 and norm < 1e150):  # squares under- or overflow: the slow, exact norm
+                norm = math.hypot(math.hypot(x, y), z)
+            x, y = x / norm, y / norm
+        wide[i] = abs(x) >= abs(y)
+        major, minor = (x, y) if wide[i] else (y, x)
+        signed_r[i] = math.copysign(min(math.sqrt(x * x + y * y), 1.0), major)
+        ratio[i] = minor / major if major != 0 else 0.0
+
+
+@numba.njit(nogil=True, cache=True)
+def _to_square(signed_r, angle, wide, ab):
+    """(a, b): the wedge's axis coordinate is +-r, the other +-r times the angle to that axis."""
+    for i in range(len(wide)):
+        along = signed_r[i] * angle[i]
+        ab[i, 0], ab[i, 1] = (signed_r[i], along) if wide[i] else (along, signed_r[i])
 
 
 def _corner_integral(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -266,17 +313,9 @@ class ShirleyChiu(Partition):
 
     def cell_of(self, w):
         w = np.asarray(w, dtype=float)
-        x, y, z = w[..., 0], w[..., 1], w[..., 2]
-        norm = np.sqrt(x * x + y * y + z * z)
-        odd = ~((norm > 1e-150) & (norm < 1e150))  # squares under- or overflow: take the slow, exact norm
-        if odd.any():
-            norm = np.where(odd, np.hypot(np.hypot(x, y), z), norm)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            a, b = disk_to_square(x / norm, y / norm)
-        # a, b are in [-1, 1] so only the upper edge needs clamping.
-        ia = np.minimum(((a + 1) * (0.5 * self.N)).astype(np.int64), self.N - 1)
-        ib = np.minimum(((b + 1) * (0.5 * self.N)).astype(np.int64), self.N - 1)
-        return ib * self.N + ia
+        cells = np.empty(w.shape[:-1], np.int64)
+        _shirley_chiu_cells(*_wedge_angles(w.reshape(-1, 3), True), self.N, cells.reshape(-1))
+        return cells if cells.ndim else cells[()]
 
     def at(self, cell, uv, wedge=None):
         ib, ia = np.divmod(cell, self.N)
@@ -355,6 +394,16 @@ class Directions(Partition):
 
     def sample(self, cell, n, rng):
         return np.repeat(self.centers[cell][None, :], n, axis=0)
+
+
+@numba.njit(nogil=True, cache=True)
+def _shirley_chiu_cells(signed_r, angle, wide, N, cells):
+    """Cell ``ib N + ia`` of each point of the square (a, b), given by its wedge (:func:`_wedge_angles`)."""
+    for i in range(len(wide)):
+        along = signed_r[i] * angle[i]
+        a, b = (signed_r[i], along) if wide[i] else (along, signed_r[i])
+        # a, b are in [-1, 1] so only the upper edge needs clamping.
+        cells[i] = min(int((b + 1) * (0.5 * N)), N - 1) * N + min(int((a + 1) * (0.5 * N)), N - 1)
 
 
 SCHEMES = {"shirley-chiu": ShirleyChiu, "uniform": Uniform, "directions": Directions}

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 
+import numba
 import numpy as np
 
 from .errors import GonioError
@@ -42,7 +43,17 @@ MATERIALS = ("Ag", "Al", "Au", "Cu")
 
 def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Mirror reflection of travel directions ``d`` about unit normals ``n``. ``(k, 3), (k, 3) -> (k, 3)``"""
-    return d - (2 * dot(d, n))[:, None] * n
+    out = np.empty((len(d), 3))
+    _reflect(np.asarray(d, dtype=float), np.asarray(n, dtype=float), out)
+    return out
+
+
+@numba.njit(nogil=True, cache=True)
+def _reflect(d, n, out):
+    for i in range(len(d)):
+        c = 2 * (d[i, 0] * n[i, 0] + d[i, 1] * n[i, 1] + d[i, 2] * n[i, 2])
+        for k in range(3):
+            out[i, k] = d[i, k] - c * n[i, k]
 
 
 @cache

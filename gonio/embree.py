@@ -131,23 +131,28 @@ def _release(device: int, scene: int) -> None:
 
 @numba.njit(nogil=True, cache=True)
 def rayhit_record() -> np.ndarray:
-    """A 16-byte aligned ``RTCRayHit`` as float32 words. ``-> (24,) float32``"""
-    buffer = np.empty(RAYHIT_WORDS + 4, np.float32)
+    """A 16-byte aligned ``RTCRayHit`` as float32 words, with the fields Embree only reads set. ``-> (24,) float32``
+
+    tnear = 0, time = 0, every mask bit, id 0, no flags.
+    """
+    buffer = np.zeros(RAYHIT_WORDS + 4, np.float32)
     skip = (16 - buffer.ctypes.data % 16) % 16 // 4
-    return buffer[skip : skip + RAYHIT_WORDS]
+    record = buffer[skip : skip + RAYHIT_WORDS]
+    record.view(np.uint32)[9] = _INVALID_ID
+    return record
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(nogil=True, cache=True, inline="always")
 def first_hit(scene, record, words, ox, oy, oz, dx, dy, dz) -> int:
     """Facet index of the first hit of one ray from ``tnear = 0`` (or -1); float32 in Embree.
 
-    ``record`` is :func:`rayhit_record`, ``words`` its ``uint32`` view.
+    ``record`` is :func:`rayhit_record`, ``words`` its ``uint32`` view; only
+    the fields Embree writes are set again here.
     """
-    record[0], record[1], record[2], record[3] = ox, oy, oz, 0.0
-    record[4], record[5], record[6], record[7] = dx, dy, dz, 0.0
-    record[8] = np.inf
-    words[9], words[10], words[11] = _INVALID_ID, 0, 0  # every mask bit, id, flags
-    words[17], words[18], words[19] = _INVALID_ID, _INVALID_ID, _INVALID_ID
+    record[0], record[1], record[2] = ox, oy, oz
+    record[4], record[5], record[6] = dx, dy, dz
+    record[8] = np.inf  # tfar, which Embree shortens to the hit
+    words[18], words[19] = _INVALID_ID, _INVALID_ID  # geomID, instID[0]: no hit yet
     rtc_intersect1(scene, record.ctypes.data, 0)
     return -1 if words[18] == _INVALID_ID else np.int64(words[17])
 

@@ -38,6 +38,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 from scipy.stats import qmc
 from tqdm import tqdm
@@ -97,10 +98,19 @@ def uniform_origins(period: tuple[float, float], n: int, rng: np.random.Generato
     g = ORIGIN_GRID
     counts = np.bincount(rng.integers(0, g * g, n), minlength=g * g)  # multinomial bucket counts
     xy = rng.random((n, 2))
-    xy[:, 0] += np.repeat(_BUCKETS[0], counts)
-    xy[:, 1] += np.repeat(_BUCKETS[1], counts)
-    xy *= np.array(period) / g
+    _into_buckets(xy, counts, *_BUCKETS, period[0] / g, period[1] / g)
     return xy
+
+
+@numba.njit(nogil=True, cache=True)
+def _into_buckets(xy, counts, corner_x, corner_y, size_x, size_y):
+    """In place: the points, ``counts[b]`` by ``counts[b]``, move from [0, 1)^2 into bucket ``b``."""
+    i = 0
+    for b in range(len(counts)):
+        for _ in range(counts[b]):
+            xy[i, 0] = (xy[i, 0] + corner_x[b]) * size_x
+            xy[i, 1] = (xy[i, 1] + corner_y[b]) * size_y
+            i += 1
 
 
 def primary_rays(
@@ -144,14 +154,21 @@ def _place(tile: Tile, xy: np.ndarray, wi: np.ndarray, margin: float) -> np.ndar
     """Origins on the top plane from fractions ``xy`` of the period (aim points on a finite patch). ``-> (n, 3)``"""
     period = np.array(tile.period)
     origins = np.empty((len(xy), 3))
-    origins[:, 2] = tile.z_top
     if tile.periodic:
-        origins[:, :2] = xy * period
+        _on_top_plane(xy, *period, tile.z_top, origins)
         return origins
+    origins[:, 2] = tile.z_top
     origins[:, :2] = (margin + (1 - 2 * margin) * xy) * period
     # Mesh heights are centred on z = 0: step back from the aim point to the top plane.
     origins[:, :2] += wi[:, :2] * (tile.z_top / wi[:, 2])[:, None]
     return origins
+
+
+@numba.njit(nogil=True, cache=True)
+def _on_top_plane(xy, px, py, z_top, origins):
+    """``origins = (x px, y py, z_top)`` for fractions ``xy`` (n, 2) of the period."""
+    for i in range(len(xy)):
+        origins[i, 0], origins[i, 1], origins[i, 2] = xy[i, 0] * px, xy[i, 1] * py, z_top
 
 
 class Cancelled(Exception):

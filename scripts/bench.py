@@ -18,7 +18,11 @@
    Throughput is segments per second: every query sent to Embree (primary,
    wrapped and reflected rays). The ratio is pipeline segments/s over raw
    embreex rays/s (and, stricter, over raw Embree rays/s); "cores busy" is
-   process CPU time over wall time.
+   process CPU time over wall time. The same ratio per CPU-second (segments
+   per CPU-second over raw rays per CPU-second) does not count time the
+   process was not running: on a shared host, whose other guests take CPU
+   time from this one (steal), it is the steadier reading; the wall-time
+   ratio is the one a user waits for.
 2. Time against the number of rays per cell, on the same mesh.
 3. Time and peak memory against the number of triangles, each size in a
    fresh process: peak RSS once the surface, mesh and Embree scene are built,
@@ -131,6 +135,7 @@ def throughput(args, threads: int, bounces: int) -> dict:
             "seconds": t,
             "ratio": segments / t / raw_rate,
             "ratio_embree": segments / t / embree_rate,
+            "cpu_ratio": (segments / c) / (n_primary / c_raw),
             "cores_busy": c / t,
         }
     return row
@@ -197,6 +202,15 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
     }
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(all, steal) CPU ticks of this machine so far, from /proc/stat; None where there is none."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return sum(fields), fields[7] if len(fields) > 7 else 0
+
+
 def peak_rss() -> int:
     """Peak resident memory of this process so far, in bytes.
 
@@ -224,21 +238,24 @@ def versus_triangles(args, threads: int) -> list[dict]:
 
 def markdown(report: dict) -> str:
     cores, threads = report["cores"], report["threads"]
-    out = [f"# gonio benchmark\n\nmachine: {cores} cores; threads: {threads}; numbers from one run.\n"]
+    steal = report.get("steal")
+    host = f"; the host took {steal:.0%} of this machine's CPU time during the run (steal)" if steal is not None else ""
+    out = [f"# gonio benchmark\n\nmachine: {cores} cores; threads: {threads}; numbers from one run{host}.\n"]
     out.append("## Throughput against raw embreex (same mesh, same rays, same threads)\n")
     out.append(
         "| max_bounces | triangles | segments / primary | raw embreex M rays/s | raw Embree M rays/s "
-        "| tracing M seg/s | ratio (to raw Embree) | end to end M seg/s | ratio (to raw Embree) "
-        "| M primary rays/s (end to end) | cores busy (raw / tracing / e2e) |"
+        "| tracing M seg/s | ratio (to raw Embree) | per CPU-second | end to end M seg/s | ratio (to raw Embree) "
+        "| per CPU-second | M primary rays/s (end to end) | cores busy (raw / tracing / e2e) |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in report["throughput"]:
         tr, e2e, raw = r["tracing"], r["end_to_end"], r["raw"]
         out.append(
             f"| {r['bounces']} | {r['triangles']:,} | {r['segments'] / r['primary']:.2f} "
             f"| {raw['rays_per_s'] / 1e6:.3f} | {r['raw_embree']['rays_per_s'] / 1e6:.3f} "
             f"| {tr['segments_per_s'] / 1e6:.3f} | {tr['ratio']:.2f} ({tr['ratio_embree']:.2f}) "
-            f"| {e2e['segments_per_s'] / 1e6:.3f} | {e2e['ratio']:.2f} ({e2e['ratio_embree']:.2f}) "
+            f"| {tr['cpu_ratio']:.2f} | {e2e['segments_per_s'] / 1e6:.3f} "
+            f"| {e2e['ratio']:.2f} ({e2e['ratio_embree']:.2f}) | {e2e['cpu_ratio']:.2f} "
             f"| {e2e['primary_per_s'] / 1e6:.3f} "
             f"| {raw['cores_busy']:.2f} / {tr['cores_busy']:.2f} / {e2e['cores_busy']:.2f} |"
         )
@@ -286,11 +303,15 @@ def main() -> None:
     args.sizes = [int(s) for s in args.sizes.split(",")]
     args.ray_counts = [int(s) for s in args.ray_counts.split(",")]
     report = {"cores": os.cpu_count(), "threads": threads}
+    before = cpu_ticks()
     report["throughput"] = [throughput(args, threads, b) for b in (1, args.bounces)]
     report["versus_rays"] = rows = versus_rays(args, threads)
     slope, fixed = np.polyfit([r["primary"] for r in rows], [r["seconds"] for r in rows], 1)
     report["rays_fit"] = {"fixed_s": float(fixed), "us_per_ray": float(slope * 1e6)}
     report["versus_triangles"] = versus_triangles(args, threads)
+    after = cpu_ticks()
+    if before and after:
+        report["steal"] = (after[1] - before[1]) / max(after[0] - before[0], 1)
     text = markdown(report)
     print(text)
     OUT.mkdir(exist_ok=True)
