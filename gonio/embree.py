@@ -1,12 +1,11 @@
 """Embree 4's C API for compiled ray loops, from the library the embreex wheel ships.
 
 embreex answers one batch of rays per Python call, so a tracer built on it
-pays for the Python between batches: at every tile crossing, the numpy
-bookkeeping of hit points and wraps ran on every ray still in flight, and
-took as long as a third of Embree's own time. Here the same Embree library is
-called from numba-compiled loops instead: ``rtcIntersect1`` per ray, with the
-GIL released, so that a ray's crossings, its hit point and its wrap follow one
-another in machine code (gonio.tracer).
+runs array bookkeeping (hit points, escapes, wraps) over every ray still in
+flight between two batches, at every tile crossing. Here the same Embree
+library is called from numba-compiled loops instead: ``rtcIntersect1`` per
+ray, with the GIL released, so that a ray's crossings, its hit point and its
+wrap follow one another in machine code (gonio.tracer).
 
 Only what the tracer needs is declared: a device, a scene with one triangle
 mesh in Embree's own buffers, and single-ray intersection. The ray-hit record

@@ -12,6 +12,11 @@ so that the offset of a secondary origin along the facet normal is measured
 from the true facet, not from a float32 estimate. Hits on the facet a ray has
 just left (before any wrap) are rejected and the ray is traced on.
 
+Each ray is followed through all its crossings in one compiled loop
+(:func:`_trace`, numba, GIL released) that calls Embree per query
+(gonio.embree): no Python runs between two queries of a ray, and threads
+trace side by side.
+
 Known pitfalls: Embree works in float32 with tnear = 0 (hence normalised tile
 coordinates and the offset); rays may report a hit twice on a shared edge
 (Embree #188), and robust mode is used so that shared edges are watertight.
