@@ -152,10 +152,15 @@ def _wedge_ratios(w, normalise, signed_r, ratio, wide):
 
 @numba.njit(nogil=True, cache=True)
 def _to_square(signed_r, angle, wide, ab):
-    """(a, b): the wedge's axis coordinate is +-r, the other +-r times the angle to that axis."""
     for i in range(len(wide)):
-        along = signed_r[i] * angle[i]
-        ab[i, 0], ab[i, 1] = (signed_r[i], along) if wide[i] else (along, signed_r[i])
+        ab[i, 0], ab[i, 1] = _square_point(signed_r[i], angle[i], wide[i])
+
+
+@numba.njit(nogil=True, cache=True)
+def _square_point(signed_r, angle, wide):
+    """(a, b): the wedge's axis coordinate is +-r, the other +-r times the angle to that axis."""
+    along = signed_r * angle
+    return (signed_r, along) if wide else (along, signed_r)
 
 
 def _corner_integral(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -400,8 +405,7 @@ class Directions(Partition):
 def _shirley_chiu_cells(signed_r, angle, wide, N, cells):
     """Cell ``ib N + ia`` of each point of the square (a, b), given by its wedge (:func:`_wedge_angles`)."""
     for i in range(len(wide)):
-        along = signed_r[i] * angle[i]
-        a, b = (signed_r[i], along) if wide[i] else (along, signed_r[i])
+        a, b = _square_point(signed_r[i], angle[i], wide[i])
         # a, b are in [-1, 1] so only the upper edge needs clamping.
         cells[i] = min(int((b + 1) * (0.5 * N)), N - 1) * N + min(int((a + 1) * (0.5 * N)), N - 1)
 

@@ -141,7 +141,7 @@ def rayhit_record() -> np.ndarray:
     return record
 
 
-@numba.njit(nogil=True, cache=True, inline="always")
+@numba.njit(nogil=True, cache=True)
 def first_hit(scene, record, words, ox, oy, oz, dx, dy, dz) -> int:
     """Facet index of the first hit of one ray from ``tnear = 0`` (or -1); float32 in Embree.
 

@@ -221,7 +221,7 @@ def _trace(
     return h, segments, self_hits
 
 
-@numba.njit(nogil=True, cache=True, error_model="numpy", inline="always")
+@numba.njit(nogil=True, cache=True, error_model="numpy")
 def _on_plane(planes, f, ox, oy, oz, dx, dy, dz):
     """Where a ray meets the plane of facet ``f``, in float64: ``(point, unit normal, cos_in = n . d)``."""
     nx, ny, nz, c = planes[f, 0], planes[f, 1], planes[f, 2], planes[f, 3]
