@@ -61,25 +61,13 @@ def lift(disk_xy: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
-def _concentric_polar(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Signed radius and angle of the Shirley-Chiu map: the point is ``r (cos phi, sin phi)``."""
-    # Arithmetic selects instead of np.where: branch-free, several times faster.
-    wide = np.abs(a) > np.abs(b)
-    r = b + wide * (a - b)
-    ratio = (a + wide * (b - a)) / (r + (r == 0))  # |numerator| <= |r|; 0 at the centre
-    # wide: phi = pi/4 * b/a;  otherwise: phi = pi/2 - pi/4 * a/b
-    phi = _QUARTER_PI * (2.0 - 2.0 * wide + ratio * (2.0 * wide - 1.0))
-    return r, phi
-
-
 def square_to_disk(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Shirley-Chiu concentric map from [-1, 1]^2 to the unit disk. Area-preserving up to pi/4.
 
-    ``(...), (...) -> (..., 2)``
+    ``(...), (...) -> (..., 2)``: the (x, y) of :func:`square_to_hemisphere`.
     """
     a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    r, phi = _concentric_polar(a, b)
-    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
+    return square_to_hemisphere(a.ravel(), b.ravel())[:, :2].reshape(*a.shape, 2)
 
 
 def square_to_hemisphere(a: np.ndarray, b: np.ndarray, wedge: str | None = None) -> np.ndarray:

@@ -113,7 +113,7 @@ class TriangleScene:
         _lib.rtcAttachGeometry(scene, geometry)
         _lib.rtcReleaseGeometry(geometry)
         _lib.rtcCommitScene(scene)  # builds the BVH, on Embree's own threads
-        _check(device, 1, "the scene")
+        _check(device, scene, "the scene")
         self.handle = int(scene)
 
 
