@@ -4,7 +4,9 @@ The tile covers one period. Its border row and column repeat the first, so
 the tile closes exactly against its translated copies: no seam and no skirt.
 A finite heightfield (a patch that is not tiled) spans its samples only.
 Each grid cell holds two triangles; the diagonal alternates in a
-checkerboard so that no diagonal direction is preferred. Coordinates are
+checkerboard so that no diagonal direction is preferred. The two halves of a
+cell are listed as Embree splits a quad, so that the grid goes to Embree as
+a quad mesh (gonio.embree). Coordinates are
 normalised (longer period = 1, heights centred on zero) so that float32, which
 Embree uses, keeps its precision whatever the user's units and offsets.
 """
@@ -66,6 +68,10 @@ class Tile:
 def grid_faces(nx: int, ny: int) -> np.ndarray:
     """Faces of an ``(ny+1) x (nx+1)`` vertex grid, checkerboard diagonals.
 
+    Face c and face c + nx ny are the two halves of cell c (row-major), listed
+    as ``(v0, v1, v3)`` and ``(v2, v3, v1)`` of the quad ``v0 v1 v2 v3``
+    split along v1-v3, as Embree splits a quad (gonio.embree.paired_quads).
+
     Returns
     -------
     (2 nx ny, 3) int
@@ -75,10 +81,10 @@ def grid_faces(nx: int, ny: int) -> np.ndarray:
     v00 = iy * (nx + 1) + ix
     v10, v01, v11 = v00 + 1, v00 + (nx + 1), v00 + (nx + 2)
     even = ((ix + iy) % 2 == 0)[..., None]
-    # Even cells split along v00-v11, odd cells along v10-v01.
-    first = np.where(even, np.stack([v00, v10, v11], -1), np.stack([v00, v10, v01], -1))
-    second = np.where(even, np.stack([v00, v11, v01], -1), np.stack([v10, v11, v01], -1))
-    return np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)])
+    # Even cells split along v00-v11 (the quad v10 v11 v01 v00), odd cells along v10-v01 (v00 v10 v11 v01).
+    quad = np.where(even, np.stack([v10, v11, v01, v00], -1), np.stack([v00, v10, v11, v01], -1))
+    quad = quad.reshape(-1, 4)
+    return np.concatenate([quad[:, [0, 1, 3]], quad[:, [2, 3, 1]]])
 
 
 def facet_planes(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -76,7 +76,7 @@ class Tracer:
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Raw Embree query: facet index of the first hit or -1. ``(n, 3), (n, 3) -> (n,)``"""
         prim = np.empty(len(origins), np.int32)
-        first_hits(self.scene.handle, np.asarray(origins, float), np.asarray(directions, float), prim)
+        first_hits(self.scene.handle, self.scene.half, np.asarray(origins, float), np.asarray(directions, float), prim)
         return prim
 
     def trace(
@@ -109,6 +109,7 @@ class Tracer:
         point, normal = np.empty((n, 3)), np.empty((n, 3))
         h, segments, self_hits = _trace(
             self.scene.handle,
+            self.scene.half,
             np.asarray(origins, float),
             np.asarray(directions, float),
             np.full(n, -1, np.int64) if exclude is None else np.asarray(exclude, np.int64),
@@ -143,7 +144,7 @@ HIT, ESCAPED, SUNK, LOST = 0, 1, 2, 3  # a traced ray's fate
 
 @numba.njit(nogil=True, cache=True, error_model="numpy")
 def _trace(
-    scene, o, d, exclude, inside, planes, px, py, z_top, z_bottom, eps, periodic, fate, hit, prim, point, normal
+    scene, half, o, d, exclude, inside, planes, px, py, z_top, z_bottom, eps, periodic, fate, hit, prim, point, normal
 ):
     """Each ray's crossings of the tile, one ray after another (see :meth:`Tracer.trace`).
 
@@ -170,7 +171,7 @@ def _trace(
         left, below = exclude[i], inside[i]
         fate[i], met[i] = LOST, -1  # unless it ends otherwise within MAX_WRAPS crossings
         for _ in range(MAX_WRAPS):
-            f = first_hit(scene, record, words, ox, oy, oz, dx, dy, dz)
+            f = first_hit(scene, half, record, words, ox, oy, oz, dx, dy, dz)
             segments += 1
             if f >= 0:
                 if f != left:  # a hit or a crack: the second pass tells which

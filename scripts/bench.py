@@ -8,8 +8,10 @@
                      primary rays (facet index only, the cheapest full
                      query), no gonio code;
      raw Embree    : the same rays through ``rtcIntersect1`` in a compiled
-                     loop (gonio.embree.first_hits), no gonio code: the
-                     same library without embreex's per-call conversions;
+                     loop (gonio.embree.first_hits) on gonio's Embree scene,
+                     no gonio code: the same library, the same triangles
+                     given to Embree as quads (one per grid cell), without
+                     embreex's per-call conversions;
      tracing       : gonio's per-cell worker (sampling, wrap tracing,
                      reflection, binning) on an Embree scene built beforehand;
      end to end    : gonio.simulate, which also builds the heightfield and
@@ -94,48 +96,65 @@ def scene_for(resolution: int, incident: int, rays: int, bounces: int, threads: 
 
 
 def throughput(args, threads: int, bounces: int) -> dict:
-    """Section 1 for one max_bounces: raw, tracing and end-to-end rates on one mesh."""
+    """Section 1 for one max_bounces: raw, tracing and end-to-end rates on one mesh.
+
+    The cells go in groups of 4 per thread; raw embreex, raw Embree and
+    tracing take turns on each group, and each keeps its best time per group:
+    the machine's speed drifts over seconds, not within one group's turn.
+    """
     scene = scene_for(args.resolution, args.incident, args.rays, bounces, threads)
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     tile = build_tile(scene.heightfield())
     tracer, embreex_scene = Tracer(tile), embreex_scene_of(tile)
-    cells = range(incident.n)
     streams = np.random.SeedSequence(scene.simulation["seed"]).spawn(incident.n)
-    rays = [primary_rays(tile, incident, i, args.rays, np.random.default_rng(streams[i])) for i in cells]
-    rays = [(o.astype(np.float32), d.astype(np.float32)) for o, d in rays]
+    rays = [primary_rays(tile, incident, i, args.rays, np.random.default_rng(streams[i])) for i in range(incident.n)]
+    rays32 = [(o.astype(np.float32), d.astype(np.float32)) for o, d in rays]  # as embreex takes them
 
-    def raw():
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(lambda od: embreex_scene.run(*od), rays))
+    with ThreadPoolExecutor(threads) as pool:
 
-    def raw_embree():
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(lambda od: tracer.intersect(*od), rays))
+        def raw(group):
+            list(pool.map(lambda i: embreex_scene.run(*rays32[i]), group))
 
-    def tracing():
-        with ThreadPoolExecutor(threads) as pool:
+        def raw_embree(group):
+            list(pool.map(lambda i: tracer.intersect(*rays[i]), group))
+
+        def tracing(group):
             return list(
-                pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, args.rays, bounces, streams[i]), cells)
+                pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, args.rays, bounces, streams[i]), group)
             )
 
+        t_raw = t_embree = t_trace = c_raw = c_embree = c_trace = 0.0
+        results = []
+        for first in range(0, incident.n, 4 * threads):
+            group = range(first, min(first + 4 * threads, incident.n))
+            (a, b, c), (ca, cb, cc), (_, _, out) = interleaved_best(
+                args.repeat, *(lambda f=f, g=group: f(g) for f in (raw, raw_embree, tracing))
+            )
+            t_raw, t_embree, t_trace = t_raw + a, t_embree + b, t_trace + c
+            c_raw, c_embree, c_trace = c_raw + ca, c_embree + cb, c_trace + cc
+            results += out
+        # End to end is one whole run; it takes turns with a whole raw pass, against which it is compared.
+        (t_raw_all, t_sim), (c_raw_all, c_sim), (_, table) = interleaved_best(
+            args.repeat, lambda: raw(range(incident.n)), lambda: gonio.simulate(scene)
+        )
     n_primary = incident.n * args.rays
-    (t_raw, t_embree, t_trace, t_sim), (c_raw, c_embree, c_trace, c_sim), (_, _, results, table) = interleaved_best(
-        args.repeat, raw, raw_embree, tracing, lambda: gonio.simulate(scene)
-    )
     segments = int(table.stats["segments"].sum())
     assert segments == sum(r.segments for r in results)  # the same work, whichever way it ran
     raw_rate, embree_rate = n_primary / t_raw, n_primary / t_embree
     row = {"bounces": bounces, "triangles": len(tile.mesh.faces), "primary": n_primary, "segments": segments}
     row["raw"] = {"rays_per_s": raw_rate, "seconds": t_raw, "cores_busy": c_raw / t_raw}
     row["raw_embree"] = {"rays_per_s": embree_rate, "seconds": t_embree, "cores_busy": c_embree / t_embree}
-    for name, t, c in (("tracing", t_trace, c_trace), ("end_to_end", t_sim, c_sim)):
+    for name, t, c, t_ref, c_ref in (
+        ("tracing", t_trace, c_trace, t_raw, c_raw),
+        ("end_to_end", t_sim, c_sim, t_raw_all, c_raw_all),
+    ):
         row[name] = {
             "segments_per_s": segments / t,
             "primary_per_s": n_primary / t,
             "seconds": t,
-            "ratio": segments / t / raw_rate,
+            "ratio": segments / t / (n_primary / t_ref),
             "ratio_embree": segments / t / embree_rate,
-            "cpu_ratio": (segments / c) / (n_primary / c_raw),
+            "cpu_ratio": (segments / c) / (n_primary / c_ref),
             "cores_busy": c / t,
         }
     return row

@@ -4,10 +4,11 @@ import gc
 import weakref
 
 import numpy as np
+import pytest
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
-from gonio.embree import TriangleScene, first_hits
+from gonio.embree import TriangleScene, first_hits, paired_quads
 from gonio.heightfield import Heightfield
 from gonio.mesh import build_tile
 from gonio.vec import unit
@@ -45,17 +46,39 @@ def random_rays(tile, n, rng):
     return o, d
 
 
-def test_first_hits_match_a_brute_force_intersection():
+@pytest.mark.parametrize("layout", ["quads", "triangles"])
+def test_first_hits_match_a_brute_force_intersection(layout):
+    """The grid goes to Embree as quads; the same faces in shuffled order do not pair up and go as triangles."""
     tile = build_tile(Heightfield.gaussian(resolution=8, correlation_length=0.3, alpha=0.6, seed=3))
-    scene = TriangleScene(tile.mesh.vertices, tile.mesh.faces)
+    faces = tile.mesh.faces
+    order = np.arange(len(faces)) if layout == "quads" else np.random.default_rng(0).permutation(len(faces))
+    scene = TriangleScene(tile.mesh.vertices, faces[order])
+    assert scene.half == (len(faces) // 2 if layout == "quads" else 0)
     rng = np.random.default_rng(1)
     o, d = random_rays(tile, 400, rng)
     prim = np.empty(len(o), np.int32)
-    first_hits(scene.handle, o, d, prim)
-    facet, _, margin = brute_force(tile.mesh.vertices, tile.mesh.faces, o, d)
+    first_hits(scene.handle, scene.half, o, d, prim)
+    facet, _, margin = brute_force(tile.mesh.vertices, faces, o, d)
     clear = margin > 1e-5  # rays that pass an edge within float32 reach may name either facet
     assert clear.sum() > 300
-    np.testing.assert_array_equal(prim[clear], facet[clear])
+    assert (facet[clear] >= 0).sum() > 200
+    np.testing.assert_array_equal(np.where(prim >= 0, order[prim], -1)[clear], facet[clear])
+
+
+def test_paired_quads_are_the_cells_of_the_grid():
+    """Each quad is one grid cell, its two faces sharing the quad's v1-v3 edge; anything else is not paired."""
+    faces = build_tile(Heightfield.flat(resolution=4)).mesh.faces
+    quads = paired_quads(faces)
+    assert quads.shape == (16, 4)
+    for q, (v0, v1, v2, v3) in enumerate(quads):
+        assert tuple(faces[q]) == (v0, v1, v3)
+        assert tuple(faces[q + 16]) == (v2, v3, v1)
+        assert len({v0, v1, v2, v3}) == 4
+    swapped = faces.copy()
+    swapped[[0, 1]] = swapped[[1, 0]]
+    assert paired_quads(swapped) is None  # face 16 is not the partner of face 0
+    assert paired_quads(faces[:-1]) is None
+    assert paired_quads(faces[:0]) is None
 
 
 def test_first_hits_match_embreex_on_the_same_mesh():
@@ -65,7 +88,7 @@ def test_first_hits_match_embreex_on_the_same_mesh():
     TriangleMesh(reference, tile.mesh.vertices.astype(np.float32), tile.mesh.faces.astype(np.int32))
     o, d = random_rays(tile, 20_000, np.random.default_rng(2))
     prim = np.empty(len(o), np.int32)
-    first_hits(scene.handle, o, d, prim)
+    first_hits(scene.handle, scene.half, o, d, prim)
     expected = reference.run(o.astype(np.float32), d.astype(np.float32))
     assert np.mean(prim == expected) == 1.0
 

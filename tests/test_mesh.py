@@ -32,15 +32,18 @@ def test_tile_closes_against_its_translates():
 
 
 def test_checkerboard_diagonals():
-    """Half the cells split along one diagonal, half along the other, alternating."""
+    """Faces c and c + 16 halve cell c along a diagonal that alternates in a checkerboard; all face up."""
     tile = build_tile(Heightfield.flat(resolution=4))
-    faces = tile.mesh.faces[:16]  # first triangle of each cell
-    corners = {(0, 1, 5), (0, 1, 6)}  # v00-v10-v11 (even) or v00-v10-v01 (odd) of cell 0 / 1
-    assert tuple(faces[0]) == (0, 1, 6)
-    assert tuple(faces[1] - 1) in corners
-    even = faces[:, 2] - faces[:, 0] == 6
-    assert even.sum() == 8
-    assert np.array_equal(even.reshape(4, 4), (np.add.outer(np.arange(4), np.arange(4)) % 2 == 0))
+    v, f = tile.mesh.vertices, tile.mesh.faces
+    for iy in range(4):
+        for ix in range(4):
+            c, v00 = 4 * iy + ix, 5 * iy + ix
+            corners = {v00, v00 + 1, v00 + 5, v00 + 6}
+            assert set(f[c]) | set(f[c + 16]) == corners
+            diagonal = set(f[c]) & set(f[c + 16])
+            assert diagonal == ({v00, v00 + 6} if (ix + iy) % 2 == 0 else {v00 + 1, v00 + 5})
+    e1, e2 = v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]
+    np.testing.assert_allclose(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0], 2 * tile.period[0] ** 2 / 16 / 2)
 
 
 def test_height_offset_does_not_change_the_tile():
