@@ -15,11 +15,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import trimesh
 
 from .heightfield import Heightfield
-from .vec import dot
 
 _embree_dtype = np.float32  # Embree stores vertices in float32
 
@@ -95,19 +95,26 @@ def facet_planes(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     the plane through its first vertex, so that nothing downstream sees nan.
     Embree never reports a hit on such a face.
     """
-    v0, v1, v2 = (vertices.take(faces[:, k], axis=0) for k in range(3))
-    e1, e2 = v1 - v0, v2 - v0
     planes = np.empty((len(faces), 4))
-    planes[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]  # e1 x e2, by components (np.cross is 3x slower)
-    planes[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
-    planes[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    normals = planes[:, :3]
-    length = np.sqrt(dot(normals, normals))
-    flat = length == 0
-    normals[flat] = (0.0, 0.0, 1.0)
-    normals /= np.where(flat, 1.0, length)[:, None]
-    planes[:, 3] = dot(normals, v0)
+    _facet_planes(np.ascontiguousarray(vertices, dtype=float), np.ascontiguousarray(faces, dtype=np.int64), planes)
     return planes
+
+
+@numba.njit(nogil=True, cache=True)
+def _facet_planes(vertices, faces, planes):
+    """Per face: n = e1 x e2 / |e1 x e2| (e1 = v1 - v0, e2 = v2 - v0), c = n . v0."""
+    for f in range(len(faces)):
+        v0, v1, v2 = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
+        e1x, e1y, e1z = v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2]
+        e2x, e2y, e2z = v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2]
+        nx, ny, nz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+        length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if length == 0:
+            nx, ny, nz = 0.0, 0.0, 1.0
+        else:
+            nx, ny, nz = nx / length, ny / length, nz / length
+        planes[f, 0], planes[f, 1], planes[f, 2] = nx, ny, nz
+        planes[f, 3] = nx * v0[0] + ny * v0[1] + nz * v0[2]
 
 
 def build_tile(hf: Heightfield) -> Tile:
