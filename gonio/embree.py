@@ -10,10 +10,10 @@ wrap follow one another in machine code (gonio.tracer).
 Only what the tracer needs is declared: a device, a scene with one mesh in
 Embree's own buffers, and single-ray intersection. Triangles that pair up
 into quads (a heightfield grid's cells, see :func:`paired_quads`) go to
-Embree as a quad mesh, which it traverses about 8% faster and builds 2x
-faster than the same triangles; hits are reported per triangle either way. The ray-hit record
-is Embree's ``RTCRayHit`` (rtcore_ray.h), 16-byte aligned, seen as 4-byte
-words::
+Embree as a quad mesh, which it traverses 8-26% faster and builds about 2x
+faster than the same triangles; hits are reported per triangle either way.
+The ray-hit record is Embree's ``RTCRayHit`` (rtcore_ray.h), 16-byte
+aligned, seen as 4-byte words::
 
     0-2 org   3 tnear   4-6 dir   7 time   8 tfar   9 mask   10 id   11 flags
     12-14 Ng   15 u   16 v   17 primID   18 geomID   19 instID ...
@@ -87,8 +87,8 @@ def paired_quads(faces: np.ndarray) -> np.ndarray | None:
     """The faces as quads, if face ``q + Q`` is face ``q``'s partner across an edge; else None.
 
     Embree intersects a quad ``(v0, v1, v2, v3)`` as the triangles
-    ``(v0, v1, v3)`` and ``(v2, v3, v1)``, split along v1-v3 (rtcore_geometry
-    docs, RTC_GEOMETRY_TYPE_QUAD), with the same watertight test as two
+    ``(v0, v1, v3)`` and ``(v2, v3, v1)``, split along v1-v3 (Embree API
+    reference, RTC_GEOMETRY_TYPE_QUAD), with the same watertight test as two
     triangles. So F = 2Q faces pair up when face q is ``(v0, v1, v3)`` and face
     ``q + Q`` is ``(v2, v3, v1)``, vertex for vertex (gonio.mesh.grid_faces
     lists a grid this way).

@@ -6,9 +6,9 @@ A finite heightfield (a patch that is not tiled) spans its samples only.
 Each grid cell holds two triangles; the diagonal alternates in a
 checkerboard so that no diagonal direction is preferred. The two halves of a
 cell are listed as Embree splits a quad, so that the grid goes to Embree as
-a quad mesh (gonio.embree). Coordinates are
-normalised (longer period = 1, heights centred on zero) so that float32, which
-Embree uses, keeps its precision whatever the user's units and offsets.
+a quad mesh (gonio.embree). Coordinates are normalised (longer period = 1,
+heights centred on zero) so that float32, which Embree uses, keeps its
+precision whatever the user's units and offsets.
 """
 
 from __future__ import annotations
