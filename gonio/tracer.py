@@ -105,7 +105,7 @@ class Tracer:
         tile = self.tile
         n = len(origins)
         fate = np.empty(n, np.int8)
-        hit, prim = np.empty(n, np.int64), np.empty(n, np.int32)
+        hit, prim = np.empty(n, np.int64), np.empty(n, np.int64)  # int64: prim is the next bounce's exclude, uncopied
         point, normal = np.empty((n, 3)), np.empty((n, 3))
         h, segments, self_hits = _trace(
             self.scene.handle,
