@@ -3,20 +3,25 @@
 embreex answers one batch of rays per Python call, so a tracer built on it
 runs array bookkeeping (hit points, escapes, wraps) over every ray still in
 flight between two batches, at every tile crossing. Here the same Embree
-library is called from numba-compiled loops instead: ``rtcIntersect1`` per
-ray, with the GIL released, so that a ray's crossings, its hit point and its
-wrap follow one another in machine code (gonio.tracer).
+library is called from numba-compiled loops instead, with the GIL released,
+so that a ray's crossings, its hit point and its wrap follow one another in
+machine code (gonio.tracer).
 
 Only what the tracer needs is declared: a device, a scene with one mesh in
-Embree's own buffers, and single-ray intersection. Triangles that pair up
+Embree's own buffers, and packet intersection. Triangles that pair up
 into quads (a heightfield grid's cells, see :func:`paired_quads`) go to
 Embree as a quad mesh, which it traverses 8-26% faster and builds about 2x
 faster than the same triangles; hits are reported per triangle either way.
-The ray-hit record is Embree's ``RTCRayHit`` (rtcore_ray.h), 16-byte
-aligned, seen as 4-byte words::
+
+Rays go to Embree ``PACKET`` at a time (``rtcIntersect8``), which traverses
+neighbouring rays about 8-14% faster than as many ``rtcIntersect1`` calls
+(embreex's way); a packet gives the same hits, lane by lane, as single rays.
+The ray-hit record is Embree's ``RTCRayHit8`` (rtcore_ray.h), 64-byte
+aligned, seen as 4-byte words: field f of lane k is word ``f * PACKET + k``,
+the fields numbered as in the single ray's ``RTCRayHit``::
 
     0-2 org   3 tnear   4-6 dir   7 time   8 tfar   9 mask   10 id   11 flags
-    12-14 Ng   15 u   16 v   17 primID   18 geomID   19 instID ...
+    12-14 Ng   15 u   16 v   17 primID   18 geomID   19 instID   20 instPrimID
 
 Pointers cross into compiled code as ``uintp`` integers (the same register
 as ``void *`` in the C calling convention).
@@ -40,7 +45,7 @@ _SCENE_FLAG_ROBUST = 1 << 2  # RTC_SCENE_FLAG_ROBUST: watertight shared edges
 _GEOMETRY_TYPE_TRIANGLE, _GEOMETRY_TYPE_QUAD = 0, 1
 _BUFFER_TYPE_INDEX, _BUFFER_TYPE_VERTEX = 0, 1
 _FORMAT_UINT3, _FORMAT_UINT4, _FORMAT_FLOAT3 = 0x5003, 0x5004, 0x9003
-RAYHIT_WORDS = 24  # sizeof(RTCRayHit) = 96 bytes
+RAYHIT_WORDS = 24  # words per lane of the record: RTCRayHit has 21 fields, padded to 96 bytes
 
 
 def _library_path() -> str:
@@ -55,7 +60,7 @@ def _library_path() -> str:
 
 _path = _library_path()
 _lib = ctypes.CDLL(_path)
-llvmlite.binding.load_library_permanently(_path)  # so that compiled code finds rtcIntersect1 by name
+llvmlite.binding.load_library_permanently(_path)  # so that compiled code finds rtcIntersect8 by name
 
 _P = ctypes.c_size_t  # a handle or pointer
 for _name, _restype, _argtypes in [
@@ -75,8 +80,9 @@ for _name, _restype, _argtypes in [
     _function = getattr(_lib, _name)
     _function.restype, _function.argtypes = _restype, _argtypes
 
-#: ``rtcIntersect1(scene, rayhit, args)`` for numba-compiled code; ``args = 0``: Embree's defaults.
-rtc_intersect1 = types.ExternalFunction("rtcIntersect1", types.void(types.uintp, types.uintp, types.uintp))
+PACKET = 8  # rays per query: AVX2's vector width, Embree's fastest packet here (measured against 1, 4, 16)
+#: ``rtcIntersect8(valid, scene, rayhit, args)`` for numba-compiled code; ``args = 0``: Embree's defaults.
+rtc_intersect8 = types.ExternalFunction("rtcIntersect8", types.void(types.uintp, types.uintp, types.uintp, types.uintp))
 
 
 class EmbreeError(RuntimeError):
@@ -165,42 +171,71 @@ def _release(device: int, scene: int) -> None:
 
 
 @numba.njit(nogil=True, cache=True)
-def rayhit_record() -> np.ndarray:
-    """A 16-byte aligned ``RTCRayHit`` as float32 words, with the fields Embree only reads set. ``-> (24,) float32``
-
-    tnear = 0, time = 0, every mask bit, id 0, no flags.
-    """
-    buffer = np.zeros(RAYHIT_WORDS + 4, np.float32)
-    skip = (16 - buffer.ctypes.data % 16) % 16 // 4
-    record = buffer[skip : skip + RAYHIT_WORDS]
-    record.view(np.uint32)[9] = _INVALID_ID
-    return record
+def _aligned(n, dtype):
+    """A zeroed (n,) array of 4-byte items starting on a 64-byte boundary (Embree loads packets as SIMD vectors)."""
+    buffer = np.zeros(n + 16, dtype)
+    skip = (64 - buffer.ctypes.data % 64) % 64 // 4
+    return buffer[skip : skip + n]
 
 
 @numba.njit(nogil=True, cache=True)
-def first_hit(scene, half, record, words, ox, oy, oz, dx, dy, dz) -> int:
-    """Facet index of the first hit of one ray from ``tnear = 0`` (or -1); float32 in Embree.
+def ray_packet():
+    """An ``RTCRayHit8`` as float32 words, its uint32 view and its lane mask (all lanes off).
 
-    ``scene, half`` are those of :class:`TriangleScene`. ``record`` is
-    :func:`rayhit_record`, ``words`` its ``uint32`` view; only the fields
-    Embree writes are set again here. On a quad, Embree's (u, v) span the
-    quad and u + v > 1 on its second triangle (v2, v3, v1).
+    Embree's packet layout is the single ray's, field by field, each field
+    ``PACKET`` lanes wide: word ``f * PACKET + k`` is field f (numbered as in
+    the module docstring) of lane k. The fields Embree only reads are set
+    here: tnear = 0, time = 0, every mask bit, id 0, no flags.
+
+    Returns
+    -------
+    record : (24 PACKET,) float32,  words : the same as uint32,  valid : (PACKET,) int32
     """
-    record[0], record[1], record[2] = ox, oy, oz
-    record[4], record[5], record[6] = dx, dy, dz
-    record[8] = np.inf  # tfar, which Embree shortens to the hit
-    words[18], words[19] = _INVALID_ID, _INVALID_ID  # geomID, instID[0]: no hit yet
-    rtc_intersect1(scene, record.ctypes.data, 0)
-    if words[18] == _INVALID_ID:
+    record = _aligned(RAYHIT_WORDS * PACKET, np.float32)
+    words = record.view(np.uint32)
+    words[9 * PACKET : 10 * PACKET] = _INVALID_ID
+    return record, words, _aligned(PACKET, np.int32)
+
+
+@numba.njit(nogil=True, cache=True)
+def aim(record, words, valid, k, ox, oy, oz, dx, dy, dz) -> None:
+    """Lane ``k`` of the packet: a ray from ``tnear = 0`` (rounded to float32), switched on."""
+    record[k], record[PACKET + k], record[2 * PACKET + k] = ox, oy, oz
+    record[4 * PACKET + k], record[5 * PACKET + k], record[6 * PACKET + k] = dx, dy, dz
+    record[8 * PACKET + k] = np.inf  # tfar, which Embree shortens to the hit
+    words[18 * PACKET + k], words[19 * PACKET + k] = _INVALID_ID, _INVALID_ID  # geomID, instID[0]: no hit yet
+    valid[k] = -1
+
+
+@numba.njit(nogil=True, cache=True)
+def intersect(scene, record, valid) -> None:
+    """First hits of the lanes switched on in ``valid`` (Embree's defaults for the query)."""
+    rtc_intersect8(valid.ctypes.data, scene, record.ctypes.data, 0)
+
+
+@numba.njit(nogil=True, cache=True)
+def facet(record, words, half, k) -> int:
+    """Facet index lane ``k`` hit, or -1. ``half`` is :class:`TriangleScene`'s.
+
+    On a quad, Embree's (u, v) span the quad and u + v > 1 on its second
+    triangle (v2, v3, v1).
+    """
+    if words[18 * PACKET + k] == _INVALID_ID:
         return -1
-    return np.int64(words[17]) + (half if record[15] + record[16] > 1 else 0)
+    second = record[15 * PACKET + k] + record[16 * PACKET + k] > 1
+    return np.int64(words[17 * PACKET + k]) + (half if second else 0)
 
 
 @numba.njit(nogil=True, cache=True)
 def first_hits(scene, half, origins, directions, prim) -> None:
-    """Facet index of each ray's first hit, or -1. ``(n, 3), (n, 3) -> prim (n,) int32``"""
-    record = rayhit_record()
-    words = record.view(np.uint32)
-    for i in range(len(origins)):
-        o, d = origins[i], directions[i]
-        prim[i] = first_hit(scene, half, record, words, o[0], o[1], o[2], d[0], d[1], d[2])
+    """Facet index of each ray's first hit, or -1, ``PACKET`` rays a query. ``(n, 3), (n, 3) -> prim (n,) int``"""
+    record, words, valid = ray_packet()
+    for start in range(0, len(origins), PACKET):
+        lanes = min(PACKET, len(origins) - start)
+        valid[:] = 0
+        for k in range(lanes):
+            o, d = origins[start + k], directions[start + k]
+            aim(record, words, valid, k, o[0], o[1], o[2], d[0], d[1], d[2])
+        intersect(scene, record, valid)
+        for k in range(lanes):
+            prim[start + k] = facet(record, words, half, k)

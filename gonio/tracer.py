@@ -12,10 +12,13 @@ so that the offset of a secondary origin along the facet normal is measured
 from the true facet, not from a float32 estimate. Hits on the facet a ray has
 just left (before any wrap) are rejected and the ray is traced on.
 
-Each ray is followed through all its crossings in one compiled loop
-(:func:`_trace`, numba, GIL released) that calls Embree per query
-(gonio.embree): no Python runs between two queries of a ray, and threads
-trace side by side.
+Rays are followed through all their crossings in one compiled loop
+(:func:`_trace`, numba, GIL released) that sends them to Embree in packets
+of ``PACKET`` lanes (gonio.embree): a lane keeps its ray until the ray hits,
+escapes or is lost, then takes the next one, so packets stay full and hold
+neighbouring rays. No Python runs between two queries, and threads trace
+side by side. Each ray meets the same queries, in the same order, as if
+traced alone.
 
 Known pitfalls: Embree works in float32 with tnear = 0 (hence normalised tile
 coordinates and the offset); rays may report a hit twice on a shared edge
@@ -30,7 +33,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .embree import TriangleScene, first_hit, first_hits, rayhit_record
+from .embree import PACKET, TriangleScene, aim, facet, first_hits, intersect, ray_packet
 from .mesh import Tile
 
 MAX_WRAPS = 1024  # bound on tile crossings per trace; beyond it a ray is `unresolved`
@@ -146,7 +149,7 @@ HIT, ESCAPED, SUNK, LOST = 0, 1, 2, 3  # a traced ray's fate
 def _trace(
     scene, half, o, d, exclude, inside, planes, px, py, z_top, z_bottom, eps, periodic, fate, hit, prim, point, normal
 ):
-    """Each ray's crossings of the tile, one ray after another (see :meth:`Tracer.trace`).
+    """Each ray's crossings of the tile, ``PACKET`` rays at a time (see :meth:`Tracer.trace`).
 
     Writes each ray's ``fate`` (n,) int8 and, for the ``h`` rays that hit, in
     ray order: ``hit`` (the ray), ``prim``, ``point`` and ``normal``.
@@ -154,59 +157,66 @@ def _trace(
     in numpy: a ray with d_z = 0 never meets the top or bottom plane, one with
     d_x = 0 never a side in x.
 
-    Two passes. The first follows each ray through Embree until it meets a
-    facet other than the one it left, escapes or is lost; the second looks up
-    the facets met, whose planes (16 MB at 512^2, met once or so each) come
-    from memory: independent loads, which the CPU overlaps, instead of one
-    stall per ray between two Embree calls.
+    Two passes. The first follows the rays through Embree, each in a lane of
+    the packet, until it meets a facet other than the one it left, escapes
+    or is lost (at most MAX_WRAPS queries each); the second looks up the
+    facets met, whose planes (16 MB at 512^2, met once or so each) come from
+    memory: independent loads, which the CPU overlaps, instead of stalls
+    between two Embree calls.
     """
-    record = rayhit_record()
-    words = record.view(np.uint32)
-    met = np.empty(len(o), np.int32)  # the facet a ray ended on, or -1
-    at = np.empty((len(o), 3))  # the origin of the segment that met it
+    record, words, valid = ray_packet()
+    lane = np.full(PACKET, -1)  # the ray each lane follows, or -1 for a free lane
+    crossings = np.zeros(PACKET, np.int64)  # queries its ray has had
+    left = np.empty(PACKET, np.int64)  # the facet its ray has just left, or -1
+    at = np.empty((len(o), 3))  # the origin of the segment that met a facet
+    here = np.empty((PACKET, 3))  # each lane's current origin, float64
+    met = np.full(len(o), -1, np.int32)  # the facet a ray ended on, or -1
+    fate[:] = LOST  # unless a ray ends otherwise within MAX_WRAPS crossings
     segments = self_hits = 0
-    for i in range(len(o)):
-        ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
-        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
-        left, below = exclude[i], inside[i]
-        fate[i], met[i] = LOST, -1  # unless it ends otherwise within MAX_WRAPS crossings
-        for _ in range(MAX_WRAPS):
-            f = first_hit(scene, half, record, words, ox, oy, oz, dx, dy, dz)
-            segments += 1
-            if f >= 0:
-                if f != left:  # a hit or a crack: the second pass tells which
-                    met[i], at[i, 0], at[i, 1], at[i, 2] = f, ox, oy, oz
-                    break
-                # The facet just left: step off it again (downward if inside) and retry.
-                self_hits += 1
-                qx, qy, qz, nx, ny, nz, _ = _on_plane(planes, f, ox, oy, oz, dx, dy, dz)
-                side = -eps if below else eps
-                ox, oy, oz = qx + side * nx, qy + side * ny, qz + side * nz
+    next_ray = busy = 0
+    while True:
+        for k in range(PACKET):  # a free lane takes the next ray
+            if lane[k] < 0 and next_ray < len(o):
+                i = next_ray
+                lane[k], crossings[k], left[k], next_ray, busy = i, 0, exclude[i], next_ray + 1, busy + 1
+                here[k, 0], here[k, 1], here[k, 2] = o[i, 0], o[i, 1], o[i, 2]
+        if busy == 0:
+            break
+        for k in range(PACKET):
+            valid[k] = 0
+            if lane[k] >= 0:
+                i = lane[k]
+                aim(record, words, valid, k, here[k, 0], here[k, 1], here[k, 2], d[i, 0], d[i, 1], d[i, 2])
+        intersect(scene, record, valid)
+        segments += busy
+        for k in range(PACKET):
+            i = lane[k]
+            if i < 0:
                 continue
-            # A miss leaves through the top (escape), the bottom (lost, or sunk
-            # from inside) or a side (wrap). Where does it meet the top or bottom plane?
-            t_z = ((z_top - z_bottom if dz > 0 else 0.0) + (z_bottom - oz)) / dz
-            ex, ey = dx * t_z + ox, dy * t_z + oy
-            if ex >= 0 and ex <= px and ey >= 0 and ey <= py:  # (false for nan)
-                if dz > 0 and not below:
-                    fate[i] = ESCAPED
-                elif dz < 0 and below:
-                    fate[i] = SUNK
-                break
-            if not periodic:
-                break  # nothing to wrap into: the ray left the patch and is lost
-            # Re-enter through the opposite side, a hair outside it, so that the
-            # boundary edge is crossed inside the next query, not at tnear.
-            t_x = ((px if dx > 0 else 0.0) - ox) / dx if dx != 0 else np.inf
-            t_y = ((py if dy > 0 else 0.0) - oy) / dy if dy != 0 else np.inf
-            t_side = max(min(t_x, t_y), 0.0)
-            if t_side == np.inf:  # vertical, from outside the tile (an offset origin at an edge): fold x, y back
-                t_side = 0.0
-            wx, wy, wz = ox + t_side * dx, oy + t_side * dy, oz + t_side * dz
-            wx = (0.0 if dx > 0 else px) if t_x <= t_side and dx != 0 else np.mod(wx, px)
-            wy = (0.0 if dy > 0 else py) if t_y <= t_side and dy != 0 else np.mod(wy, py)
-            ox, oy, oz = wx - eps * dx, wy - eps * dy, wz - eps * dz
-            left = -1  # in the next tile the same facet index is another facet
+            crossings[k] += 1
+            ox, oy, oz = here[k, 0], here[k, 1], here[k, 2]
+            dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+            f = facet(record, words, half, k)
+            going = True  # the ray needs another query
+            if f >= 0:
+                if f != left[k]:  # a hit or a crack: the second pass tells which
+                    met[i], at[i, 0], at[i, 1], at[i, 2] = f, ox, oy, oz
+                    going = False
+                else:  # the facet just left: step off it again (downward if inside) and retry
+                    self_hits += 1
+                    qx, qy, qz, nx, ny, nz, _ = _on_plane(planes, f, ox, oy, oz, dx, dy, dz)
+                    side = -eps if inside[i] else eps
+                    here[k, 0], here[k, 1], here[k, 2] = qx + side * nx, qy + side * ny, qz + side * nz
+            else:
+                end, x, y, z = _leave(ox, oy, oz, dx, dy, dz, inside[i], px, py, z_top, z_bottom, eps, periodic)
+                going = end < 0
+                if going:
+                    here[k, 0], here[k, 1], here[k, 2] = x, y, z
+                else:
+                    fate[i] = end
+                left[k] = -1  # in the next tile the same facet index is another facet
+            if not going or crossings[k] == MAX_WRAPS:
+                lane[k], busy = -1, busy - 1
     h = 0
     for i in range(len(o)):
         f = met[i]
@@ -220,6 +230,36 @@ def _trace(
             h += 1
         # else the ray got under the surface through a crack: lost
     return h, segments, self_hits
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _leave(ox, oy, oz, dx, dy, dz, below, px, py, z_top, z_bottom, eps, periodic):
+    """Where a ray that missed every facet goes: ``(fate, x, y, z)``, fate -1 if it goes on from (x, y, z).
+
+    It leaves through the top (ESCAPED), the bottom (LOST, or SUNK from
+    inside) or a side. Through a side of a periodic tile it re-enters through
+    the opposite side, a hair outside it, so that the boundary edge is
+    crossed inside the next query, not at tnear; on a finite patch it is LOST.
+    """
+    t_z = ((z_top - z_bottom if dz > 0 else 0.0) + (z_bottom - oz)) / dz  # where it meets the top or bottom plane
+    ex, ey = dx * t_z + ox, dy * t_z + oy
+    if ex >= 0 and ex <= px and ey >= 0 and ey <= py:  # (false for nan)
+        if dz > 0 and not below:
+            return ESCAPED, ex, ey, z_top
+        if dz < 0 and below:
+            return SUNK, ex, ey, z_bottom
+        return LOST, ex, ey, oz
+    if not periodic:
+        return LOST, ex, ey, oz  # nothing to wrap into: the ray left the patch
+    t_x = ((px if dx > 0 else 0.0) - ox) / dx if dx != 0 else np.inf
+    t_y = ((py if dy > 0 else 0.0) - oy) / dy if dy != 0 else np.inf
+    t_side = max(min(t_x, t_y), 0.0)
+    if t_side == np.inf:  # vertical, from outside the tile (an offset origin at an edge): fold x, y back
+        t_side = 0.0
+    wx, wy, wz = ox + t_side * dx, oy + t_side * dy, oz + t_side * dz
+    wx = (0.0 if dx > 0 else px) if t_x <= t_side and dx != 0 else np.mod(wx, px)
+    wy = (0.0 if dy > 0 else py) if t_y <= t_side and dy != 0 else np.mod(wy, py)
+    return -1, wx - eps * dx, wy - eps * dy, wz - eps * dz
 
 
 @numba.njit(nogil=True, cache=True, error_model="numpy")

@@ -6,12 +6,12 @@
 
      raw embreex   : embreex's ``EmbreeScene.run`` on every incident cell's
                      primary rays (facet index only, the cheapest full
-                     query), no gonio code;
-     raw Embree    : the same rays through ``rtcIntersect1`` in a compiled
-                     loop (gonio.embree.first_hits) on gonio's Embree scene,
-                     no gonio code: the same library, the same triangles
-                     given to Embree as quads (one per grid cell), without
-                     embreex's per-call conversions;
+                     query; one ``rtcIntersect1`` per ray), no gonio code;
+     raw Embree    : the same rays through ``rtcIntersect8``, 8 rays a
+                     query, in a compiled loop (gonio.embree.first_hits) on
+                     gonio's Embree scene, no gonio code: the same library,
+                     the same triangles given to Embree as quads (one per
+                     grid cell), without embreex's per-call conversions;
      tracing       : gonio's per-cell worker (sampling, wrap tracing,
                      reflection, binning) on an Embree scene built beforehand;
      end to end    : gonio.simulate, which also builds the heightfield and

@@ -110,3 +110,31 @@ def test_a_vertical_ray_starting_just_outside_the_tile_is_folded_back(flat):
     assert sorted(tr.hit) == [0, 1]
     assert np.all(np.isfinite(tr.point))
     assert tr.segments <= 4
+
+
+def test_rays_traced_in_packets_end_as_each_ray_traced_alone(rng):
+    """Lanes of one packet share nothing: 300 rays together (hits, wraps, escapes, self-hits,
+    losses) end exactly as each one traced on its own."""
+    tracer = Tracer(build_tile(Heightfield.gaussian(resolution=16, correlation_length=0.25, alpha=0.8, seed=4)))
+    n = 300
+    o = np.column_stack([rng.random(n), rng.random(n), np.full(n, tracer.tile.z_top)])
+    first = tracer.trace(o, -spherical(np.full(n, np.radians(80.0)), rng.uniform(0, 2 * np.pi, n)))
+    # Leave each facet from exactly on it, along directions from grazing to steep: self-hits and wraps.
+    d = spherical(rng.uniform(0, np.radians(89.0), len(first.hit)), rng.uniform(0, 2 * np.pi, len(first.hit)))
+    d = np.where((d @ np.array([0, 0, 1.0]) < 0)[:, None], -d, d)
+    together = tracer.trace(first.point, d, exclude=first.prim)
+    fates = {"hit": together.hit, "escaped": together.escaped, "lost": together.lost}
+    assert together.self_hits > 0
+    assert all(len(rays) > 0 for rays in fates.values())
+    assert together.segments > len(d)  # some rays were queried more than once
+    segments = 0
+    for i in range(len(d)):
+        alone = tracer.trace(first.point[i : i + 1], d[i : i + 1], exclude=first.prim[i : i + 1])
+        segments += alone.segments
+        for name, rays in fates.items():
+            assert (i in rays) == (len(getattr(alone, name)) == 1), (i, name)
+        if i in together.hit:
+            k = list(together.hit).index(i)
+            assert together.prim[k] == alone.prim[0]
+            np.testing.assert_array_equal(together.point[k], alone.point[0])
+    assert segments == together.segments
