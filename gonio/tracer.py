@@ -234,7 +234,7 @@ def _trace(
 
 @numba.njit(nogil=True, cache=True, error_model="numpy")
 def _leave(ox, oy, oz, dx, dy, dz, below, px, py, z_top, z_bottom, eps, periodic):
-    """Where a ray that missed every facet goes: ``(fate, x, y, z)``, fate -1 if it goes on from (x, y, z).
+    """Where a ray that missed every facet goes: ``(-1, x, y, z)`` to go on from (x, y, z), or ``(fate, 0, 0, 0)``.
 
     It leaves through the top (ESCAPED), the bottom (LOST, or SUNK from
     inside) or a side. Through a side of a periodic tile it re-enters through
@@ -245,12 +245,12 @@ def _leave(ox, oy, oz, dx, dy, dz, below, px, py, z_top, z_bottom, eps, periodic
     ex, ey = dx * t_z + ox, dy * t_z + oy
     if ex >= 0 and ex <= px and ey >= 0 and ey <= py:  # (false for nan)
         if dz > 0 and not below:
-            return ESCAPED, ex, ey, z_top
+            return ESCAPED, 0.0, 0.0, 0.0
         if dz < 0 and below:
-            return SUNK, ex, ey, z_bottom
-        return LOST, ex, ey, oz
+            return SUNK, 0.0, 0.0, 0.0
+        return LOST, 0.0, 0.0, 0.0
     if not periodic:
-        return LOST, ex, ey, oz  # nothing to wrap into: the ray left the patch
+        return LOST, 0.0, 0.0, 0.0  # nothing to wrap into: the ray left the patch
     t_x = ((px if dx > 0 else 0.0) - ox) / dx if dx != 0 else np.inf
     t_y = ((py if dy > 0 else 0.0) - oy) / dy if dy != 0 else np.inf
     t_side = max(min(t_x, t_y), 0.0)
