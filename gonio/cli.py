@@ -27,7 +27,6 @@ from .errors import GonioError, GonioWarning
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, SEAM_LIMIT, Heightfield
 from .mesh import build_tile
 from .plan import check_memory, make_plan
-from .plot import brdf_figure, save, surface_figure
 from .scene import Scene, ray_cap
 from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many, written_for
 from .surface import analyse
@@ -251,6 +250,8 @@ def _cmd_surface(args) -> int:
     tile = build_tile(hf)
     report = analyse(hf, rays=args.rays, threads=args.threads, tile=tile)
     if args.surface_command == "show":
+        from .plot import save, surface_figure  # matplotlib (~1 s to import) only for figures
+
         fig = surface_figure(hf, tile, report, what)
         save(fig, args.output)
         print(f"wrote {args.output}")
@@ -600,6 +601,13 @@ def _figure_cell(table: BRDFTable, args) -> int:
     return int(done[np.argmin(np.abs(table.incident.theta_center[done] - np.radians(30)))])
 
 
+def _brdf_figure(table: BRDFTable, args, comparison, title: str, channel: int) -> None:
+    """The table's figure (beside a model's, with ``comparison``) at the cell ``args`` names, to ``args.output``."""
+    from .plot import brdf_figure, save  # matplotlib (~1 s to import) only for figures
+
+    save(brdf_figure(table, _figure_cell(table, args), comparison, title=title, channel=channel), args.output)
+
+
 def _channel(table: BRDFTable, text: str) -> int:
     """The channel named on the command line: an index, a name ("G") or a wavelength ("550")."""
     labels = [str(c) for c in table.channels]
@@ -633,8 +641,7 @@ def _cmd_plot(args) -> int:
         )
     elif _model_params(args):
         raise GonioError("model parameters need --model")
-    figure = brdf_figure(table, _figure_cell(table, args), comparison, title=str(args.table), channel=channel)
-    save(figure, args.output)
+    _brdf_figure(table, args, comparison, str(args.table), channel)
     print(f"wrote {args.output}")
     return 0
 
@@ -665,8 +672,7 @@ def _cmd_compare(args) -> int:
     c = cmp.compare(table, model, channel=channel, theta_max=_theta_max(args), threads=args.threads, grid=args.grid)
     seconds = time.perf_counter() - began
     if args.output:
-        title = f"{args.table} vs {args.model}"
-        save(brdf_figure(table, _figure_cell(table, args), c, title=title, channel=channel), args.output)
+        _brdf_figure(table, args, c, f"{args.table} vs {args.model}", channel)
     if args.json:
         print(_json(c.to_dict() | {"seconds": seconds}))
         return 0
@@ -700,8 +706,7 @@ def _cmd_fit(args) -> int:
         channel=channel,
     )
     if args.output:
-        cell, title = _figure_cell(table, args), f"{args.table}: fitted {family}"
-        save(brdf_figure(table, cell, result.comparison, title=title, channel=channel), args.output)
+        _brdf_figure(table, args, result.comparison, f"{args.table}: fitted {family}", channel)
     if args.json:
         print(_json(result.to_dict()))
         return 0

@@ -37,7 +37,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from . import models
 from .binning import Directions, Partition
@@ -484,6 +483,8 @@ def fit(
     def residual(x):
         values = project(model_at(x), table.incident, table.outgoing, k_in, k_out, threads, grid, relative)
         return w * (values[mask] - t_used)
+
+    from scipy.optimize import least_squares  # here: scipy.optimize takes ~0.5 s to import, fits alone need it
 
     began = time.perf_counter()
     result = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4)

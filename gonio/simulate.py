@@ -40,7 +40,6 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from scipy.stats import qmc
 from tqdm import tqdm
 
 from .binning import Directions, Partition
@@ -358,6 +357,8 @@ def _sobol_cell(
     and the error formula of plain Monte Carlo would not hold. Replicate r
     scrambles with :func:`substream` r of the cell; ``map`` runs them.
     """
+    from scipy.stats import qmc  # here: scipy.stats takes ~1 s to import, the Sobol sampler alone needs it
+
     R, n = SOBOL_REPLICATES, rays // SOBOL_REPLICATES
     dims = 2 if isinstance(incident, Directions) else 4
 

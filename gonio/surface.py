@@ -32,7 +32,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from .binning import Partition, ShirleyChiu
 from .heightfield import Heightfield, seam_jump
@@ -183,6 +182,8 @@ class MeasuredNDF:
         def error(log_s):
             s = np.exp(log_s)
             return self.compare(GGX(s * like.alpha_x, s * like.alpha_y, like.rotation), k)["relative_l2"]
+
+        from scipy.optimize import minimize_scalar  # here: ~0.5 s to import, this fit alone needs it
 
         s = np.exp(minimize_scalar(error, bounds=(-3.0, 3.0), method="bounded").x)
         return GGX(s * like.alpha_x, s * like.alpha_y, like.rotation)

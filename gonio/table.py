@@ -26,7 +26,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from scipy import stats
+from scipy.special import chdtrc
 
 from .binning import Directions, Partition, make_partition
 from .errors import GonioError
@@ -79,7 +79,7 @@ def chi_square(z: np.ndarray, fitted: int = 0) -> dict:
         "chi2": chi2,
         "dof": dof,
         "chi2_per_dof": chi2 / dof if dof else math.nan,
-        "p_value": float(stats.chi2.sf(chi2, dof)) if dof else math.nan,
+        "p_value": float(chdtrc(dof, chi2)) if dof else math.nan,  # chi-square survival
         "max_abs_z": float(np.abs(z).max(initial=0.0)),
     }
 
