@@ -14,7 +14,7 @@ Embree as a quad mesh, which it traverses 8-26% faster and builds about 2x
 faster than the same triangles; hits are reported per triangle either way.
 
 Rays go to Embree ``PACKET`` at a time (``rtcIntersect8``), which traverses
-neighbouring rays about 8-14% faster than as many ``rtcIntersect1`` calls
+neighbouring rays 8-16% faster than as many ``rtcIntersect1`` calls
 (embreex's way); a packet gives the same hits, lane by lane, as single rays.
 The ray-hit record is Embree's ``RTCRayHit8`` (rtcore_ray.h), 64-byte
 aligned, seen as 4-byte words: field f of lane k is word ``f * PACKET + k``,
