@@ -28,6 +28,7 @@ depend on the thread count or on the order in which cells finish.
 
 from __future__ import annotations
 
+import ctypes
 import signal
 import threading
 import time
@@ -55,6 +56,34 @@ from .vec import rotate_z
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
 ORIGIN_GRID = 64  # origins come bucket by bucket on a 64 x 64 grid: coherent rays, ~2x Embree speed
 ACHROMATIC = Optics(np.array(["1"]))  # one channel, F = 1
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+
+
+def _reuse_freed_memory() -> None:
+    """Have malloc keep the memory of freed ray arrays for the next batch, not give it back to the kernel.
+
+    Each bounce of a batch allocates and frees arrays of up to a few MB.
+    glibc adapts its thresholds to what the process freed before; until
+    they settle, or in a worker thread whose heap they do not suit, freed
+    memory goes back to the kernel and the next batch faults its pages in
+    again (fresh, zeroed). Measured at 512^2: 0.02 page faults per primary
+    ray in a fresh ``gonio simulate`` (4% of its CPU time), 0.03-0.05 in a
+    worker thread started after other work (7-11%). Fixed thresholds keep
+    the memory in the process: arrays up to 32 MiB (glibc's ceiling) come
+    from the heap, and a heap gives memory back only above 64 MiB free.
+    The peak memory grows a little (there: 368-375 MiB against 350, 2
+    threads). Without glibc's ``mallopt`` (macOS, Windows) this does nothing.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError, TypeError):
+        return
+    mallopt(_M_MMAP_THRESHOLD, 32 << 20)
+    mallopt(_M_TRIM_THRESHOLD, 64 << 20)
+
+
+_reuse_freed_memory()
 
 
 @dataclass

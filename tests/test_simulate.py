@@ -1,5 +1,9 @@
 """The gonioreflectometer against physics: mirrors, energy, invariances, microfacet theory."""
 
+import resource
+import sys
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 from scipy import special, stats
@@ -165,6 +169,30 @@ def test_thread_count_does_not_change_results():
     for term in one.energy:
         np.testing.assert_array_equal(one.energy[term], two.energy[term])
     np.testing.assert_array_equal(one.stats["segments"], two.stats["segments"])
+
+
+@pytest.mark.skipif(
+    not sys.platform.startswith("linux"), reason="glibc's malloc thresholds; page faults from getrusage"
+)
+def test_batches_in_a_worker_thread_reuse_the_memory_of_the_last():
+    """After a first cell, a thread's batches take their arrays from freed memory, not fresh pages from the kernel."""
+    from gonio.mesh import build_tile
+    from gonio.simulate import trace_cell
+    from gonio.tracer import Tracer
+
+    scene = gonio.Scene.from_dict({"surface": gaussian(resolution=64), "incident": {"resolution": 2}})
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    tracer, rays = Tracer(build_tile(scene.heightfield())), 100_000
+
+    def faults_per_ray():
+        trace_cell(tracer, incident, outgoing, 0, rays, 8, np.random.SeedSequence(0))  # the heap grows once
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        for cell in range(incident.n):
+            trace_cell(tracer, incident, outgoing, cell, rays, 8, np.random.SeedSequence(cell))
+        return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / (incident.n * rays)
+
+    with ThreadPoolExecutor(1) as worker:
+        assert worker.submit(faults_per_ray).result() < 0.003  # 0.0009; 0.01 with glibc's adaptive thresholds
 
 
 def test_error_bars_match_the_spread_between_seeds(figure):
