@@ -115,7 +115,7 @@ def paired_quads(faces: np.ndarray) -> np.ndarray | None:
 class TriangleScene:
     """An Embree scene holding one triangle mesh, robust (watertight) traversal, committed.
 
-    ``handle`` and ``half`` are what compiled code passes to :func:`first_hit`:
+    ``handle`` and ``half`` are what compiled code passes to :func:`intersect` and :func:`facet`:
     ``half`` is the number of quads Embree holds (the first triangle of quad
     q is face q, the second face q + half), or 0 when it holds the triangles
     themselves. The scene is released with this object. Ray queries on it are

@@ -10,6 +10,9 @@ from scipy import special, stats
 
 import gonio
 from gonio import Heightfield
+from gonio.mesh import build_tile
+from gonio.simulate import trace_cell
+from gonio.tracer import Tracer
 from gonio.vec import spherical
 
 from .conftest import run, shirley_chiu_cell_points
@@ -176,10 +179,6 @@ def test_thread_count_does_not_change_results():
 )
 def test_batches_in_a_worker_thread_reuse_the_memory_of_the_last():
     """After a first cell, a thread's batches take their arrays from freed memory, not fresh pages from the kernel."""
-    from gonio.mesh import build_tile
-    from gonio.simulate import trace_cell
-    from gonio.tracer import Tracer
-
     scene = gonio.Scene.from_dict({"surface": gaussian(resolution=64), "incident": {"resolution": 2}})
     incident, outgoing = scene.incident_partition(), scene.receiver_partition()
     tracer, rays = Tracer(build_tile(scene.heightfield())), 100_000
