@@ -355,6 +355,7 @@ def _cmd_simulate(args) -> int:
         output = Path(args.output)
     else:
         output = DEFAULT_OUTPUT if args.scene is None else Path("outputs") / (Path(args.scene).stem + ".h5")
+    kept = _cells_done(partial_path(output)) if args.resume else None
     start = time.perf_counter()
     try:
         table = simulate(
@@ -369,8 +370,16 @@ def _cmd_simulate(args) -> int:
         _interrupted([output])
         return 130
     seconds = time.perf_counter() - start
-    _print_summary(table, scene, output, seconds, _executor(args.scheduler, scene))
+    _print_summary(table, scene, output, seconds, _executor(args.scheduler, scene), kept)
     return 0
+
+
+def _cells_done(partial: Path) -> np.ndarray | None:
+    """Which cells a partial file already holds; None if there is none or it cannot be read (simulate says why)."""
+    try:
+        return BRDFTable.load(partial).stats["done"].astype(bool) if partial.exists() else None
+    except (GonioError, OSError):
+        return None
 
 
 def _executor(scheduler: str | None, scene: Scene) -> str:
@@ -456,7 +465,10 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float, executor: str) -> None:
+def _print_summary(
+    table: BRDFTable, scene: Scene, output: Path, seconds: float, executor: str, kept: np.ndarray | None = None
+) -> None:
+    """What a run made and what it cost; rates count only the cells traced in it, not those ``kept`` from before."""
     albedo, absorbed = table.albedo(), table.energy["absorbed"]
     rel = table.relative_error()[:, 0]
     inc, names = table.incident, [str(c) for c in table.channels]
@@ -492,9 +504,11 @@ def _print_summary(table: BRDFTable, scene: Scene, output: Path, seconds: float,
             f"target error {target:.2%}: met in {met} of {done.sum()} cells with {r.min():,} to {r.max():,} "
             f"rays per cell (cap {ray_cap(scene.simulation):,})"
         )
-    rays, segments = int(table.stats["rays"].sum()), int(table.stats["segments"].sum())
+    traced = ~kept if kept is not None and len(kept) == inc.n else np.ones(inc.n, bool)
+    rays, segments = int(table.stats["rays"][traced].sum()), int(table.stats["segments"][traced].sum())
+    resumed = "" if traced.all() else f" in {traced.sum()} cells traced now ({inc.n - traced.sum()} kept from before)"
     print(
-        f"rays: {rays:,} primary, {segments:,} segments; {rays / seconds / 1e6:.3f} M rays/s, "
+        f"rays: {rays:,} primary, {segments:,} segments{resumed}; {rays / seconds / 1e6:.3f} M rays/s, "
         f"{segments / seconds / 1e6:.3f} M segments/s; {seconds:.2f} s on {executor}"
     )
     print(

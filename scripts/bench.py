@@ -31,6 +31,8 @@
    less that of a 16 x 16 surface, per triangle; and the peak of the whole run
    (which adds the rays in flight, about 0.5 GB per thread). The embreex
    scene of the raw column is built after that reading, and timed apart.
+   Raw and tracing rates are, as in section 1, the best of ``--repeat``
+   turns taken in turn, after a first small call of each.
 
     python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0]
                             [--sizes 128,256,512,1024,2048] [--ray-counts 10000,30000,100000,300000]
@@ -179,8 +181,11 @@ def versus_rays(args, threads: int) -> list[dict]:
     return rows
 
 
-def one_size(resolution: int, threads: int, rays: int) -> dict:
-    """Section 3 for one mesh, in this (fresh) process: build times, peak memory, raw and tracing rates."""
+def one_size(resolution: int, threads: int, rays: int, repeat: int) -> dict:
+    """Section 3 for one mesh, in this (fresh) process: build times, peak memory, raw and tracing rates.
+
+    The rates are the best of ``repeat`` turns, raw and tracing in turn.
+    """
     scene = scene_for(resolution, 4, rays, 1, threads)
     t0 = time.perf_counter()
     hf = scene.heightfield()
@@ -199,11 +204,14 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
     rays_od = [primary_rays(tile, incident, i, rays, np.random.default_rng(streams[i])) for i in cells]
     rays_od = [(o.astype(np.float32), d.astype(np.float32)) for o, d in rays_od]
     with ThreadPoolExecutor(threads) as pool:
-        t4 = time.perf_counter()
-        list(pool.map(lambda od: embreex_scene.run(*od), rays_od))
-        t5 = time.perf_counter()
-        results = list(pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, rays, 1, streams[i]), cells))
-        t6 = time.perf_counter()
+        # First calls load the compiled loops from numba's cache: outside the timings, as in section 1.
+        trace_cell(tracer, incident, outgoing, 0, 1000, 1, streams[0])
+        embreex_scene.run(*(a[:1000] for a in rays_od[0]))
+        (t_raw, t_trace), _, (_, results) = interleaved_best(
+            repeat,
+            lambda: list(pool.map(lambda od: embreex_scene.run(*od), rays_od)),
+            lambda: list(pool.map(lambda i: trace_cell(tracer, incident, outgoing, i, rays, 1, streams[i]), cells)),
+        )
     segments = sum(r.segments for r in results)
     n = incident.n * rays
     return {
@@ -213,9 +221,9 @@ def one_size(resolution: int, threads: int, rays: int) -> dict:
         "mesh_s": t2 - t1,
         "embree_build_s": t3 - t2,
         "embreex_build_s": embreex_build,
-        "raw_rays_per_s": n / (t5 - t4),
-        "tracing_segments_per_s": segments / (t6 - t5),
-        "ratio": segments / (t6 - t5) / (n / (t5 - t4)),
+        "raw_rays_per_s": n / t_raw,
+        "tracing_segments_per_s": segments / t_trace,
+        "ratio": segments / t_trace / (n / t_raw),
         "built_rss_bytes": built,
         "peak_rss_bytes": peak_rss(),
     }
@@ -247,6 +255,7 @@ def versus_triangles(args, threads: int) -> list[dict]:
     rows = []
     for size in [16, *args.sizes]:
         cmd = [sys.executable, __file__, "--one-size", str(size), "--threads", str(threads), "--rays", str(args.rays)]
+        cmd += ["--repeat", str(args.repeat)]
         done = subprocess.run(cmd, capture_output=True, text=True, check=True)
         rows.append(json.loads(done.stdout))
     base = rows.pop(0)["built_rss_bytes"]  # the interpreter, numpy and Embree themselves
@@ -317,7 +326,7 @@ def main() -> None:
     args = ap.parse_args()
     threads = resolve_threads(args.threads)
     if args.one_size:
-        print(json.dumps(one_size(args.one_size, threads, args.rays)))
+        print(json.dumps(one_size(args.one_size, threads, args.rays, args.repeat)))
         return
     args.sizes = [int(s) for s in args.sizes.split(",")]
     args.ray_counts = [int(s) for s in args.ray_counts.split(",")]

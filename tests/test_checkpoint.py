@@ -94,6 +94,10 @@ def test_kill_9_then_resume_gives_the_uninterrupted_table(tmp_path, figure):
     resumed = BRDFTable.load(tmp_path / "t.h5")
     assert resumed.complete
     assert_same_table(resumed, reference(tmp_path))
+    # Its rates count the rays it traced, not those of the cells kept.
+    traced = int(resumed.stats["rays"][~partial.stats["done"].astype(bool)].sum())
+    assert f"rays: {traced:,} primary" in done.stdout
+    assert f"in {36 - kept} cells traced now ({kept} kept from before)" in done.stdout
     figure(
         "SIGKILL, then --resume on 2 threads",
         f"{kept} of 36 cells kept; the resumed table equals an uninterrupted run bit for bit",
