@@ -30,7 +30,7 @@ from .plan import check_memory, make_plan
 from .scene import Scene, ray_cap
 from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many, written_for
 from .surface import analyse
-from .table import BRDFTable, partial_path
+from .table import BRDFTable, cells_done, partial_path
 from .vec import spherical
 
 DEFAULT_OUTPUT = Path("outputs/default.h5")
@@ -377,8 +377,8 @@ def _cmd_simulate(args) -> int:
 def _cells_done(partial: Path) -> np.ndarray | None:
     """Which cells a partial file already holds; None if there is none or it cannot be read (simulate says why)."""
     try:
-        return BRDFTable.load(partial).stats["done"].astype(bool) if partial.exists() else None
-    except (GonioError, OSError):
+        return cells_done(partial) if partial.exists() else None
+    except GonioError:
         return None
 
 
@@ -389,7 +389,7 @@ def _executor(scheduler: str | None, scene: Scene) -> str:
 def _interrupted(outputs: list[Path]) -> None:
     """Say, in one line, where the finished cells of an interrupted run are kept."""
     partials = [partial_path(output) for output in outputs if partial_path(output).exists()]
-    kept = sum(int(BRDFTable.load(p).stats["done"].sum()) for p in partials)
+    kept = sum(int(cells_done(p).sum()) for p in partials)
     where = ", ".join(map(str, partials)) or "no file"
     print(f"gonio: interrupted; {kept} finished incident cells kept in {where} (rerun with --resume)", file=sys.stderr)
 

@@ -72,6 +72,17 @@ def partial_path(path: Path | str) -> Path:
     return path.with_name(path.name + ".partial")
 
 
+def cells_done(path: Path | str) -> np.ndarray:
+    """``/stats/done`` of a table or partial file, read without loading the rest. ``-> (n_in,) bool``"""
+    try:
+        with h5py.File(path, "r") as f:
+            return f["stats/done"][()].astype(bool)
+    except OSError as err:
+        raise GonioError(f"table {str(path)!r} is not a readable HDF5 file ({err})") from None
+    except KeyError as err:
+        raise GonioError(f"table {str(path)!r} is damaged or incomplete: missing {err}") from None
+
+
 def chi_square(z: np.ndarray, fitted: int = 0) -> dict:
     """Goodness of fit of standard scores ``z``: chi2, dof (less ``fitted`` parameters), chi2/dof, p-value, max |z|."""
     chi2, dof = float(np.sum(z**2)), max(int(z.size) - fitted, 0)
