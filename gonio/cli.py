@@ -504,7 +504,7 @@ def _print_summary(
             f"target error {target:.2%}: met in {met} of {done.sum()} cells with {r.min():,} to {r.max():,} "
             f"rays per cell (cap {ray_cap(scene.simulation):,})"
         )
-    traced = ~kept if kept is not None and len(kept) == inc.n else np.ones(inc.n, bool)
+    traced = np.ones(inc.n, bool) if kept is None else ~kept  # (simulate refused a partial of another scene)
     rays, segments = int(table.stats["rays"][traced].sum()), int(table.stats["segments"][traced].sum())
     resumed = "" if traced.all() else f" in {traced.sum()} cells traced now ({inc.n - traced.sum()} kept from before)"
     print(

@@ -80,7 +80,7 @@ for _name, _restype, _argtypes in [
     _function = getattr(_lib, _name)
     _function.restype, _function.argtypes = _restype, _argtypes
 
-PACKET = 8  # rays per query: AVX2's vector width, Embree's fastest packet here (measured against 1, 4, 16)
+PACKET = 8  # rays per query: Embree's fastest packet here, with its AVX-512 kernels (measured against 1, 4, 16)
 #: ``rtcIntersect8(valid, scene, rayhit, args)`` for numba-compiled code; ``args = 0``: Embree's defaults.
 rtc_intersect8 = types.ExternalFunction("rtcIntersect8", types.void(types.uintp, types.uintp, types.uintp, types.uintp))
 
