@@ -41,8 +41,8 @@ import numpy as np
 from . import models
 from .binning import Directions, Partition
 from .errors import GonioError
+from .plan import resolve_threads
 from .table import BRDFTable, chi_square
-from .tracer import resolve_threads
 from .vec import principal_axes, rotate_z, unit
 
 GRID = 48  # node spacing of the projection: as a Shirley-Chiu grid of this size

@@ -14,12 +14,15 @@ precision whatever the user's units and offsets.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
-import trimesh
 
 from .heightfield import Heightfield
+
+if TYPE_CHECKING:
+    import trimesh
 
 _embree_dtype = np.float32  # Embree stores vertices in float32
 
@@ -129,6 +132,8 @@ def build_tile(hf: Heightfield) -> Tile:
     vertices = np.stack([x, y, z], -1).reshape(-1, 3).astype(_embree_dtype).astype(float)
     faces = grid_faces(nx, ny)
     planes = facet_planes(vertices, faces)
+    import trimesh  # here: it takes ~0.75 s to import, and only a tile needs it (not info, lookup or compare)
+
     mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
     z_lo, z_hi = vertices[:, 2].min(), vertices[:, 2].max()
     margin = 2.0**-16 * max(1.0, z_hi - z_lo)

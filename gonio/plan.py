@@ -21,7 +21,6 @@ from .effects import Optics
 from .errors import GonioError
 from .heightfield import Heightfield
 from .scene import Scene, ray_cap
-from .tracer import resolve_threads
 
 BYTES_PER_FACET = 230  # mesh, facet planes, Embree's copy and BVH: peak RSS of a 4096^2 run over its 33.5 M facets
 BYTES_PER_SAMPLE = 96  # making a heightfield: the height and the FFT arrays of the Gaussian generator
@@ -245,3 +244,13 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None) -> Plan:
         "rays in flight": threads * (batch * 8 * 16 + weights),
     }
     return Plan(stages, cells, outgoing.n, C, facets, budget, memory, threads)
+
+
+def resolve_threads(threads: int) -> int:
+    """``threads = 0`` means every core this process may use."""
+    if threads > 0:
+        return threads
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1

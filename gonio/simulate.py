@@ -47,10 +47,10 @@ from .binning import Directions, Partition
 from .effects import Optics
 from .errors import GonioError
 from .mesh import Tile, build_tile
-from .plan import check_memory, make_plan
+from .plan import check_memory, make_plan, resolve_threads
 from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene, ray_cap
 from .table import BRDFTable, TableWriter, partial_path, relative_error
-from .tracer import Tracer, resolve_threads
+from .tracer import Tracer
 from .vec import rotate_z
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread

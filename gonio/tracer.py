@@ -27,7 +27,6 @@ coordinates and the offset); rays may report a hit twice on a shared edge
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numba
@@ -270,13 +269,3 @@ def _on_plane(planes, f, ox, oy, oz, dx, dy, dz):
     t = (c - (nx * ox + ny * oy + nz * oz)) / cos_in
     t = t if t > 0.0 or t != t else 0.0  # (max(t, 0), nan kept)
     return dx * t + ox, dy * t + oy, dz * t + oz, nx, ny, nz, cos_in
-
-
-def resolve_threads(threads: int) -> int:
-    """``threads = 0`` means every core this process may use."""
-    if threads > 0:
-        return threads
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1

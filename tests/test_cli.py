@@ -132,6 +132,27 @@ def test_python_dash_m_gonio(in_tmp):
     assert "Traceback" not in done.stderr
 
 
+def test_the_command_line_loads_trimesh_only_to_build_a_mesh(in_tmp):
+    """trimesh takes most of a second to import: --help, info and lookup do without it, a run loads it."""
+    probe = (
+        "import contextlib, io, sys, gonio.cli\n"
+        "with contextlib.suppress(SystemExit), contextlib.redirect_stdout(io.StringIO()):\n"
+        "    gonio.cli.main(sys.argv[1:])\n"
+        "print('trimesh' in sys.modules)"
+    )
+    runs = [
+        ["simulate", str(small_scene(in_tmp / "s.toml")), "-o", "t.h5", "--quiet"],
+        ["--help"],
+        ["info", "t.h5"],
+        ["lookup", "t.h5", "--wi", "30,0", "--wo", "30,180"],
+    ]
+    loaded = [
+        subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, check=True).stdout.strip()
+        for argv in runs
+    ]
+    assert loaded == ["True", "False", "False", "False"]
+
+
 def test_simulate_api_without_output():
     from gonio import Scene
 
