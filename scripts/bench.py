@@ -53,6 +53,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import trimesh  # noqa: F401  (gonio.mesh imports it on first use: loaded here, so that no build time includes it)
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
