@@ -30,7 +30,7 @@ from .plan import check_memory, make_plan
 from .scene import Scene, ray_cap
 from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many, written_for
 from .surface import analyse
-from .table import BRDFTable, cells_done, partial_path
+from .table import BRDFTable, cells_done, gonio_version, partial_path
 from .vec import spherical
 
 DEFAULT_OUTPUT = Path("outputs/default.h5")
@@ -112,6 +112,7 @@ def _run_arguments(p: argparse.ArgumentParser, outputs: str, interrupted: str) -
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gonio", description="A virtual gonioreflectometer: BRDF tables from microgeometry.")
+    parser.add_argument("--version", action="version", version=f"gonio {gonio_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("simulate", help="trace a scene and write its BRDF table")

@@ -4,6 +4,7 @@ import importlib
 import json
 import subprocess
 import sys
+from importlib import metadata
 
 import numpy as np
 import pytest
@@ -124,6 +125,8 @@ def test_python_dash_m_gonio(in_tmp):
     done = subprocess.run([sys.executable, "-m", "gonio", "--help"], capture_output=True, text=True, check=False)
     assert done.returncode == 0
     assert "simulate" in done.stdout
+    done = subprocess.run([sys.executable, "-m", "gonio", "--version"], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == f"gonio {metadata.version('gonio')}"
     done = subprocess.run(
         [sys.executable, "-m", "gonio", "info", "nothing.h5"], capture_output=True, text=True, check=False
     )
