@@ -378,7 +378,7 @@ def _cmd_simulate(args) -> int:
 def _cells_done(partial: Path) -> np.ndarray | None:
     """Which cells a partial file already holds; None if there is none or it cannot be read (simulate says why)."""
     try:
-        return cells_done(partial) if partial.exists() else None
+        return cells_done(partial)
     except GonioError:
         return None
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -72,15 +73,24 @@ def partial_path(path: Path | str) -> Path:
     return path.with_name(path.name + ".partial")
 
 
-def cells_done(path: Path | str) -> np.ndarray:
-    """``/stats/done`` of a table or partial file, read without loading the rest. ``-> (n_in,) bool``"""
+@contextmanager
+def _reading(path: Path):
+    """The table file open for reading; a missing, unreadable or damaged one is a GonioError naming it."""
+    if not path.exists():
+        raise GonioError(f"table {str(path)!r} does not exist")
     try:
         with h5py.File(path, "r") as f:
-            return f["stats/done"][()].astype(bool)
+            yield f
     except OSError as err:
         raise GonioError(f"table {str(path)!r} is not a readable HDF5 file ({err})") from None
     except KeyError as err:
         raise GonioError(f"table {str(path)!r} is damaged or incomplete: missing {err}") from None
+
+
+def cells_done(path: Path | str) -> np.ndarray:
+    """``/stats/done`` of a table or partial file, read without loading the rest. ``-> (n_in,) bool``"""
+    with _reading(Path(path)) as f:
+        return f["stats/done"][()].astype(bool)
 
 
 def chi_square(z: np.ndarray, fitted: int = 0) -> dict:
@@ -299,15 +309,8 @@ class BRDFTable:
     def load(cls, path: Path | str) -> BRDFTable:
         """Read a table written by :meth:`save` or ``gonio simulate`` (a ``.partial`` file too)."""
         path = Path(path)
-        if not path.exists():
-            raise GonioError(f"table {str(path)!r} does not exist")
-        try:
-            with h5py.File(path, "r") as f:
-                return cls._read(f, path)
-        except OSError as err:
-            raise GonioError(f"table {str(path)!r} is not a readable HDF5 file ({err})") from None
-        except KeyError as err:
-            raise GonioError(f"table {str(path)!r} is damaged or incomplete: missing {err}") from None
+        with _reading(path) as f:
+            return cls._read(f, path)
 
     @classmethod
     def _read(cls, f: h5py.File, path: Path) -> BRDFTable:
