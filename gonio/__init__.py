@@ -9,8 +9,8 @@ from . import compare, models
 from .compare import fit
 from .errors import GonioError, GonioWarning
 from .heightfield import Heightfield, SeamWarning
+from .run import simulate
 from .scene import Scene
-from .simulate import simulate
 from .surface import analyse, measure_masking, measure_ndf, surface_stats
 from .table import BRDFTable
 

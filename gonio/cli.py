@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import copy
 import itertools
-import json
 import os
 import re
 import sys
@@ -24,11 +23,13 @@ import numpy as np
 
 from . import compare as cmp
 from .errors import GonioError, GonioWarning
-from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, SEAM_LIMIT, Heightfield
+from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, Heightfield
 from .mesh import build_tile
-from .plan import check_memory, make_plan
-from .scene import Scene, ray_cap
-from .simulate import BATCH, calibrate, resolve_threads, simulate, simulate_many, written_for
+from .plan import check_memory, make_plan, resolve_threads
+from .run import simulate, simulate_many, written_for
+from .scene import Scene
+from .simulate import BATCH, calibrate
+from .summary import ERROR_NAMES, json_text, print_comparison, print_run, print_surface, show_params, table_info
 from .surface import analyse
 from .table import BRDFTable, cells_done, gonio_version, partial_path
 from .vec import spherical
@@ -182,6 +183,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--threads", type=_non_negative_int, default=0, help="threads, 0 = all cores")
         p.add_argument("--channel", default="0", help="channel of the table: its index, name or wavelength (default 0)")
         p.add_argument(
+            "--error",
+            choices=("mc", "surface"),
+            help="the table's error for chi2, z and fitted errors: surface (the material; default where the table "
+            "has it) or mc (Monte Carlo: this surface)",
+        )
+        p.add_argument(
             "--grid",
             type=_positive_int,
             default=cmp.GRID,
@@ -258,81 +265,10 @@ def _cmd_surface(args) -> int:
         print(f"wrote {args.output}")
         return 0
     if args.json:
-        print(_json({"surface": what, **report.to_dict()}, indent=2))
+        print(json_text({"surface": what, **report.to_dict()}, indent=2))
         return 0
-    _print_surface(report, what)
+    print_surface(report, what)
     return 0
-
-
-def _json(value, indent=None) -> str:
-    """Strict JSON: nan and infinities (undefined metrics) become null."""
-
-    def finite(v):
-        if isinstance(v, dict):
-            return {k: finite(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple, np.ndarray)):
-            return [finite(x) for x in v]
-        if isinstance(v, (float, np.floating)):
-            return float(v) if np.isfinite(v) else None
-        if isinstance(v, np.generic):
-            return v.item()
-        return v
-
-    return json.dumps(finite(value), indent=indent, allow_nan=False)
-
-
-def _print_surface(report, what: str) -> None:
-    st = report.stats
-    (ny, nx), (Lx, Ly) = st.shape, st.size
-    dx, dy = Lx / nx, Ly / ny
-    print(f"surface: {what}")
-    print(f"  samples {nx} x {ny}, size {Lx:g} x {Ly:g}, {'periodic' if st.periodic else 'finite patch'}")
-    print(f"  rms height          {st.rms_height:.4g}")
-    cxy = st.slope_covariance[0][1]
-    print(f"  rms slope           x {st.rms_slope[0]:.4f}  y {st.rms_slope[1]:.4f}  (covariance xy {cxy:.3g})")
-    print(f"  alpha (Beckmann)    x {st.alpha[0]:.4f}  y {st.alpha[1]:.4f}")
-    print(
-        f"  principal alphas    {st.alpha_principal[0]:.4f}, {st.alpha_principal[1]:.4f} "
-        f"(first axis at {st.rotation_deg:.1f} deg from x); ratio x/y {_ratio(*st.alpha)}"
-    )
-    lx, ly = st.correlation_length
-    print(f"  correlation length  x {lx:.4g} ({lx / dx:.1f} samples)  y {ly:.4g} ({ly / dy:.1f} samples)  (1/e)")
-    if st.seam_jump is not None:
-        flag = "  <- a cliff at the edges" if max(st.seam_jump) > SEAM_LIMIT else ""
-        print(f"  seam jump           x {st.seam_jump[0]:.2f}  y {st.seam_jump[1]:.2f}  (x the RMS step inside){flag}")
-    print(f"  facets              {st.facets:,}; area {st.facet_area / st.projected_area:.4f} x projected")
-    ndf = report.ndf
-    print(f"normal distribution D ({ndf.partition.scheme} {ndf.partition.resolution[0]}):")
-    print(f"  int D cos dw        {ndf.normalisation():.9f}")
-    for name, err in report.ndf_errors().items():
-        dist = report.models[name]
-        print(
-            f"  vs {name:<8} alpha {dist.alpha_x:.4f} x {dist.alpha_y:.4f}: relative L2 {err['relative_l2']:.2%}, "
-            f"misplaced projected area {err['total_variation']:.2%}"
-        )
-    if not report.models:
-        print("  (no model comparison: the surface has no slope along one axis, D is a delta there)")
-    m = report.masking
-    if m is None:
-        return
-    closure = report.closure()
-    print(f"masking G1 ({m.rays:,} rays per direction, {m.G1.size} directions, theta {_span(m.theta)} deg):")
-    print(
-        f"  traced vs area identity: max |difference| {closure['max_abs_difference']:.4f}, "
-        f"{closure['max_abs_z']:.1f} standard errors; lost rays {m.unresolved.max():.2%}"
-    )
-    print(f"  {'theta_o (deg)':<15}" + " ".join(f"{np.degrees(t):7.0f}" for t in m.theta))
-    print(f"  {'G1 traced':<15}" + " ".join(f"{g:7.4f}" for g in m.G1.mean(axis=1)))
-    for name, err in report.masking_errors().items():
-        print(f"  {'Smith-' + name:<15}" + " ".join(f"{e:+7.2%}" for e in err["by_theta"].values()))
-
-
-def _ratio(a: float, b: float) -> str:
-    return f"{a / b:.3f}" if b > 0 else "inf"
-
-
-def _span(theta: np.ndarray) -> str:
-    return f"{np.degrees(theta.min()):g}-{np.degrees(theta.max()):g}"
 
 
 def _cmd_plan(args) -> int:
@@ -342,7 +278,7 @@ def _cmd_plan(args) -> int:
     if not args.no_calibrate:
         plan.calibrated(calibrate(scene))
     if args.json:
-        print(_json(plan.to_dict(), indent=2))
+        print(json_text(plan.to_dict(), indent=2))
         return 0
     print(f"scene: {scene.source}")
     print("\n".join(plan.lines()))
@@ -371,7 +307,7 @@ def _cmd_simulate(args) -> int:
         _interrupted([output])
         return 130
     seconds = time.perf_counter() - start
-    _print_summary(table, scene, output, seconds, _executor(args.scheduler, scene), kept)
+    print_run(table, scene, output, seconds, _executor(args.scheduler, scene), kept)
     return 0
 
 
@@ -466,101 +402,10 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _print_summary(
-    table: BRDFTable, scene: Scene, output: Path, seconds: float, executor: str, kept: np.ndarray | None = None
-) -> None:
-    """What a run made and what it cost; rates count only the cells traced in it, not those ``kept`` from before."""
-    albedo, absorbed = table.albedo(), table.energy["absorbed"]
-    rel = table.relative_error()[:, 0]
-    inc, names = table.incident, [str(c) for c in table.channels]
-    print(f"scene: {scene.source}")
-    print(
-        f"incident: {inc.scheme} {inc.resolution} ({inc.n} cells), "
-        f"receiver: {table.outgoing.scheme} {table.outgoing.resolution} ({table.outgoing.n} cells)"
-    )
-    if len(names) > 1:
-        print(f"channels: {', '.join(names)} (albedo and absorbed per channel; rel.err of the first)")
-    many = len(names) > 4  # then the range over channels
-
-    def per_channel(row: np.ndarray) -> str:
-        return f"{row.min():.4f}-{row.max():.4f}" if many else " ".join(f"{v:.4f}" for v in row)
-
-    width = max(8, len(per_channel(albedo[0])))
-    fresnel = scene.effects["fresnel"] != "none"
-    extra = f"  {'absorbed':>{width}}" if fresnel else ""
-    print(f" cell  theta_i  phi_i  {'albedo':>{width}}{extra}  trapped  unresolved  rel.err")
-    for i in np.flatnonzero(table.stats["done"]):
-        extra = f"  {per_channel(absorbed[i]):>{width}}" if fresnel else ""
-        print(
-            f"{i:5d} {np.degrees(inc.theta_center[i]):7.1f} {np.degrees(inc.phi_center[i]):6.1f}  "
-            f"{per_channel(albedo[i]):>{width}}{extra} {table.energy['trapped'][i, 0]:8.4f} "
-            f"{table.energy['unresolved'][i, 0]:10.2e} {rel[i]:8.2%}"
-        )
-    target = scene.simulation.get("target_error")
-    if target is not None:
-        done = table.stats["done"].astype(bool)
-        met = int(np.sum(table.relative_error()[done].max(axis=1) <= target))
-        r = table.stats["rays"][done]
-        print(
-            f"target error {target:.2%}: met in {met} of {done.sum()} cells with {r.min():,} to {r.max():,} "
-            f"rays per cell (cap {ray_cap(scene.simulation):,})"
-        )
-    traced = np.ones(inc.n, bool) if kept is None else ~kept  # (simulate refused a partial of another scene)
-    rays, segments = int(table.stats["rays"][traced].sum()), int(table.stats["segments"][traced].sum())
-    resumed = "" if traced.all() else f" in {traced.sum()} cells traced now ({inc.n - traced.sum()} kept from before)"
-    print(
-        f"rays: {rays:,} primary, {segments:,} segments{resumed}; {rays / seconds / 1e6:.3f} M rays/s, "
-        f"{segments / seconds / 1e6:.3f} M segments/s; {seconds:.2f} s on {executor}"
-    )
-    print(
-        f"error: largest relative stderr {np.nanmax(rel):.2%} over the bins holding 90% of each cell's "
-        f"reflected energy; largest stderr {table.stderr.max():.4g} 1/sr"
-    )
-    print(
-        f"energy: max |closure - 1| = {np.abs(table.energy_closure()).max():.1e}, "
-        f"largest unresolved fraction {table.energy['unresolved'].max():.1e}"
-    )
-    print(f"wrote {output}")
-
-
-def table_info(table: BRDFTable) -> dict:
-    """What ``gonio info`` reports, as plain data."""
-    done = table.stats["done"]
-    albedo = table.albedo()[done]
-    rel = table.relative_error()[done]
-    return {
-        "format_version": 1,
-        "gonio_version": table.version,
-        "created": table.created,
-        "complete": table.complete,
-        "cells_done": int(done.sum()),
-        "incident": {
-            "scheme": table.incident.scheme,
-            "resolution": table.incident.resolution,
-            "cells": table.incident.n,
-        },
-        "outgoing": {
-            "scheme": table.outgoing.scheme,
-            "resolution": table.outgoing.resolution,
-            "cells": table.outgoing.n,
-        },
-        "channels": [str(c) for c in table.channels],
-        "rays": int(table.stats["rays"].sum()),
-        "segments": int(table.stats["segments"].sum()),
-        "cell_seconds": float(table.stats["seconds"].sum()),  # summed over cells, not wall time
-        "albedo_min": float(albedo.min()) if albedo.size else None,
-        "albedo_max": float(albedo.max()) if albedo.size else None,
-        "max_relative_stderr": float(np.nanmax(rel)) if np.isfinite(rel).any() else None,
-        "max_energy_closure_error": float(np.abs(table.energy_closure()[done]).max(initial=0.0)),
-        "max_unresolved": float(table.energy["unresolved"][done].max(initial=0.0)),
-        "scene": table.scene,
-    }
-
-
 def _cmd_info(args) -> int:
     info = table_info(BRDFTable.load(args.table))
     if args.json:
-        print(_json(info, indent=2))
+        print(json_text(info, indent=2))
         return 0
     for key, value in info.items():
         if key == "scene":
@@ -573,23 +418,29 @@ def _cmd_info(args) -> int:
 def _cmd_lookup(args) -> int:
     table = BRDFTable.load(args.table)
     f, s = table.eval(args.wi, args.wo), table.stderr_at(args.wi, args.wo)
+    surface = table.stderr_at(args.wi, args.wo, "surface") if table.has_surface_error else np.full_like(s, np.nan)
     i, j = int(table.incident.cell_of(args.wi)), int(table.outgoing.cell_of(args.wo))
     if args.json:
         print(
-            _json(
+            json_text(
                 {
                     "incident_cell": i,
                     "outgoing_cell": j,
                     "channels": [str(c) for c in table.channels],
                     "brdf": f.tolist(),
                     "stderr": s.tolist(),
+                    "stderr_surface": surface.tolist(),
                     "units": "1/sr",
                 }
             )
         )
         return 0
     for c, name in enumerate(table.channels):
-        print(f"f_r[{name}] = {f[c]:.6g} +- {s[c]:.2g} 1/sr  (incident cell {i}, outgoing cell {j})")
+        of_surface = f", +- {surface[c]:.2g} of the material" if np.isfinite(surface[c]) else ""
+        print(
+            f"f_r[{name}] = {f[c]:.6g} 1/sr, +- {s[c]:.2g} Monte Carlo{of_surface}  "
+            f"(incident cell {i}, outgoing cell {j})"
+        )
     return 0
 
 
@@ -597,15 +448,6 @@ def _model_params(args) -> dict:
     """Model parameters given on the command line, angles converted to radians."""
     params = {k.removeprefix("param_"): v for k, v in vars(args).items() if k.startswith("param_") and v is not None}
     return {k: (np.radians(v) if k in cmp.ANGLES else v) for k, v in params.items()}
-
-
-def _show_params(params: dict, errors: dict | None = None) -> str:
-    def one(k, v):
-        scale = np.degrees(1) if k in cmp.ANGLES else 1
-        err = f" +- {errors[k] * scale:.2g}" if errors and k in errors else ""
-        return f"{k} = {v * scale:.5g}{err}{' deg' if k in cmp.ANGLES else ''}"
-
-    return ", ".join(one(k, v) for k, v in params.items())
 
 
 def _figure_cell(table: BRDFTable, args) -> int:
@@ -652,28 +494,19 @@ def _cmd_plot(args) -> int:
     if args.model is not None:
         model = cmp.build(args.model, _model_params(args))
         comparison = cmp.compare(
-            table, model, channel=channel, theta_max=_theta_max(args), threads=args.threads, grid=args.grid
+            table,
+            model,
+            channel=channel,
+            theta_max=_theta_max(args),
+            threads=args.threads,
+            grid=args.grid,
+            error=args.error,
         )
     elif _model_params(args):
         raise GonioError("model parameters need --model")
     _brdf_figure(table, args, comparison, str(args.table), channel)
     print(f"wrote {args.output}")
     return 0
-
-
-def _print_comparison(c, table: BRDFTable, seconds: float) -> None:
-    o = c.overall
-    print(f"relative L2 error {o['relative_l2']:.4g} (noise alone {o['noise_l2']:.3g}) over {o['bins']:,} bins")
-    print(f"chi2/dof {o['chi2_per_dof']:.4g} ({o['dof']:,} bins with enough rays), max |z| {o['max_abs_z']:.3g}")
-    print(f"max |model - table| {o['max_abs']:.4g} 1/sr, max |albedo difference| {o['max_albedo_difference']:.4g}")
-    print("cell  theta_i  phi_i   rel.L2   albedo table +- stderr   model")
-    for i in np.flatnonzero(c.mask.any(axis=1)):
-        print(
-            f"{i:4d}  {np.degrees(table.incident.theta_center[i]):7.1f}"
-            f"  {np.degrees(table.incident.phi_center[i]):5.1f}  {c.relative_l2[i]:7.4f}"
-            f"   {c.albedo_table[i]:.4f} +- {c.albedo_stderr[i]:.1e}   {c.albedo_model[i]:.4f}"
-        )
-    print(f"{seconds:.2f} s")
 
 
 def _cmd_compare(args) -> int:
@@ -684,15 +517,23 @@ def _cmd_compare(args) -> int:
     model = cmp.build(args.model, params)
     began = time.perf_counter()
     channel = _channel(table, args.channel)
-    c = cmp.compare(table, model, channel=channel, theta_max=_theta_max(args), threads=args.threads, grid=args.grid)
+    c = cmp.compare(
+        table,
+        model,
+        channel=channel,
+        theta_max=_theta_max(args),
+        threads=args.threads,
+        grid=args.grid,
+        error=args.error,
+    )
     seconds = time.perf_counter() - began
     if args.output:
         _brdf_figure(table, args, c, f"{args.table} vs {args.model}", channel)
     if args.json:
-        print(_json(c.to_dict() | {"seconds": seconds}))
+        print(json_text(c.to_dict() | {"seconds": seconds}))
         return 0
-    print(f"{args.model}: {_show_params(params)}")
-    _print_comparison(c, table, seconds)
+    print(f"{args.model}: {show_params(params)}")
+    print_comparison(c, table, seconds)
     return 0
 
 
@@ -719,15 +560,19 @@ def _cmd_fit(args) -> int:
         threads=args.threads,
         grid=args.grid,
         channel=channel,
+        error=args.error,
     )
     if args.output:
         _brdf_figure(table, args, result.comparison, f"{args.table}: fitted {family}", channel)
     if args.json:
-        print(_json(result.to_dict()))
+        print(json_text(result.to_dict()))
         return 0
-    print(f"{family}: {_show_params(result.params, result.stderr)}")
-    print(f"(+- statistical: the table's noise; {result.nfev} evaluations, {result.seconds:.1f} s, {result.message})")
-    _print_comparison(result.comparison, table, result.seconds)
+    print(f"{family}: {show_params(result.params, result.stderr)}")
+    print(
+        f"(+- statistical, from the table's {ERROR_NAMES[result.comparison.error]}; {result.nfev} evaluations, "
+        f"{result.seconds:.1f} s, {result.message})"
+    )
+    print_comparison(result.comparison, table, result.seconds)
     return 0
 
 

@@ -3,11 +3,11 @@
 ``scheduler = "local:N"`` starts a local cluster of N single-threaded worker
 processes for the run; ``"tcp://HOST:PORT"`` (or any address
 ``distributed.Client`` takes) joins a running one. Each task traces one
-incident cell (:class:`gonio.simulate.CellJob`) on a worker, which builds the
-scene's surface and Embree scene once and keeps the last few; the results
+incident cell on one realisation (:class:`gonio.simulate.CellJob`) on a worker,
+which builds that surface and its Embree scene once and keeps the last few; the results
 come back to the client, which stores and writes each cell as it arrives (the
 checkpoint of :mod:`gonio.table`). A cell's rays come from its own stream
-(:func:`gonio.simulate.substream`), so the table is the same as with threads.
+(:func:`gonio.rays.child`), so the table is the same as with threads.
 
 Surface files named by the scene (``generator = "image"`` or ``"file"``) are
 read by the workers at the same absolute path: on a cluster they must sit
@@ -34,13 +34,13 @@ _tracers: OrderedDict[str, Tracer] = OrderedDict()
 _lock = threading.Lock()
 
 
-def _tracer(scene_toml: str) -> Tracer:
-    """This worker's tracer for a scene's surface, built on first use."""
+def _tracer(scene_toml: str, realisation: int) -> Tracer:
+    """This worker's tracer for a realisation of a scene's surface, built on first use."""
     scene = Scene.from_toml_text(scene_toml)
-    key = repr(sorted(scene.surface.items()))
+    key = repr((sorted(scene.surface.items()), realisation))
     with _lock:
         if key not in _tracers:
-            _tracers[key] = Tracer(build_tile(scene.heightfield()))
+            _tracers[key] = Tracer(build_tile(scene.heightfield(realisation)))
             while len(_tracers) > KEEP:
                 _tracers.popitem(last=False)
         _tracers.move_to_end(key)
@@ -48,8 +48,8 @@ def _tracer(scene_toml: str) -> Tracer:
 
 
 def trace_task(scene_toml: str, job):
-    """What a worker runs: one incident cell of the scene. ``-> CellResult``"""
-    return job.run(_tracer(scene_toml))
+    """What a worker runs: one incident cell of the scene on one realisation. ``-> CellResult``"""
+    return job.run(_tracer(scene_toml, job.realisation))
 
 
 def connect(scheduler: str):
@@ -91,16 +91,24 @@ def disconnect(client) -> None:
 def on_dask(runs, jobs, client, stop: threading.Event):
     """Yield ``(run, CellResult)`` as the workers finish cells; cancel what is left on the way out.
 
-    The cells of earlier runs (sweep points) go first, so tables complete in
-    order. Once ``stop`` is set (Ctrl-C) this raises KeyboardInterrupt.
+    Units go in the order of ``jobs`` (earlier sweep points first, then
+    realisation by realisation), so tables complete in order and a worker
+    moves through the realisations with few surfaces alive. Once ``stop`` is
+    set (Ctrl-C) this raises KeyboardInterrupt.
     """
     from dask.distributed import as_completed
 
     scenes = [client.scatter(run.scene.to_toml(), broadcast=True) for run in runs]
     token = uuid.uuid4().hex[:12]  # keys unique to this run on a shared scheduler
     futures = {
-        client.submit(trace_task, scenes[r], job, priority=-r, key=f"gonio-{token}-{r}-cell-{job.cell}"): r
-        for r, job in jobs
+        client.submit(
+            trace_task,
+            scenes[r],
+            job,
+            priority=-k,
+            key=f"gonio-{token}-{r}-realisation-{job.realisation}-cell-{job.cell}",
+        ): r
+        for k, (r, job) in enumerate(jobs)
     }
     try:
         finished = as_completed(futures, loop=client.loop)

@@ -16,16 +16,27 @@ projects at the direction itself.
 Metrics (:func:`compare`) weight every bin by ``P_i P_j``, the measure the
 table's entries average over, so they are energies: the relative L2 error
 ``sqrt(sum P_i P_j (m - t)^2 / sum P_i P_j t^2)`` says what share of the
-reflected lobe the model misplaces. The same differences divided by the
-table's standard errors say whether the disagreement is real: a chi-square
-per degree of freedom near 1 means the model is within the noise.
+reflected lobe the model misplaces, and it is split into what the table's
+errors alone account for: its Monte Carlo part and its surface part (the
+table is of one finite piece of a random surface). The same differences
+divided by the table's standard errors say whether the disagreement is
+real: a chi-square per degree of freedom near 1 means the model is within
+the errors. Which errors: ``error="surface"`` (the default where the table
+has it) asks whether the model describes the *material*, the random process
+the surface is drawn from; ``error="mc"`` whether it describes *this*
+surface. The surface error is shared by the bins (a patch with steeper
+slopes widens every lobe), so under it chi2/dof still means what it says
+but its p-value is not given: that needs independent bins.
 
 :func:`fit` adjusts a model family (:data:`FAMILIES`) to a table by least
 squares (scipy), minimising that relative L2 error (``weight="projected"``)
 or the chi-square (``weight="stderr"``). Parameter standard errors are
-statistical: how far the table's Monte Carlo noise moves the optimum
-(the sandwich estimator), not how well the family describes the table;
-that is the residual.
+statistical: how far the table's noise moves the optimum, not how well the
+family describes the table (that is the residual). With the Monte Carlo
+error, from the sandwich estimator of independent bins; with the surface
+error, from the table's groups of surface pieces (``/surface_batches``):
+each group's deviation from the table, carried through the fit's linear
+response, so that what the bins share moves the parameters as it should.
 """
 
 from __future__ import annotations
@@ -147,19 +158,22 @@ def _bin_mask(table: BRDFTable, theta_max: float | None) -> np.ndarray:
 class Comparison:
     """A model projected onto a table's cells, and how far apart they are.
 
+    ``error``: the table's error the statistics use, "mc" or "surface".
     Per incident cell (``(n_in,)``, nan for cells left out): ``relative_l2``,
-    ``max_abs`` (1/sr), ``albedo_table`` with ``albedo_stderr`` (a
-    conservative sum of the bins' variances), ``albedo_model`` (over the
-    whole outgoing hemisphere), ``chi2`` and ``dof`` (bins at least
-    ``min_rays`` rays reached, where the error bars are Gaussian).
-    Overall: the same over all kept bins, and ``noise_l2``, the relative L2
-    error that the table's noise alone gives (the floor of ``relative_l2``).
+    ``max_abs`` (1/sr), ``albedo_table`` with ``albedo_stderr`` (of the
+    chosen kind), ``albedo_model`` (over the whole outgoing hemisphere),
+    ``chi2`` and ``dof`` (bins at least ``min_rays`` rays reached, where the
+    error bars are Gaussian). Overall: the same over all kept bins;
+    ``noise_l2`` and ``surface_l2``, the relative L2 error that the table's
+    Monte Carlo and surface errors alone give (together, the floor of
+    ``relative_l2``; ``surface_l2`` None without a surface error); and
+    ``quadrature_error``, the projection's own estimated error.
     """
 
     model: object
     model_values: np.ndarray  # (n_in, n_out) projected model
     table_values: np.ndarray  # (n_in, n_out) of the compared channel
-    table_stderr: np.ndarray  # (n_in, n_out)
+    table_stderr: np.ndarray  # (n_in, n_out), of the kind ``error``
     mask: np.ndarray  # (n_in, n_out) bins in the metrics
     relative_l2: np.ndarray
     max_abs: np.ndarray
@@ -168,6 +182,7 @@ class Comparison:
     albedo_model: np.ndarray
     chi2: np.ndarray
     dof: np.ndarray
+    error: str = "mc"
     overall: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -200,6 +215,7 @@ def compare(
     threads: int = 0,
     fitted: int = 0,
     grid: int = GRID,
+    error: str | None = None,
 ) -> Comparison:
     """Project ``model`` onto the table's cells (or take ``values``, already projected) and measure the difference.
 
@@ -207,15 +223,19 @@ def compare(
     either side, e.g. to see a model's error away from grazing angles.
     ``fitted``: parameters fitted to this table, taken off the degrees of freedom.
     ``k_in``, ``k_out``, ``grid``: the quadrature, as in :func:`project`.
+    ``error``: "surface" or "mc" (module docstring); by default the
+    surface error where the table has it (:meth:`BRDFTable.default_error`).
     """
     if not 0 <= channel < len(table.channels):
         raise GonioError(f"channel {channel}: the table has channels 0 to {len(table.channels) - 1}")
+    error = table.default_error() if error is None else error
+    s = table.errors(error)[..., channel]  # refuses an error the table does not have
     relative = table.symmetry == "isotropic"
     if values is None:
         mv = project(model, table.incident, table.outgoing, k_in, k_out, threads, grid, relative)
     else:
         mv = values
-    t, s = table.brdf[..., channel], table.stderr[..., channel]
+    t, s_mc = table.brdf[..., channel], table.stderr[..., channel]
     mask = _bin_mask(table, theta_max)
     P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
     d = np.where(mask, mv - t, 0.0)
@@ -236,18 +256,33 @@ def compare(
         relative_l2=np.where(cell, rel, nan),
         max_abs=np.where(cell, np.abs(d).max(axis=1), nan),
         albedo_table=np.where(cell, t @ P_out, nan),
-        albedo_stderr=np.where(cell, table.albedo_stderr()[:, channel], nan),
+        albedo_stderr=np.where(cell, table.albedo_stderr(error)[:, channel], nan),
         albedo_model=np.where(cell, mv @ P_out, nan),
         chi2=z2.sum(axis=1),
         dof=dof,
+        error=error,
     )
     w = P_in[:, None] * P_out[None, :]
+    norm = np.sum(w * t_in**2)
+
+    def part(sd) -> float:
+        return float(np.sqrt(np.sum(w * np.where(mask, sd, 0.0) ** 2) / norm))
+
+    surface_l2 = None
+    if table.has_surface_error:
+        s_surface = table.stderr_surface[..., channel]
+        surface_l2 = part(np.sqrt(np.maximum(s_surface**2 - s_mc**2, 0.0)))
+    test = chi_square(d[gaussian] / s[gaussian], fitted)
+    if error == "surface":
+        test["p_value"] = math.nan  # the bins share the surface: not independent
     result.overall = {
-        "relative_l2": float(np.sqrt(np.sum(w * d**2) / np.sum(w * t_in**2))),
-        "noise_l2": float(np.sqrt(np.sum(w * np.where(mask, s, 0.0) ** 2) / np.sum(w * t_in**2))),
+        "error": error,
+        "relative_l2": float(np.sqrt(np.sum(w * d**2) / norm)),
+        "noise_l2": part(s_mc),
+        "surface_l2": surface_l2,
         "max_abs": float(np.abs(d).max()),
         "max_albedo_difference": float(np.nanmax(np.abs(result.albedo_model - result.albedo_table))),
-        **chi_square(d[gaussian] / s[gaussian], fitted),
+        **test,
         "bins": int(mask.sum()),
         "theta_max_deg": None if theta_max is None else float(np.degrees(theta_max)),
     }
@@ -395,6 +430,7 @@ class Fit:
             "family": self.family,
             "params": self.params,
             "stderr": self.stderr,
+            "error": self.comparison.error,
             "residual": self.residual,
             "chi2_per_dof": self.comparison.overall["chi2_per_dof"],
             "weight": self.weight,
@@ -420,6 +456,7 @@ def fit(
     k_out: int | None = None,
     threads: int = 0,
     grid: int = GRID,
+    error: str | None = None,
 ) -> Fit:
     """Least-squares fit of a model family to a table.
 
@@ -445,8 +482,14 @@ def fit(
         Quadrature nodes per side of each cell during the fit; by default
         from ``grid`` (:func:`nodes_per_side`). The fit's comparison uses
         the same, so its residual is the one the fit minimised.
+    error : "surface" or "mc", optional
+        The table's error behind ``weight="stderr"``, the parameters'
+        standard errors and the comparison (module docstring); by default the
+        surface error where the table has it.
     """
     fam = family(model_family)
+    error = table.default_error() if error is None else error
+    table.errors(error)  # refuses an error the table does not have
     if weight not in ("projected", "stderr"):
         raise GonioError(f"weight = {weight!r}: must be 'projected' or 'stderr'")
     fixed = dict(fixed or {})
@@ -463,7 +506,7 @@ def fit(
     hi = np.array([fam.parameters[p][2] for p in free])
     x0 = np.clip([first[p] for p in free], lo, hi)
 
-    t, s = table.brdf[..., channel], table.stderr[..., channel]
+    t, s = table.brdf[..., channel], table.errors(error)[..., channel]
     mask = _bin_mask(table, theta_max)
     P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
     # an empty bin's error bar is 0; one ray more would make it 1 / (rays P_j)
@@ -491,7 +534,10 @@ def fit(
     J = result.jac
     with np.errstate(invalid="ignore", divide="ignore"):
         A = np.linalg.pinv(J.T @ J)
-        cov = A @ (J.T * (w * s_used) ** 2) @ J @ A
+        if error == "surface" and table.batches is not None:
+            cov = _batch_covariance(table, channel, mask, A @ J.T * w)
+        else:  # independent bins
+            cov = A @ (J.T * (w * s_used) ** 2) @ J @ A
     errors = {p: float(np.sqrt(max(cov[k, k], 0.0))) for k, p in enumerate(free)}
     values, errors = _canonical(first | dict(zip(free, map(float, result.x), strict=True)), errors)
     fitted = fam.build(**values)
@@ -505,6 +551,7 @@ def fit(
         threads=threads,
         fitted=len(free),
         grid=grid,
+        error=error,
     )
     return Fit(
         family=fam.name,
@@ -518,6 +565,24 @@ def fit(
         success=bool(result.success),
         message=str(result.message),
     )
+
+
+def _batch_covariance(table: BRDFTable, channel: int, mask: np.ndarray, response: np.ndarray) -> np.ndarray:
+    """Covariance of fitted parameters from the table's groups of surface pieces. ``-> (p, p)``
+
+    ``response (p, bins)``: how the parameters move with the table's values
+    in the fitted bins (``(J^T J)^-1 J^T diag(w)``). Group g deviates from
+    the table by ``D_g = (n_g / N)(f_g - f)`` in every bin at once, the
+    ratio-estimator deviation of :mod:`gonio.estimate`, so the parameters
+    by ``response @ D_g``, and their covariance is ``G / (G - 1) sum_g`` of
+    the outer products over the G groups that rays met.
+    """
+    f = table.brdf[..., channel]
+    share = table.batch_rays / np.maximum(table.stats["rays"], 1)[None, :]  # (G, n_in)
+    D = share[:, :, None] * (table.batches[..., channel] - f[None])  # (G, n_in, n_out)
+    moves = response @ D[:, mask].T  # (p, G)
+    G = int(np.count_nonzero(table.batch_rays[:, table.stats["done"].astype(bool)].sum(axis=1)))
+    return G / max(G - 1, 1) * moves @ moves.T
 
 
 def _data_start(fam: Family, table: BRDFTable, channel: int) -> dict:

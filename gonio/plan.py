@@ -12,14 +12,17 @@ threads.
 from __future__ import annotations
 
 import json
+import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from .effects import Optics
 from .errors import GonioError
+from .estimate import GROUPS
 from .heightfield import Heightfield
+from .realisations import BLOCK_BUDGET, MAX_BLOCKS, Pieces, surface_warnings
 from .scene import Scene, ray_cap
 
 BYTES_PER_FACET = 230  # mesh, facet planes, Embree's copy and BVH: peak RSS of a 4096^2 run over its 33.5 M facets
@@ -34,21 +37,34 @@ def _cells(section) -> int:
     return int(res) ** 2 if section["scheme"] == "shirley-chiu" else int(np.prod(res))
 
 
+def meshes_in_flight(scene: Scene) -> int:
+    """Realisations whose meshes can be alive at once: those the units in flight (threads + 1) span."""
+    cells = len(scene.incident["directions"]) if scene.incident["scheme"] == "directions" else _cells(scene.incident)
+    threads = resolve_threads(scene.simulation["threads"])
+    return min(int(scene.surface.get("realisations", 1)), 1 + math.ceil(threads / max(cells, 1)))
+
+
 def memory_needed(scene: Scene) -> dict:
     """Bytes the run will hold at its peak, from the scene's keys alone (nothing is built).
 
     A surface read from a file (``image``, ``file``) is counted when read; its
-    grid is not known before.
+    grid is not known before. With realisations, only the meshes in flight
+    (:func:`meshes_in_flight`) are counted, and the sums of the cells waiting
+    for their other realisations.
     """
     n_in, n_out = _cells(scene.incident), _cells(scene.receiver)
     C = len(Optics.from_effects(scene.effects).channels)
     res = scene.surface.get("resolution")
     samples = 0 if res is None else int(np.prod(res)) if isinstance(res, (list, tuple)) else int(res) ** 2
-    per_cell = 2 * (2 if scene.effects["transmission"] else 1) * n_out * C  # estimate and error (BRDF, BTDF)
+    bins = (2 if scene.effects["transmission"] else 1) * n_out * C  # BRDF (and BTDF) bins of one cell
+    threads = resolve_threads(scene.simulation["threads"])
+    tally = 8 * min(BLOCK_BUDGET, MAX_BLOCKS**2 * bins)  # the sums per piece of one batch of rays
+    sums = 8 * n_in * (4 * bins + GROUPS * n_out * C) if scene.surface.get("realisations", 1) > 1 else 0
     return {
         "surface": BYTES_PER_SAMPLE * samples,
-        "mesh": BYTES_PER_FACET * 2 * samples,
-        "table": 8 * (n_in * per_cell + 16 * (n_in + n_out)),
+        "mesh": BYTES_PER_FACET * 2 * samples * meshes_in_flight(scene),
+        "table": 8 * (3 * n_in * bins + 16 * (n_in + n_out)) + 4 * GROUPS * n_in * n_out * C + sums,
+        "tallies": tally * (3 * threads + 1),
     }
 
 
@@ -84,6 +100,7 @@ def sweep_memory_needed(scenes: list[Scene]) -> dict:
         "surface": max(surfaces) + sum(surfaces) * 8 // BYTES_PER_SAMPLE,
         "mesh": sum(sorted((n["mesh"] for n in needs), reverse=True)[:2]),
         "table": sum(n["table"] for n in needs),
+        "tallies": max(n["tallies"] for n in needs),
     }
 
 
@@ -125,16 +142,67 @@ class Plan:
     rays: tuple[int, int]  # fewest and most primary rays of the run (equal without target_error)
     memory: dict
     threads: int
+    realisations: int = 1
+    target: dict | None = None  # target_error and its kind, when the run aims at one
+    surface: dict = field(default_factory=dict)  # Pieces.to_dict(): where the surface error comes from
+    warnings: list = field(default_factory=list)  # realisations.surface_warnings
     calibration: dict | None = None
     seconds: tuple[float, float] | None = None
+    advice: list = field(default_factory=list)  # what would reach a surface-error target that rays cannot
 
     def calibrated(self, calibration: dict) -> Plan:
-        """With the time of the run estimated from a calibration (:func:`gonio.simulate.calibrate`)."""
-        rate, setup = calibration["rays_per_second"], calibration["setup_seconds"]
-        lo, hi = self.rays
+        """With the time of the run estimated from a calibration (:func:`gonio.simulate.calibrate`).
+
+        Every realisation pays the setup (surface, mesh, Embree scene) once.
+        With a surface-error target, also what would reach it if more rays
+        cannot (:attr:`advice`).
+        """
         self.calibration = calibration
-        self.seconds = (setup + lo / (rate * self.threads), setup + hi / (rate * self.threads))
+        self.seconds = tuple(self._seconds(rays, self.realisations) for rays in self.rays)
+        self.advice = self._advice()
         return self
+
+    def _seconds(self, rays: int, realisations: int, area: float = 1.0) -> float:
+        """Time of ``rays`` primary rays on ``realisations`` surfaces of ``area`` times this one's, calibrated."""
+        c = self.calibration
+        return realisations * area * c["setup_seconds"] + rays / (c["rays_per_second"] * self.threads)
+
+    def _advice(self) -> list[str]:
+        """With a surface-error target: whether rays can reach it, and if not, what would (with its time).
+
+        The calibration's two cells tell the surface part of the error one
+        realisation leaves (``surface_floor``) and the Monte Carlo part at
+        the calibration's rays. The surface part falls as 1/sqrt of the
+        surface traced (realisations, or the area of one period at the same
+        sampling); the Monte Carlo part as 1/sqrt(rays).
+        """
+        c, t = self.calibration, self.target
+        if t is None or t["kind"] != "surface" or not c.get("surface_floor"):
+            return []
+        target, N = t["value"], self.realisations
+        floor1 = max(c["surface_floor"])  # one realisation's surface part
+        floor = floor1 / math.sqrt(N)
+        if floor <= target:
+            return [f"target {target:.2%} (surface error): reachable; the surface part is about {floor:.2%}"]
+        rays_c = c["rays"] / len(c["cells"])
+        mc_c = max(
+            math.sqrt(max(e * e - f * f, 0.0)) for e, f in zip(c["surface_error"], c["surface_floor"], strict=True)
+        )
+        need = math.ceil(2 * N * (floor / target) ** 2)  # the surface part to target / sqrt(2) ...
+        rays = max(self.rays[0] // self.incident_cells, math.ceil(rays_c * (mc_c * math.sqrt(2) / target) ** 2))
+        total = rays * self.incident_cells  # ... and the Monte Carlo part too
+        factor = need / N
+        res = self.surface.get("resolution")
+        grow = math.sqrt(factor)
+        return [
+            f"target {target:.2%} (surface error): more rays cannot reach it; the surface part alone is about "
+            f"{floor:.2%} with {N} realisation{'s' if N > 1 else ''}",
+            f"  surface.realisations = {need} with rays_per_cell = {rays:,} would (about "
+            f"{self._seconds(total, need):,.0f} s)",
+            f"  or a period {grow:.2f} x as long at the same sampling (surface.size x {grow:.2f}"
+            + (f", surface.resolution {res} -> {math.ceil(res * grow)}" if isinstance(res, int) else "")
+            + f") with {N} realisation{'s' if N > 1 else ''} (about {self._seconds(total, N, factor):,.0f} s)",
+        ]
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -147,7 +215,8 @@ class Plan:
         out = [f"{'on ' if s.on else 'off'}  {s.name:20s} {s.detail}" for s in self.stages]
         lo, hi = self.rays
         rays = f"{lo:,}" if lo == hi else f"{lo:,} to {hi:,}"
-        out.append(f"budget: {rays} primary rays over {self.incident_cells} incident cells")
+        on = f" on {self.realisations} realisations" if self.realisations > 1 else ""
+        out.append(f"budget: {rays} primary rays over {self.incident_cells} incident cells{on}")
         mb = {k: v / 2**20 for k, v in self.memory.items()}
         out.append("memory: " + ", ".join(f"{k} {v:,.1f} MiB" for k, v in mb.items()))
         if self.calibration is not None:
@@ -160,6 +229,8 @@ class Plan:
             s_lo, s_hi = self.seconds
             when = f"{s_lo:,.1f} s" if lo == hi else f"{s_lo:,.1f} to {s_hi:,.1f} s"
             out.append(f"time: about {when} on {self.threads} threads (linear scaling assumed)")
+            out.extend(self.advice)
+        out.extend(f"warning: {w}" for w in self.warnings)
         return out
 
 
@@ -168,10 +239,11 @@ def _stage(name: str, on: bool, detail_on, detail_off: str) -> Stage:
     return Stage(name, bool(on), detail_on() if on else detail_off)
 
 
-def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None) -> Plan:
+def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: Pieces | None = None) -> Plan:
     """The plan of ``scene``, whose rays are traced ``batch`` at a time per thread.
 
-    ``hf``: the scene's heightfield if already built (it is built otherwise).
+    ``hf``: the scene's heightfield (realisation 0) if already built (it is
+    built otherwise); ``pieces``: its pieces, if already known.
     """
     check_memory(scene)
     sim, eff = scene.simulation, scene.effects
@@ -186,13 +258,28 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None) -> Plan:
     cells = len(scene.incident_cells())
     budget = (cells * rays, cells * (ray_cap(sim) if target else rays))
     threads = resolve_threads(sim["threads"])
+    N = int(scene.surface.get("realisations", 1))
+    if pieces is None:
+        pieces = Pieces.of(scene, hf, outgoing.n * C * (2 if optics.transmission else 1))
     names = [str(c) for c in optics.channels]
     bounces, sobol, iso = sim["max_bounces"], sim["sampler"] == "sobol", eff["symmetry"] == "isotropic"
-    per_cell = f"{rays:,} rays per batch to {target:.2%} error" if target else f"{rays:,} rays per cell"
+    kind = sim.get("target_error_kind", "mc")
+    of = "surface" if kind == "surface" else "Monte Carlo"
+    per_cell = f"{rays:,} rays per round to {target:.2%} {of} error" if target else f"{rays:,} rays per cell"
     periodic = "periodic" if hf.periodic else "finite patch"
     stages = [
         Stage("surface", True, f"{scene.surface['generator']} {nx} x {ny}: {facets:,} facets, {periodic}"),
         Stage("tracing", True, f"{cells} of {incident.n} incident x {outgoing.n} outgoing cells, {per_cell}"),
+        _stage(
+            "realisations",
+            N > 1,
+            lambda: (
+                f"{N} independent surfaces, {rays // N:,} rays per cell each; "
+                f"{meshes_in_flight(scene)} meshes alive at a time"
+            ),
+            "one surface",
+        ),
+        Stage("surface error", pieces.estimable and pieces.kind != "deterministic", pieces.describe()),
         _stage(
             "multiple scattering",
             bounces > 1,
@@ -238,12 +325,28 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None) -> Plan:
         ),
     ]
     weights = batch * C * 8 * 3 if optics.weighted else 0
+    need = memory_needed(scene)
     memory = {
-        "table": 8 * incident.n * C * (2 * outgoing.n + sim["max_bounces"] + 8),
-        "mesh": BYTES_PER_FACET * facets,
+        "table": need["table"],
+        "mesh": BYTES_PER_FACET * facets * meshes_in_flight(scene),
         "rays in flight": threads * (batch * 8 * 16 + weights),
+        "tallies": 8 * pieces.per_realisation * outgoing.n * C * (2 if optics.transmission else 1) * (3 * threads + 1),
     }
-    return Plan(stages, cells, outgoing.n, C, facets, budget, memory, threads)
+    surface = pieces.to_dict() | {"resolution": scene.surface.get("resolution")}
+    return Plan(
+        stages,
+        cells,
+        outgoing.n,
+        C,
+        facets,
+        budget,
+        memory,
+        threads,
+        realisations=N,
+        target=None if target is None else {"value": target, "kind": kind},
+        surface=surface,
+        warnings=surface_warnings(scene, hf, pieces),
+    )
 
 
 def resolve_threads(threads: int) -> int:

@@ -24,6 +24,7 @@ from .binning import Partition, make_partition
 from .effects import MATERIALS
 from .errors import GonioError
 from .heightfield import BOUNDARIES, Heightfield
+from .realisations import RANDOM, realisation_seed
 
 # -- value checks: each returns the clean value or raises ValueError("must be ...")
 
@@ -162,6 +163,7 @@ _SURFACE = {
         "rms_height": (_float(0.0), None),
         "rotation": (_degrees, 0.0),
         "seed": (_int(0), 0),
+        "realisations": (_int(1, 1 << 16), 1),
     },
     "brushed": {
         **_GRID,
@@ -172,6 +174,7 @@ _SURFACE = {
         "noise_correlation_length": (_positive, None),
         "seed": (_int(0), 0),
         "rotation": (_degrees, 0.0),
+        "realisations": (_int(1, 1 << 16), 1),
     },
     "v_grooves": {
         "facet_angle": (_facet_angle, 45.0),
@@ -194,6 +197,7 @@ _SURFACE = {
         "long_cutoff": (_positive, None),
         "short_cutoff": (_positive, None),
         "seed": (_int(0), 0),
+        "realisations": (_int(1, 1 << 16), 1),
     },
     "image": dict(_MEASURED),
     "file": {**_MEASURED, "dataset": (_string, None)},
@@ -224,6 +228,7 @@ _SECTIONS = {
         "target_error": (_float(0.0, 1.0, lo_open=True, hi_open=True), None),
         "max_rays_per_cell": (_int(1, 10**11), None),
         "sampler": (_choice("random", "sobol"), "random"),
+        "target_error_kind": (_choice("mc", "surface"), None),  # default "mc"
     },
     "effects": {
         "fresnel": (_choice("none", "schlick", "dielectric", "conductor"), "none"),
@@ -271,6 +276,16 @@ def _check_surface(raw: Mapping, base_dir: Path) -> dict:
             f"scene key surface.generator = {generator!r}: must be one of {', '.join(map(repr, _SURFACE))}"
         )
     spec = dict(_SURFACE[generator])
+    if raw.get("realisations") == 1 and "realisations" not in spec and type(raw["realisations"]) is int:
+        raw = {k: v for k, v in raw.items() if k != "realisations"}  # one patch is one realisation
+    if "realisations" in raw and "realisations" not in spec:
+        what = (
+            "one measured patch" if generator in _MEASURED_GENERATORS else "not random: every realisation is the same"
+        )
+        raise GonioError(
+            f"scene key surface.realisations = {raw['realisations']!r}: a {generator!r} surface is {what}; "
+            f"realisations apply to the random generators {', '.join(map(repr, RANDOM))}"
+        )
     if generator in _MEASURED_GENERATORS:
         spec["boundary"] = (_choice(*BOUNDARIES), "periodic")
         if raw.get("boundary") == "finite":
@@ -329,13 +344,34 @@ def _check_budget(sim: dict) -> None:
         if "target_error" in sim:
             raise GonioError("sampler = 'sobol' runs a fixed number of rays; target_error is for sampler = 'random'")
     if "target_error" not in sim:
-        if "max_rays_per_cell" in sim:
-            raise GonioError("scene key simulation.max_rays_per_cell applies to runs with simulation.target_error")
+        for key in ("max_rays_per_cell", "target_error_kind"):
+            if key in sim:
+                raise GonioError(f"scene key simulation.{key} applies to runs with simulation.target_error")
         return
     cap = ray_cap(sim)
     if cap < sim["rays_per_cell"]:
         raise GonioError(
             f"simulation.max_rays_per_cell = {cap} is below rays_per_cell = {sim['rays_per_cell']} (the first batch)"
+        )
+
+
+def _check_realisations(surface: dict, sim: dict) -> None:
+    """Each realisation takes its share of a cell's rays: at least one, and for Sobol rays 16 x a power of 2."""
+    N = surface.get("realisations", 1)
+    if N == 1:
+        return
+    if sim["rays_per_cell"] < N:
+        raise GonioError(
+            f"simulation.rays_per_cell = {sim['rays_per_cell']:,} is the total over surface.realisations = {N}; "
+            "give each realisation at least one ray"
+        )
+    share = sim["rays_per_cell"] // N
+    if sim["sampler"] == "sobol" and (
+        sim["rays_per_cell"] % N or share % SOBOL_REPLICATES or share & (share - 1) or share < 32
+    ):
+        raise GonioError(
+            f"sampler = 'sobol' with surface.realisations = {N}: each realisation's share of rays_per_cell "
+            f"({sim['rays_per_cell']:,} / {N}) must be 16 x a power of 2"
         )
 
 
@@ -445,6 +481,7 @@ class Scene:
         _check_effects(checked["effects"])
         _check_symmetry(checked["effects"], checked["incident"])
         _check_budget(checked["simulation"])
+        _check_realisations(surface, checked["simulation"])
         return cls(_freeze(surface), *(_freeze(checked[name]) for name in _SECTIONS), source=source)
 
     @classmethod
@@ -501,11 +538,14 @@ class Scene:
 
     # -- what the scene describes --------------------------------------------
 
-    def heightfield(self) -> Heightfield:
-        """Build the surface the scene names."""
+    def heightfield(self, realisation: int = 0) -> Heightfield:
+        """Build the surface the scene names: its realisation ``realisation`` (:mod:`gonio.realisations`)."""
         s = {k: list(v) if isinstance(v, tuple) else v for k, v in self.surface.items()}
         generator = s.pop("generator")
         s.pop("margin", None)
+        s.pop("realisations", None)
+        if "seed" in s:
+            s["seed"] = realisation_seed(s["seed"], realisation)
         return _GENERATORS[generator](**s)
 
     def incident_partition(self) -> Partition:

@@ -38,6 +38,7 @@ from .heightfield import Heightfield, seam_jump
 from .mesh import Tile, build_tile
 from .microfacet import GGX, Beckmann
 from .plan import resolve_threads
+from .realisations import correlation_lengths
 from .tracer import Tracer
 from .vec import principal_axes, spherical
 
@@ -103,34 +104,12 @@ def surface_stats(hf: Heightfield, tile: Tile | None = None) -> SurfaceStats:
         alpha=(float(np.sqrt(2 * cov[0, 0])), float(np.sqrt(2 * cov[1, 1]))),
         alpha_principal=(float(np.sqrt(2 * max(var_u, 0))), float(np.sqrt(2 * max(var_v, 0)))),
         rotation_deg=float(np.degrees(rotation)),
-        correlation_length=_correlation_lengths(h, hf.spacing, hf.periodic),
+        correlation_length=correlation_lengths(h, hf.spacing, hf.periodic),
         seam_jump=seam_jump(hf.height) if hf.periodic else None,
         facets=len(area),
         facet_area=float(area.sum()),
         projected_area=float(w.sum()),
     )
-
-
-def _correlation_lengths(h: np.ndarray, spacing, periodic: bool) -> tuple[float, float]:
-    """Lags along x and y at which the height autocorrelation falls to 1/e (linear interpolation)."""
-    ny, nx = h.shape
-    if periodic:
-        acf = np.fft.irfft2(np.abs(np.fft.rfft2(h)) ** 2, s=h.shape)
-    else:  # zero-padded, divided by the number of overlapping pairs at each lag
-        shape = (2 * ny, 2 * nx)
-        acf = np.fft.irfft2(np.abs(np.fft.rfft2(h, s=shape)) ** 2, s=shape)
-        acf /= np.fft.irfft2(np.abs(np.fft.rfft2(np.ones_like(h), s=shape)) ** 2, s=shape).clip(min=1)
-    lengths = []
-    for profile, step in ((acf[0, : nx // 2 + 1], spacing[0]), (acf[: ny // 2 + 1, 0], spacing[1])):
-        rho = profile / profile[0] if profile[0] > 0 else np.ones_like(profile)
-        below = np.flatnonzero(rho < np.exp(-1))
-        if len(below) == 0:
-            lengths.append(float("nan"))
-            continue
-        i = below[0]
-        frac = (rho[i - 1] - np.exp(-1)) / (rho[i - 1] - rho[i])
-        lengths.append(float((i - 1 + frac) * step))
-    return (lengths[0], lengths[1])
 
 
 # -- the normal distribution -------------------------------------------------

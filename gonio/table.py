@@ -18,6 +18,7 @@ and an atomic rename.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from contextlib import contextmanager
@@ -31,6 +32,7 @@ from scipy.special import chdtrc
 
 from .binning import Directions, Partition, make_partition
 from .errors import GonioError
+from .estimate import GROUPS, relative_error
 from .vec import rotate_z
 
 FORMAT = "gonio.brdf"
@@ -55,13 +57,15 @@ def _compact(src: h5py.File, dst: h5py.File) -> None:
         src.copy(src[name], dst, name=name)
 
     def copy(name, obj):
-        if not isinstance(obj, h5py.Dataset) or name.startswith(("channels", "incident", "outgoing")):
+        if not isinstance(obj, h5py.Dataset) or name.startswith(("channels", "incident", "outgoing", "accumulated")):
             return
         values = obj[()]
         # Per-cell rows of /brdf and by_bounce are chunked one incident cell each; small books stay plain.
         extra = {}
-        if values.ndim == 3:
-            extra = dict(chunks=(1, *values.shape[1:]), compression="gzip", compression_opts=4, shuffle=True)
+        if values.ndim >= 3:
+            cell = (values.shape[0], 1) if name.startswith("surface_batches") else (1,)  # batches: (G, n_in, ...)
+            chunks = (*cell, *values.shape[len(cell) :])
+            extra = dict(chunks=chunks, compression="gzip", compression_opts=4, shuffle=True)
         dst.create_dataset(name, data=values, **extra)
 
     src.visititems(copy)
@@ -105,25 +109,6 @@ def chi_square(z: np.ndarray, fitted: int = 0) -> dict:
     }
 
 
-def relative_error(brdf: np.ndarray, stderr: np.ndarray, P: np.ndarray, mass: float = 0.9) -> np.ndarray:
-    """Largest relative stderr among the bins that hold ``mass`` of each cell's reflected energy.
-
-    Bins are taken in order of decreasing energy ``f_ij P_j`` until their sum
-    reaches ``mass`` of the cell's total. ``(n_in, n_out, C) -> (n_in, C)``;
-    nan where nothing was reflected.
-    """
-    energy = brdf * P[None, :, None]
-    order = np.argsort(-energy, axis=1)
-    e = np.take_along_axis(energy, order, axis=1)
-    rel = np.divide(stderr, brdf, out=np.full_like(brdf, np.nan), where=brdf > 0)
-    rel = np.take_along_axis(rel, order, axis=1)
-    total = e.sum(axis=1, keepdims=True)
-    before = np.cumsum(e, axis=1) - e  # energy in the bins ranked above
-    inside = (before < mass * total) & (e > 0)
-    out = np.where(inside, rel, -np.inf).max(axis=1)
-    return np.where(np.isfinite(out), out, np.nan)
-
-
 @dataclass(frozen=True)
 class Reciprocity:
     """How far ``f_ij`` is from ``f_ji``, absolutely and in units of the error bars.
@@ -153,15 +138,32 @@ class BRDFTable:
     Attributes
     ----------
     brdf, stderr : (n_in, n_out, n_channels) float
-        f_ij in 1/sr and its standard error. A bin no ray reached holds 0 with
+        f_ij in 1/sr and its Monte Carlo standard error, for this exact
+        surface (:mod:`gonio.estimate`). A bin no ray reached holds 0 with
         stderr 0; its 95% upper bound is ``3 / (rays * P_j)``.
+    stderr_surface : (n_in, n_out, n_channels) float or None
+        The standard error of f_ij as an estimate of the material, the random
+        process the surface is drawn from (Monte Carlo included); nan where
+        the surface has too few independent pieces to tell
+        (``surface_error`` says which); None in tables older than it.
     channels : (n_channels,) wavelengths in nm, or names
     incident, outgoing : Partition
     energy : dict of (n_in, n_channels) arrays, ``ENERGY_TERMS`` plus "by_bounce"
         ``(n_in, max_bounces, n_channels)``; the terms of one cell sum to 1.
+    energy_stderr_surface : dict of arrays shaped as ``energy``
+        Their surface standard errors (``reflected`` is the albedo's).
+    batches : (GROUPS, n_in, n_out, n_channels) float32 or None
+        f_ij from each of :data:`gonio.estimate.GROUPS` fixed groups of
+        pieces of surface alone, the same groups for every incident cell, and
+        ``batch_rays (GROUPS, n_in)`` the rays that met them: the covariance
+        of the surface error between bins (for fits).
     stats : dict of (n_in,) arrays: rays, segments, seconds, done
     scene : str
         The resolved scene as TOML.
+    warnings : list of str
+        What was wrong with the surface (:func:`gonio.realisations.surface_warnings`).
+    surface_error : dict
+        Where the surface error comes from (:meth:`gonio.realisations.Pieces.to_dict`).
     """
 
     brdf: np.ndarray
@@ -176,6 +178,13 @@ class BRDFTable:
     symmetry: str = "none"  # "isotropic": rings of incidence, outgoing azimuth phi_o - phi_i
     btdf: np.ndarray | None = None  # (n_in, n_out, C) transmission, outgoing cells mirrored below the surface
     btdf_stderr: np.ndarray | None = None
+    stderr_surface: np.ndarray | None = None
+    btdf_stderr_surface: np.ndarray | None = None
+    energy_stderr_surface: dict = field(default_factory=dict)
+    batches: np.ndarray | None = None
+    batch_rays: np.ndarray | None = None
+    warnings: list = field(default_factory=list)
+    surface_error: dict = field(default_factory=dict)
     complete: bool = True
     created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
     version: str = field(default_factory=gonio_version)
@@ -193,18 +202,27 @@ class BRDFTable:
         table_stats["rays"] = np.zeros(n_in, np.int64)
         table_stats["segments"] = np.zeros(n_in, np.int64)
         table_stats["done"] = np.zeros(n_in, bool)
+
+        def per_bin():
+            return np.zeros((n_in, n_out, nc))
+
         return cls(
-            brdf=np.zeros((n_in, n_out, nc)),
-            stderr=np.zeros((n_in, n_out, nc)),
+            brdf=per_bin(),
+            stderr=per_bin(),
+            stderr_surface=per_bin(),
             channels=channels,
             incident=incident,
             outgoing=outgoing,
             energy=energy,
+            energy_stderr_surface={term: np.zeros_like(values) for term, values in energy.items()},
+            batches=np.zeros((GROUPS, n_in, n_out, nc), np.float32),
+            batch_rays=np.zeros((GROUPS, n_in)),
             stats=table_stats,
             scene=scene,
             complete=False,
-            btdf=np.zeros((n_in, n_out, nc)) if transmission else None,
-            btdf_stderr=np.zeros((n_in, n_out, nc)) if transmission else None,
+            btdf=per_bin() if transmission else None,
+            btdf_stderr=per_bin() if transmission else None,
+            btdf_stderr_surface=per_bin() if transmission else None,
         )
 
     # -- derived quantities ---------------------------------------------------
@@ -213,21 +231,51 @@ class BRDFTable:
         """Directional-hemispherical reflectance of each incident cell: ``sum_j f_ij P_j``. ``(n_in, n_channels)``"""
         return np.einsum("ijc,j->ic", self.brdf, self.outgoing.projected_solid_angle)
 
-    def albedo_stderr(self) -> np.ndarray:
-        """Standard error of :meth:`albedo`, ``sqrt(sum_j (s_ij P_j)^2)``. ``(n_in, n_channels)``
+    def albedo_stderr(self, error: str = "mc") -> np.ndarray:
+        """Standard error of :meth:`albedo`. ``(n_in, n_channels)``
 
-        Conservative: the bins of one cell share its rays, and their negative
-        covariance (a ray in one bin is missing from the others) is left out.
+        ``error="mc"``: ``sqrt(sum_j (s_ij P_j)^2)``, conservative: the bins of
+        one cell share its rays, and their negative covariance (a ray in one
+        bin is missing from the others) is left out. ``"surface"``: the
+        surface error of the reflected energy, from the pieces of surface.
         """
+        if error == "surface":
+            self.errors("surface")  # refuses a table that has none
+            return self.energy_stderr_surface["reflected"]
         return np.sqrt(np.einsum("ijc,j->ic", self.stderr**2, self.outgoing.projected_solid_angle**2))
+
+    @property
+    def has_surface_error(self) -> bool:
+        """Whether the table knows its surface error (a new enough table, on a surface with enough pieces)."""
+        return self.stderr_surface is not None and bool(self.surface_error.get("estimable", False))
+
+    def errors(self, error: str = "mc") -> np.ndarray:
+        """The standard errors of :attr:`brdf` of one kind: "mc" (this surface) or "surface" (the material)."""
+        if error == "mc":
+            return self.stderr
+        if error != "surface":
+            raise GonioError(f"error = {error!r}: must be 'mc' (Monte Carlo) or 'surface' (the material)")
+        if self.stderr_surface is None:
+            raise GonioError("the table has no surface error (written by a gonio older than /stderr_surface)")
+        if not self.has_surface_error:
+            raise GonioError(f"the table has no surface error: {self.surface_error.get('note', 'unknown why')}")
+        return self.stderr_surface
+
+    def default_error(self) -> str:
+        """The error comparisons use unless told: "surface" where the table knows it, else "mc"."""
+        return "surface" if self.has_surface_error else "mc"
 
     def energy_closure(self) -> np.ndarray:
         """``reflected + absorbed + trapped + unresolved (+ transmitted) - 1`` per cell. ``(n_in, n_channels)``"""
         return sum(self.energy[t] for t in self.energy if t != "by_bounce") - 1.0
 
-    def relative_error(self, mass: float = 0.9) -> np.ndarray:
-        """:func:`relative_error` of every incident cell. ``(n_in, n_channels)``"""
-        return relative_error(self.brdf, self.stderr, self.outgoing.projected_solid_angle, mass)
+    def relative_error(self, mass: float = 0.9, error: str = "mc") -> np.ndarray:
+        """:func:`gonio.estimate.relative_error` of every incident cell, of one kind of error. ``(n_in, n_channels)``"""
+        return relative_error(self.brdf, self.errors(error), self.outgoing.projected_solid_angle, mass)
+
+    def surface_part(self) -> np.ndarray:
+        """The surface error with the Monte Carlo part taken out: what more rays cannot lower. ``(n_in, n_out, C)``"""
+        return np.sqrt(np.maximum(self.errors("surface") ** 2 - self.stderr**2, 0.0))
 
     def rays_per_bin(self) -> np.ndarray:
         """Rays that reached each bin, ``f_ij P_j x rays_i`` (exact for unit weights). ``(n_in, n_out, C)``"""
@@ -273,9 +321,9 @@ class BRDFTable:
         """
         return self._lookup(self.brdf, wi, wo)
 
-    def stderr_at(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-        """The standard error of :meth:`eval` at the same directions."""
-        return self._lookup(self.stderr, wi, wo)
+    def stderr_at(self, wi: np.ndarray, wo: np.ndarray, error: str = "mc") -> np.ndarray:
+        """The standard error of :meth:`eval` at the same directions, of one kind (:meth:`errors`)."""
+        return self._lookup(self.errors(error), wi, wo)
 
     def _lookup(self, values: np.ndarray, wi, wo) -> np.ndarray:
         wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
@@ -323,6 +371,11 @@ class BRDFTable:
         if channels.dtype.kind in "SO":
             channels = np.array([c.decode() if isinstance(c, bytes) else c for c in channels])
         energy = {name: f["energy"][name][()] for name in f["energy"]}
+
+        def optional(name):
+            return f[name][()] if name in f else None
+
+        surface_energy = f.get("energy_stderr_surface")
         return cls(
             brdf=f["brdf"][()],
             stderr=f["stderr"][()],
@@ -333,8 +386,15 @@ class BRDFTable:
             stats={name: f["stats"][name][()] for name in f["stats"]},
             scene=str(f.attrs["scene"]),
             plan=str(f.attrs.get("plan", "")),
-            btdf=f["btdf"][()] if "btdf" in f else None,
-            btdf_stderr=f["btdf_stderr"][()] if "btdf_stderr" in f else None,
+            btdf=optional("btdf"),
+            btdf_stderr=optional("btdf_stderr"),
+            stderr_surface=optional("stderr_surface"),
+            btdf_stderr_surface=optional("btdf_stderr_surface"),
+            energy_stderr_surface={} if surface_energy is None else {k: v[()] for k, v in surface_energy.items()},
+            batches=optional("surface_batches/brdf"),
+            batch_rays=optional("surface_batches/rays"),
+            warnings=json.loads(f.attrs.get("warnings", "[]")),
+            surface_error=json.loads(f.attrs.get("surface_error", "{}")),
             symmetry=str(f.attrs.get("symmetry", "none")),
             complete=bool(f.attrs["complete"]),
             created=str(f.attrs["created"]),
@@ -356,10 +416,14 @@ class TableWriter:
 
     Open an existing partial file with ``resume=True`` to add cells to it.
     Used as a context manager: leaving it without :meth:`finish` keeps the
-    partial file (for ``--resume``) and never touches ``NAME``.
+    partial file (for ``--resume``) and never touches ``NAME``. ``moments``:
+    for a run with realisations, a :class:`gonio.estimate.Moments` of the
+    shapes a cell's sums have; the file then keeps, per cell, the sums of the
+    realisations it has in two slots (``/accumulated``, dropped from the
+    final table).
     """
 
-    def __init__(self, path: Path | str, table: BRDFTable, resume: bool = False):
+    def __init__(self, path: Path | str, table: BRDFTable, resume: bool = False, moments=None):
         self.path = Path(path)
         self.tmp = partial_path(self.path)
         if resume:
@@ -379,11 +443,10 @@ class TableWriter:
         if table.plan:
             f.attrs["plan"] = table.plan
         f.attrs["symmetry"] = table.symmetry
+        f.attrs["warnings"] = json.dumps(table.warnings)
+        f.attrs["surface_error"] = json.dumps(table.surface_error)
         # Every dataset contiguous and written in full now: later writes change no metadata.
-        cells = {"brdf": table.brdf, "stderr": table.stderr}
-        if table.btdf is not None:
-            cells.update(btdf=table.btdf, btdf_stderr=table.btdf_stderr)
-        for name, values in cells.items():
+        for name, values in _per_cell(table).items():
             f.create_dataset(name, data=np.zeros_like(values))
         channels = table.channels
         f["channels"] = channels.astype(h5py.string_dtype()) if channels.dtype.kind in "UO" else channels
@@ -393,10 +456,13 @@ class TableWriter:
             g.attrs["resolution"] = np.asarray(part.resolution, dtype=np.int64)
             for key, values in part.arrays().items():
                 g[key] = values
-        for term, values in table.energy.items():
-            f.create_dataset(f"energy/{term}", data=np.zeros_like(values))
         for name, values in table.stats.items():
             f.create_dataset(f"stats/{name}", data=np.zeros_like(values))
+        if moments is not None:
+            n_in = table.incident.n
+            for name, values in moments.arrays().items():
+                f.create_dataset(f"accumulated/{name}", data=np.zeros((2, n_in, *np.shape(values))))
+            f.create_dataset("accumulated/folded", data=np.zeros(n_in, np.int64))
         f.flush()
 
     def done(self) -> np.ndarray:
@@ -406,28 +472,60 @@ class TableWriter:
     def read_cell(self, table: BRDFTable, i: int) -> None:
         """Copy incident cell ``i`` from the file into ``table`` (for resume)."""
         f = self.file
-        table.brdf[i], table.stderr[i] = f["brdf"][i], f["stderr"][i]
-        if table.btdf is not None:
-            table.btdf[i], table.btdf_stderr[i] = f["btdf"][i], f["btdf_stderr"][i]
-        for term in table.energy:
-            table.energy[term][i] = f["energy"][term][i]
+        for name, values in _per_cell(table).items():
+            if name.startswith("surface_batches/"):
+                values[:, i] = f[name][:, i]
+            else:
+                values[i] = f[name][i]
         for name in table.stats:
             table.stats[name][i] = f["stats"][name][i]
 
     def write_cell(self, table: BRDFTable, i: int) -> None:
         """Store incident cell ``i`` of ``table``, flush it, then mark it done (a kill between leaves it not done)."""
         f = self.file
-        f["brdf"][i], f["stderr"][i] = table.brdf[i], table.stderr[i]
-        if table.btdf is not None:
-            f["btdf"][i], f["btdf_stderr"][i] = table.btdf[i], table.btdf_stderr[i]
-        for term, values in table.energy.items():
-            f["energy"][term][i] = values[i]
+        for name, values in _per_cell(table).items():
+            if name.startswith("surface_batches/"):
+                f[name][:, i] = values[:, i]
+            else:
+                f[name][i] = values[i]
         for name, values in table.stats.items():
             if name != "done":
                 f["stats"][name][i] = values[i]
         f.flush()
         f["stats/done"][i] = True
         f.flush()
+
+    def folded(self) -> np.ndarray:
+        """Realisations already added into each cell's sums (``/accumulated/folded``). ``(n_in,) int``"""
+        return self.file["accumulated/folded"][()]
+
+    def write_moments(self, i: int, realisations: int, moments) -> None:
+        """Cell ``i``'s sums over its first ``realisations``: into the slot not in use, flushed, then the count.
+
+        The slot is ``realisations % 2``, so the sums the count names stay
+        whole until the new ones are: a kill at any instant leaves one or the other.
+        """
+        f, slot = self.file, realisations % 2
+        for name, values in moments.arrays().items():
+            f[f"accumulated/{name}"][slot, i] = values
+        f.flush()
+        f["accumulated/folded"][i] = realisations
+        f.flush()
+
+    def read_moments(self, i: int):
+        """Cell ``i``'s sums as :meth:`write_moments` last wrote them."""
+        from .estimate import Moments
+
+        f = self.file
+        slot = int(f["accumulated/folded"][i]) % 2
+        arrays = {}
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset) and name != "folded":
+                arrays[name] = obj[slot, i]
+
+        f["accumulated"].visititems(visit)
+        return Moments.from_arrays(arrays)
 
     def finish(self, complete: bool = True) -> None:
         """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file."""
@@ -449,3 +547,20 @@ class TableWriter:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _per_cell(table: BRDFTable) -> dict[str, np.ndarray]:
+    """The table's arrays indexed by incident cell, under their HDF5 names (the batches: second axis)."""
+    out = {"brdf": table.brdf, "stderr": table.stderr}
+    optional = {
+        "stderr_surface": table.stderr_surface,
+        "btdf": table.btdf,
+        "btdf_stderr": table.btdf_stderr,
+        "btdf_stderr_surface": table.btdf_stderr_surface,
+        "surface_batches/brdf": table.batches,
+        "surface_batches/rays": table.batch_rays,
+    }
+    out |= {name: values for name, values in optional.items() if values is not None}
+    out |= {f"energy/{term}": values for term, values in table.energy.items()}
+    out |= {f"energy_stderr_surface/{term}": values for term, values in table.energy_stderr_surface.items()}
+    return out

@@ -59,8 +59,10 @@ from embreex.mesh_construction import TriangleMesh
 
 import gonio
 from gonio.mesh import build_tile
-from gonio.plan import proc_bytes
-from gonio.simulate import primary_rays, resolve_threads, trace_cell
+from gonio.plan import proc_bytes, resolve_threads
+from gonio.rays import primary_rays
+from gonio.run import reuse_freed_memory
+from gonio.simulate import trace_cell
 from gonio.tracer import Tracer
 
 OUT = Path(__file__).resolve().parent.parent / "outputs"
@@ -326,6 +328,7 @@ def main() -> None:
     ap.add_argument("--one-size", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     threads = resolve_threads(args.threads)
+    reuse_freed_memory()  # as a run does
     if args.one_size:
         print(json.dumps(one_size(args.one_size, threads, args.rays, args.repeat)))
         return

@@ -53,7 +53,7 @@ SIMULATE_CASES = {
     "negative-threads": (scene_text("[simulation]\nthreads = -1\n"), ["s.toml"], "threads = -1"),
     "zero-size": (scene_text("[surface]\nsize = 0.0\n"), ["s.toml"], "surface.size"),
     "absurd-surface": (scene_text("[surface]\nresolution = 60000\n"), ["s.toml"], "scene needs about"),
-    "absurd-receiver": (scene_text("[receiver]\nresolution = 60000\n"), ["s.toml"], "table 3862.4 GiB"),
+    "absurd-receiver": (scene_text("[receiver]\nresolution = 60000\n"), ["s.toml"], "GiB (table "),
     # surfaces that cannot be read
     "nan-heightfield": (
         lambda d: (
@@ -184,5 +184,6 @@ def test_bad_tables_for_info_and_lookup(in_tmp, capsys, good_table, make, messag
 
 
 def test_bad_lookup_arguments(in_tmp, capsys, good_table):
+    capsys.readouterr()  # the table's own run (its small surface has warnings)
     assert "does not exist" in one_line_error(capsys, main(["lookup", "none.h5", "--wi", "0,0", "--wo", "0,0"]))
     assert "THETA,PHI" in one_line_error(capsys, main(["lookup", "good.h5", "--wi", "0", "--wo", "0,0"]))

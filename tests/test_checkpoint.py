@@ -12,7 +12,7 @@ import pytest
 
 import gonio
 from gonio.mesh import build_tile
-from gonio.simulate import Run
+from gonio.run import Run
 from gonio.table import BRDFTable
 from gonio.tracer import Tracer
 
@@ -112,7 +112,8 @@ def test_ctrl_c_exits_130_with_one_line_and_keeps_the_checkpoint(tmp_path):
     _out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1, err
+    lines = [line for line in err.strip().splitlines() if not line.startswith("gonio: warning: ")]  # the surface's
+    assert len(lines) == 1, err
     assert "--resume" in err
     kept = BRDFTable.load(tmp_path / "t.h5.partial").stats["done"].sum()
     assert f"{kept} finished incident cells" in err
@@ -130,7 +131,7 @@ def test_partial_file_metadata_is_fixed_once_created(tmp_path):
     assert brdf.id.get_storage_size() == brdf.nbytes
     tracer = Tracer(build_tile(run.heightfield))
     for job in run.todo()[:3]:
-        run.store(job.run(tracer))
+        run.add(job.run(tracer))
         assert os.path.getsize(run.writer.tmp) == size
     run.close()
     assert BRDFTable.load(tmp_path / "t.h5.partial").stats["done"].sum() == 3

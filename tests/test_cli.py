@@ -29,7 +29,8 @@ def test_default_scene_writes_outputs_default(in_tmp, capsys):
     assert (in_tmp / "outputs" / "default.h5").exists()
     assert "albedo" in out
     assert "M rays/s" in out
-    assert "largest relative stderr" in out
+    assert "largest relative standard error" in out
+    assert "Monte Carlo" in out and "surface" in out  # both errors, each named
     table = BRDFTable.load(in_tmp / "outputs" / "default.h5")
     assert table.brdf.shape == (64, 1024, 1)
     assert table.complete
@@ -65,6 +66,7 @@ def test_existing_output_is_refused_without_overwrite(in_tmp, capsys):
     scene = small_scene(in_tmp / "s.toml", rays=200)
     assert main(["simulate", str(scene), "-o", "t.h5", "--quiet"]) == 0
     before = (in_tmp / "t.h5").read_bytes()
+    capsys.readouterr()  # the first run's output and its small surface's warnings
     err = one_line_error(capsys, main(["simulate", str(scene), "-o", "t.h5", "--quiet", "--seed", "4"]))
     assert "exists" in err
     assert "--overwrite" in err
@@ -74,7 +76,7 @@ def test_existing_output_is_refused_without_overwrite(in_tmp, capsys):
 
 def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
     """Kill after some cells, resume: identical to an uninterrupted run with the same seed."""
-    sim = importlib.import_module("gonio.simulate")  # the module; gonio.simulate is the function
+    sim = importlib.import_module("gonio.run")
 
     scene = small_scene(in_tmp / "s.toml", rays=3000)
     assert main(["simulate", str(scene), "-o", "full.h5", "--quiet"]) == 0
@@ -82,9 +84,9 @@ def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
 
     real_store, stored = sim._store, []
 
-    def store_then_interrupt(table, result):
-        real_store(table, result)
-        stored.append(result.cell)
+    def store_then_interrupt(table, cell, estimates, moments):
+        real_store(table, cell, estimates, moments)
+        stored.append(cell)
         if len(stored) == 4:
             raise KeyboardInterrupt
 
@@ -112,9 +114,9 @@ def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
 
 def test_resume_refuses_a_different_scene(in_tmp, capsys, monkeypatch):
     scene = small_scene(in_tmp / "s.toml", rays=500)
-    sim = importlib.import_module("gonio.simulate")
+    sim = importlib.import_module("gonio.run")
     with monkeypatch.context() as patch:
-        patch.setattr(sim, "_store", lambda table, result: (_ for _ in ()).throw(KeyboardInterrupt))
+        patch.setattr(sim, "_store", lambda *cell: (_ for _ in ()).throw(KeyboardInterrupt))
         assert main(["simulate", str(scene), "-o", "p.h5", "--quiet"]) == 130
     capsys.readouterr()
     err = one_line_error(capsys, main(["simulate", str(scene), "-o", "p.h5", "--quiet", "--resume", "--seed", "9"]))

@@ -7,7 +7,8 @@ import pytest
 
 import gonio
 from gonio.cli import main
-from gonio.simulate import BATCH, simulate_many
+from gonio.run import simulate_many
+from gonio.simulate import BATCH
 from gonio.table import BRDFTable
 
 from .conftest import one_line_error
@@ -129,7 +130,7 @@ def test_a_running_scheduler_by_address_gives_the_threads_table(threads_table):
 
 
 def test_an_interrupted_sweep_keeps_finished_tables_and_resumes(in_tmp, capsys, monkeypatch):
-    sim = importlib.import_module("gonio.simulate")  # the module; gonio.simulate is the function
+    sim = importlib.import_module("gonio.run")
     (in_tmp / "s.toml").write_text(
         '[surface]\ngenerator = "gaussian"\nresolution = 32\ncorrelation_length = 0.25\n'
         "[incident]\nresolution = 2\n[receiver]\nresolution = 4\n[simulation]\nrays_per_cell = 1000\nthreads = 1\n"
@@ -140,9 +141,9 @@ def test_an_interrupted_sweep_keeps_finished_tables_and_resumes(in_tmp, capsys, 
     assert main(["sweep", "s.toml", "-o", "full", *vary]) == 0
     real_store, stored = sim._store, []
 
-    def store_then_interrupt(table, result):
-        real_store(table, result)
-        stored.append(result.cell)
+    def store_then_interrupt(table, cell, estimates, moments):
+        real_store(table, cell, estimates, moments)
+        stored.append(cell)
         if len(stored) == 6:  # the first point's 4 cells and 2 of the second's
             raise KeyboardInterrupt
 

@@ -9,7 +9,7 @@ import pytest
 import gonio
 from gonio.cli import main
 from gonio.effects import Optics
-from gonio.simulate import _Tally
+from gonio.estimate import Tally
 
 from .conftest import rough, run
 from .test_fresnel import conductor_real_form, fresnel_sin_tan
@@ -101,14 +101,14 @@ def test_without_fresnel_no_weights_are_carried(monkeypatch):
         raise AssertionError("Fresnel evaluated with fresnel = none")
 
     seen = []
-    escape = _Tally.escape
+    escape = Tally.escape
 
-    def spy(self, bounce, cells, rays, w, primary=None):
+    def spy(self, bounce, cells, rays, w, piece, primary=None):
         seen.append(w)
-        return escape(self, bounce, cells, rays, w, primary)
+        return escape(self, bounce, cells, rays, w, piece, primary)
 
     monkeypatch.setattr(Optics, "reflectance", refuse)
-    monkeypatch.setattr(_Tally, "escape", spy)
+    monkeypatch.setattr(Tally, "escape", spy)
     table = flat_table({"channels": [500.0, 600.0]}, angles=[10.0, 50.0])
     assert seen
     assert all(w is None for w in seen)

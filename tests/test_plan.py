@@ -34,6 +34,8 @@ def test_default_scene_runs_only_what_it_asks_for():
         "quasi-Monte Carlo": False,
         "transmission": False,
         "isotropic symmetry": False,
+        "realisations": False,
+        "surface error": True,
     }
     assert plan.rays == (64 * 100_000, 64 * 100_000)
     assert plan.facets == 2 * 256 * 256

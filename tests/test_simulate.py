@@ -11,6 +11,7 @@ from scipy import special, stats
 import gonio
 from gonio import Heightfield
 from gonio.mesh import build_tile
+from gonio.run import reuse_freed_memory
 from gonio.simulate import trace_cell
 from gonio.tracer import Tracer
 from gonio.vec import spherical
@@ -190,6 +191,7 @@ def test_batches_in_a_worker_thread_reuse_the_memory_of_the_last():
             trace_cell(tracer, incident, outgoing, cell, rays, 8, np.random.SeedSequence(cell))
         return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / (incident.n * rays)
 
+    reuse_freed_memory()  # as every run does when it starts
     with ThreadPoolExecutor(1) as worker:
         assert worker.submit(faults_per_ray).result() < 0.003  # 0.0009; 0.01 with glibc's adaptive thresholds
 
@@ -325,20 +327,58 @@ def test_v_grooves_follow_torrance_sparrow_masking(figure):
     )
 
 
-def test_bin_estimate_is_the_mean_and_standard_error_of_ray_scores(rng):
+def _scored_tally(rng, rays=5000, n_out=7, pieces=1):
+    """A tally of ``rays`` weighted rays escaping into random bins, from random pieces; and what went in."""
+    from gonio.estimate import Tally
+
+    bins, w = rng.integers(0, n_out, rays), rng.uniform(0.2, 1.0, (rays, 2))
+    piece = rng.integers(0, pieces, rays)
+    tally = Tally(n_out, 1, 2, pieces)
+    tally.launch(piece)
+    tally.escape(1, bins, np.arange(rays), w, piece)
+    return tally, bins, w, piece
+
+
+def test_estimates_are_the_mean_and_standard_error_of_ray_scores(rng):
     """With weights: f_j = mean score / P_j, stderr = std(score, ddof=1) / sqrt(R) / P_j."""
-    from gonio.simulate import bin_estimate
+    from gonio.estimate import Moments
 
     rays, n_out = 5000, 7
-    bins, w = rng.integers(0, n_out, rays), rng.uniform(0.2, 1.0, (rays, 2))
+    tally, bins, w, _ = _scored_tally(rng, rays, n_out)
     P = rng.uniform(0.1, 0.5, n_out)
-    sum_w = np.stack([np.bincount(bins, w[:, c], n_out) for c in range(2)], -1)
-    sum_w2 = np.stack([np.bincount(bins, w[:, c] ** 2, n_out) for c in range(2)], -1)
-    f, s = bin_estimate(sum_w, sum_w2, rays, P)
+    e = Moments.of(tally, rays, 0).estimate(P, "none")
+    f, s = e.brdf, e.stderr
     for j in range(n_out):
         score = np.where((bins == j)[:, None], w, 0.0)  # (rays, 2)
         np.testing.assert_allclose(f[j], score.mean(0) / P[j], rtol=1e-12)
         np.testing.assert_allclose(s[j], score.std(0, ddof=1) / np.sqrt(rays) / P[j], rtol=1e-9)
+    np.testing.assert_allclose(e.energy["reflected"], w.mean(0), rtol=1e-12)
+
+
+def test_surface_error_is_the_ratio_estimator_over_pieces_and_adds_up_over_units(rng):
+    """stderr_surface = sqrt(B/(B-1) sum_b (S_b - f n_b)^2) / N / P, written out here from the rays; two units add."""
+    from gonio.estimate import Moments
+
+    rays, n_out, B = 4000, 5, 12
+    parts = [_scored_tally(rng, rays, n_out, B) for _ in range(2)]
+    P = rng.uniform(0.1, 0.5, n_out)
+    both = Moments.of(parts[0][0], rays, 0) + Moments.of(parts[1][0], rays, 0, first_piece=B)
+    e = both.estimate(P, "pieces")
+    scores = np.concatenate(
+        [np.where((bins[:, None] == np.arange(n_out))[..., None], w[:, None], 0.0) for _, bins, w, _ in parts]
+    )
+    pieces = np.concatenate([piece + k * B for k, (*_, piece) in enumerate(parts)])  # (2 rays, n_out, 2) and (2 rays,)
+    N, f = len(pieces), scores.mean(0)
+    S = np.stack([scores[pieces == b].sum(0) for b in range(2 * B)])
+    n = np.bincount(pieces, minlength=2 * B)[:, None, None]
+    expected = np.sqrt(2 * B / (2 * B - 1) * ((S - f * n) ** 2).sum(0)) / N / P[:, None]
+    np.testing.assert_allclose(e.stderr_surface, np.maximum(expected, e.stderr), rtol=1e-9)
+    np.testing.assert_allclose(e.brdf, f / P[:, None], rtol=1e-12)
+    # the groups of pieces: each group's own estimate, the same pieces in every cell
+    group = np.arange(2 * B) % 16
+    for g in range(16):
+        mine = np.isin(pieces, np.flatnonzero(group == g))
+        np.testing.assert_allclose(e.batches[g], scores[mine].mean(0) / P[:, None], rtol=1e-9)
 
 
 def test_target_error_stops_at_the_target_and_its_error_bars_are_honest(figure):

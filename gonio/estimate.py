@@ -1,0 +1,377 @@
+"""The estimator: sums of ray scores, and the two error bars they give.
+
+A table entry is a mean over rays (DESIGN §3): each of the N launched rays
+scores its weight w (the power fraction it carries, per channel) in the bin
+it leaves through and 0 elsewhere, so ``f_j = (sum of scores / N) / P_j``.
+The same sums give two standard errors of that mean:
+
+- **Monte Carlo** (``/stderr``): over independent rays on *this* surface,
+  ``sqrt(sum (w - mean)^2) / N`` within each realisation (the spread of
+  the 16 scrambles for Sobol rays). The stratification of directions only
+  lowers the true error, so it errs on the safe side.
+- **Surface** (``/stderr_surface``): as an estimate of the *material*, the
+  random process the surface is one sample of, Monte Carlo noise included.
+  Rays are grouped by the piece of surface where they first meet it
+  (:mod:`gonio.realisations`: spatial blocks of every realisation, a few
+  correlation lengths on a side). Pieces that far apart are nearly
+  independent samples of the process, and the table's estimate is a ratio
+  of their sums, ``f = sum_b S_b / sum_b n_b`` (``S_b``: the scores of the
+  ``n_b`` rays that met piece b), so its variance is that of a ratio
+  estimator over B clusters of unequal size (Cochran 1977, ch. 6 and
+  9A): ``B / (B - 1) sum_b (S_b - f n_b)^2 / N^2``. Every sum that needs
+  is additive over rays, pieces and realisations (:class:`Moments`), which
+  is what lets a run add realisations one after another and resume.
+
+Pieces are also gathered into :data:`GROUPS` fixed groups, the same for every
+incident cell, whose own estimates are stored: the surface error is shared
+by neighbouring bins and by all incident cells (a patch whose slopes are
+wider than average widens every lobe), and a fit needs that covariance.
+
+References
+----------
+- Cochran, W. G. (1977). Sampling Techniques, 3rd ed. Wiley. (Ratio
+  estimators; cluster sampling with clusters of unequal size.)
+- Flyvbjerg, H. and Petersen, H. G. (1989). Error estimates on averages of
+  correlated data. J. Chem. Phys. 91, 461. (Batch means: blocks larger than
+  the correlation give independent batches.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numba
+import numpy as np
+
+GROUPS = 16  # fixed groups of pieces whose estimates are stored, for covariances between bins
+FATES = ("absorbed", "trapped", "unresolved")  # ends of a ray that no bin records
+
+
+class Tally:
+    """Sums of the scores of one set of rays: per piece of surface and bin, per bounce, per fate.
+
+    ``w`` is ``None`` for rays that keep all their power: then every sum is
+    a count. Arrays over pieces have ``pieces`` rows; ``piece`` arguments
+    give the piece of each ray (the piece its primary ray first met).
+    """
+
+    def __init__(self, n_out: int, max_bounces: int, channels: int, pieces: int = 1, transmission: bool = False):
+        self.n_out = n_out
+        self.launched = np.zeros(pieces, np.int64)  # n_b: primary rays whose first contact is in piece b
+        self.bins = np.zeros((pieces, n_out, channels))  # S_b per outgoing bin
+        self.squares = np.zeros((n_out, channels))  # sum of w^2 per bin (a primary ray's copies added first)
+        self.below = np.zeros((pieces, n_out, channels)) if transmission else None  # transmitted, lower cells
+        self.below_squares = np.zeros((n_out, channels)) if transmission else None
+        self.by_bounce = np.zeros((pieces, max_bounces, channels))
+        self.fates = {fate: np.zeros((pieces, channels)) for fate in FATES}
+        self._pending = {"bins": [], "below": []}  # (primary, piece, bin, weights) of split rays, until settle
+        self.seconds = 0.0  # wall time spent tracing these rays (summed over batches run in parallel)
+
+    def moments(self, rays: int = 0, segments: int = 0, first_piece: int = 0) -> Moments:
+        """:meth:`Moments.of` this tally (zeros of the right shapes for a new tally)."""
+        return Moments.of(self, rays, segments, first_piece)
+
+    def merge(self, other: Tally) -> None:
+        self.seconds += other.seconds
+        self.launched += other.launched
+        for name in ("bins", "squares", "below", "below_squares", "by_bounce"):
+            if getattr(self, name) is not None:
+                getattr(self, name)[...] += getattr(other, name)
+        for fate in FATES:
+            self.fates[fate] += other.fates[fate]
+
+    def launch(self, piece: np.ndarray) -> None:
+        """Primary rays, by the piece of surface each belongs to."""
+        self.launched += np.bincount(piece, minlength=len(self.launched))
+
+    def add(self, fate: str, rays: np.ndarray, w: np.ndarray | None, piece: np.ndarray) -> None:
+        """Rays that end as ``fate`` (one of :data:`FATES`)."""
+        _add_rows(self.fates[fate], piece.take(rays), None if w is None else w.take(rays, axis=0))
+
+    def absorb(self, lost: np.ndarray, piece: np.ndarray) -> None:
+        """Power ``lost (k, C)`` that rays of pieces ``piece (k,)`` left in the facets they hit."""
+        _add_rows(self.fates["absorbed"], piece, lost)
+
+    def escape(self, bounce: int, cells, rays, w, piece, primary=None) -> None:
+        """Rays leaving upward into outgoing ``cells``; ``primary``: the launched ray each is a copy of."""
+        p = piece.take(rays)
+        we = None if w is None else w.take(rays, axis=0)
+        _add_rows(self.by_bounce[:, bounce - 1], p, we)
+        if primary is not None:
+            self._pending["bins"].append((primary.take(rays), p, cells, we))
+        else:
+            _score(self.bins, self.squares, p, cells, we)
+
+    def sink(self, cells, rays, w, piece, primary) -> None:
+        """Rays that left through the bottom of the substrate, binned on the lower hemisphere."""
+        self._pending["below"].append((primary.take(rays), piece.take(rays), cells, w.take(rays, axis=0)))
+
+    def settle(self) -> None:
+        """Add the pending copies: per (primary ray, bin) first, so that a primary's score is squared whole."""
+        for name, records in self._pending.items():
+            if not records:
+                continue
+            primary, piece, cells, we = (np.concatenate(parts) for parts in zip(*records, strict=True))
+            pairs, first, inverse = np.unique(primary * self.n_out + cells, return_index=True, return_inverse=True)
+            scores = np.stack([np.bincount(inverse, weights=we[:, c]) for c in range(we.shape[1])], -1)
+            squares = getattr(self, "squares" if name == "bins" else "below_squares")
+            _score(getattr(self, name), squares, piece[first], pairs % self.n_out, scores)
+            records.clear()
+
+
+@numba.njit(nogil=True, cache=True)
+def _score_weights(bins, squares, piece, cell, w):
+    for r in range(len(cell)):
+        for c in range(w.shape[1]):
+            bins[piece[r], cell[r], c] += w[r, c]
+            squares[cell[r], c] += w[r, c] * w[r, c]
+
+
+@numba.njit(nogil=True, cache=True)
+def _score_counts(bins, squares, piece, cell):
+    for r in range(len(cell)):
+        for c in range(bins.shape[2]):
+            bins[piece[r], cell[r], c] += 1.0
+            squares[cell[r], c] += 1.0
+
+
+def _score(bins, squares, piece, cell, w) -> None:
+    """In place: ``bins[piece, cell] += w`` and ``squares[cell] += w^2`` per ray (``w`` None: counts)."""
+    if w is None:
+        _score_counts(bins, squares, piece, cell)
+    else:
+        _score_weights(bins, squares, piece, cell, np.ascontiguousarray(w))
+
+
+@numba.njit(nogil=True, cache=True)
+def _rows_weights(target, piece, w):
+    for r in range(len(piece)):
+        for c in range(w.shape[1]):
+            target[piece[r], c] += w[r, c]
+
+
+@numba.njit(nogil=True, cache=True)
+def _rows_counts(target, piece):
+    for r in range(len(piece)):
+        for c in range(target.shape[1]):
+            target[piece[r], c] += 1.0
+
+
+def _add_rows(target: np.ndarray, piece: np.ndarray, w: np.ndarray | None) -> None:
+    """In place: ``target[piece[r]] += w[r]`` (``w`` None: 1). ``target (pieces, C)``, possibly a strided view."""
+    if w is None:
+        _rows_counts(target, piece)
+    else:
+        _rows_weights(target, piece, np.ascontiguousarray(w))
+
+
+QUANTITIES = ("brdf", "btdf", "reflected", "transmitted", *FATES, "by_bounce")
+
+
+@dataclass
+class Moments:
+    """Additive sums over rays and pieces: everything the estimates and both error bars need.
+
+    Built from a :class:`Tally` of one unit (an incident cell on one
+    realisation) by :meth:`of`; units add with ``+``. Per quantity (see
+    :data:`QUANTITIES`; ``brdf`` and ``btdf`` are over outgoing bins, the
+    energy terms over channels, ``by_bounce`` over bounce and channel):
+    ``sums`` of the scores, ``squares`` ``sum_b S_b^2`` and ``cross``
+    ``sum_b S_b n_b`` over pieces b; ``mc``: ``N^2`` times the Monte Carlo
+    variance of the mean, for brdf and btdf. ``n2 = sum_b n_b^2``;
+    ``pieces``: pieces that rays met. ``groups`` ``(GROUPS, n_out, C)`` and
+    ``group_rays`` ``(GROUPS,)``: the brdf sums and rays of each group.
+    """
+
+    rays: int
+    segments: int
+    seconds: float
+    pieces: int
+    n2: float
+    sums: dict
+    squares: dict
+    cross: dict
+    mc: dict
+    groups: np.ndarray
+    group_rays: np.ndarray
+
+    @classmethod
+    def of(
+        cls, tally: Tally, rays: int, segments: int, first_piece: int = 0, replicates: list[Tally] | None = None
+    ) -> Moments:
+        """The moments of one unit's ``tally`` of ``rays`` launched rays.
+
+        ``first_piece``: the index of the tally's piece 0 among all pieces of
+        the run (realisation r starts at r x blocks), for the groups.
+        ``replicates``: for Sobol rays, the tallies of the independent
+        scrambles whose spread is the Monte Carlo error (equal sizes).
+        """
+        n_b = tally.launched.astype(float)
+        per_piece = {"brdf": tally.bins, "reflected": tally.bins.sum(axis=1), "by_bounce": tally.by_bounce}
+        per_piece |= tally.fates
+        if tally.below is not None:
+            per_piece |= {"btdf": tally.below, "transmitted": tally.below.sum(axis=1)}
+        sums = {q: S.sum(axis=0) for q, S in per_piece.items()}
+        squares = {q: np.einsum("b...,b...->...", S, S) for q, S in per_piece.items()}
+        cross = {q: np.tensordot(n_b, S, axes=1) for q, S in per_piece.items()}
+        mc = {}
+        for q, sq in (("brdf", tally.squares), ("btdf", tally.below_squares)):
+            if sq is None:
+                continue
+            if replicates is None:  # rays independent: the within sum of squares, sum (w - mean)^2
+                within = np.maximum(sq - sums[q] ** 2 / max(rays, 1), 0.0)
+                mc[q] = within * rays / max(rays - 1, 1)
+            else:  # the mean of R replicates of n rays: N^2 var(mean) = R var(replicate sums)
+                name = "bins" if q == "brdf" else "below"
+                sums_r = np.stack([getattr(t, name).sum(axis=0) for t in replicates])
+                mc[q] = len(replicates) * sums_r.var(axis=0, ddof=1)
+        group = (first_piece + np.arange(len(n_b))) % GROUPS
+        groups = np.zeros((GROUPS, *tally.bins.shape[1:]))
+        np.add.at(groups, group, tally.bins)
+        return cls(
+            rays=int(rays),
+            segments=int(segments),
+            seconds=float(tally.seconds),
+            pieces=int(np.count_nonzero(n_b)),
+            n2=float(n_b @ n_b),
+            sums=sums,
+            squares=squares,
+            cross=cross,
+            mc=mc,
+            groups=groups,
+            group_rays=np.bincount(group, weights=n_b, minlength=GROUPS),
+        )
+
+    def __add__(self, other: Moments) -> Moments:
+        def add(a: dict, b: dict) -> dict:
+            return {k: a[k] + b[k] for k in a}
+
+        return Moments(
+            rays=self.rays + other.rays,
+            segments=self.segments + other.segments,
+            seconds=self.seconds + other.seconds,
+            pieces=self.pieces + other.pieces,
+            n2=self.n2 + other.n2,
+            sums=add(self.sums, other.sums),
+            squares=add(self.squares, other.squares),
+            cross=add(self.cross, other.cross),
+            mc=add(self.mc, other.mc),
+            groups=self.groups + other.groups,
+            group_rays=self.group_rays + other.group_rays,
+        )
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every number, flat, under a path name (for the checkpoint of a run with realisations)."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, dict):
+                out |= {f"{f.name}/{k}": np.asarray(v) for k, v in value.items()}
+            else:
+                out[f.name] = np.asarray(value)
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: dict) -> Moments:
+        """The inverse of :meth:`arrays`."""
+        values: dict = {}
+        for path, array in arrays.items():
+            name, _, key = path.partition("/")
+            if key:
+                values.setdefault(name, {})[key] = np.array(array)
+            else:
+                values[name] = array[()] if np.ndim(array) == 0 else np.array(array)
+        for name in ("rays", "segments", "pieces"):
+            values[name] = int(values[name])
+        for name in ("seconds", "n2"):
+            values[name] = float(values[name])
+        return cls(**values)
+
+    def estimate(self, P: np.ndarray, surface: str = "pieces") -> Estimates:
+        """The estimates of the table and their errors (module docstring); ``P (n_out,)`` projected solid angles.
+
+        ``surface``: ``"pieces"`` for the batch-means surface error,
+        ``"exact"`` for a surface that is not random (its surface error is
+        its Monte Carlo error), ``"none"`` where too few pieces make it
+        unknown (nan).
+        """
+        N = max(self.rays, 1)
+        P = P[:, None]
+
+        def surface_sd(q: str) -> np.ndarray:
+            B = self.pieces
+            if B < 2:
+                return np.full_like(self.sums[q], np.nan)
+            R = self.sums[q] / N
+            spread = self.squares[q] - 2 * R * self.cross[q] + R * R * self.n2
+            return np.sqrt(B / (B - 1) * np.maximum(spread, 0.0)) / N
+
+        def pair(q: str):
+            value, mc = self.sums[q] / N / P, np.sqrt(self.mc[q]) / N / P
+            if surface == "exact":
+                return value, mc, mc.copy()
+            if surface == "none":
+                return value, mc, np.full_like(mc, np.nan)
+            return value, mc, np.maximum(surface_sd(q) / P, mc)  # the material's error holds the rays' error
+
+        brdf, stderr, stderr_surface = pair("brdf")
+        btdf = pair("btdf") if "btdf" in self.sums else (None, None, None)
+        terms = [q for q in QUANTITIES if q in self.sums and q not in ("brdf", "btdf")]
+        energy = {q: self.sums[q] / N for q in terms}
+        if surface == "pieces":
+            energy_surface = {q: surface_sd(q) for q in terms}
+        else:
+            energy_surface = {q: np.full_like(energy[q], np.nan) for q in terms}
+        with np.errstate(invalid="ignore", divide="ignore"):
+            batches = self.groups / self.group_rays[:, None, None] / P[None]
+        return Estimates(
+            brdf=brdf,
+            stderr=stderr,
+            stderr_surface=stderr_surface,
+            btdf=btdf[0],
+            btdf_stderr=btdf[1],
+            btdf_stderr_surface=btdf[2],
+            energy=energy,
+            energy_stderr_surface=energy_surface,
+            batches=np.nan_to_num(batches, nan=0.0),
+            batch_rays=self.group_rays.copy(),
+        )
+
+
+@dataclass
+class Estimates:
+    """One incident cell's table entries: ``(n_out, C)`` arrays, energy terms ``(C,)`` (``by_bounce`` ``(M, C)``).
+
+    ``batches`` ``(GROUPS, n_out, C)``: the estimate of f from each group of
+    pieces alone, and ``batch_rays`` ``(GROUPS,)`` the rays that met them.
+    """
+
+    brdf: np.ndarray
+    stderr: np.ndarray
+    stderr_surface: np.ndarray
+    energy: dict
+    energy_stderr_surface: dict
+    batches: np.ndarray
+    batch_rays: np.ndarray
+    btdf: np.ndarray | None = None
+    btdf_stderr: np.ndarray | None = None
+    btdf_stderr_surface: np.ndarray | None = None
+
+
+def relative_error(brdf: np.ndarray, stderr: np.ndarray, P: np.ndarray, mass: float = 0.9) -> np.ndarray:
+    """Largest relative stderr among the bins that hold ``mass`` of each cell's reflected energy.
+
+    Bins are taken in order of decreasing energy ``f_ij P_j`` until their sum
+    reaches ``mass`` of the cell's total. ``(n_in, n_out, C) -> (n_in, C)``;
+    nan where nothing was reflected.
+    """
+    energy = brdf * P[None, :, None]
+    order = np.argsort(-energy, axis=1)
+    e = np.take_along_axis(energy, order, axis=1)
+    rel = np.divide(stderr, brdf, out=np.full_like(brdf, np.nan), where=brdf > 0)
+    rel = np.take_along_axis(rel, order, axis=1)
+    total = e.sum(axis=1, keepdims=True)
+    before = np.cumsum(e, axis=1) - e  # energy in the bins ranked above
+    inside = (before < mass * total) & (e > 0)
+    out = np.where(inside, rel, -np.inf).max(axis=1)
+    return np.where(np.isfinite(out), out, np.nan)

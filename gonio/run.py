@@ -1,0 +1,432 @@
+"""A scene simulated into a table: its units on threads or Dask, realisations added up, checkpoint, Ctrl-C.
+
+The unit of work is one incident cell on one realisation of the surface
+(:class:`gonio.simulate.CellJob`). Units go out realisation by realisation,
+so the meshes alive at once are those of the one or two realisations in
+flight, never all of them. A cell's realisations are added in realisation
+order whatever order they finish in, so a table is the same, bit for bit, on
+any number of threads, on Dask, and after a resume.
+
+Checkpoint: a run writes ``NAME.partial`` as it goes (:class:`gonio.table.TableWriter`).
+A finished cell is written, flushed, then marked done; with realisations,
+a cell still waiting for some has the sum of those it has
+(:class:`gonio.estimate.Moments`) written to one of two slots, and only
+then its count of realisations, so a kill at any instant leaves either the
+old sum or the new one.
+
+Incident cells run in parallel threads (Embree and numpy release the GIL);
+each has its own random stream spawned from the scene seed, and each of
+its realisations and batches a stream keyed by position under it
+(:func:`gonio.rays.child`), so results do not depend on the thread count or on
+the order in which units finish.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import signal
+import threading
+import warnings
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .effects import Optics
+from .errors import GonioError, GonioWarning
+from .estimate import Estimates, Moments
+from .mesh import build_tile
+from .plan import check_memory, make_plan, resolve_threads
+from .rays import child
+from .realisations import Pieces
+from .scene import FINITE_MARGIN, Scene, ray_cap
+from .simulate import BATCH, Cancelled, CellJob, CellResult
+from .table import BRDFTable, TableWriter, partial_path
+from .tracer import Tracer
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+
+
+class SurfaceWarning(GonioWarning):
+    """A surface that cannot be what its scene asks for (:func:`gonio.realisations.surface_warnings`)."""
+
+
+def reuse_freed_memory() -> None:
+    """Have malloc keep the memory of freed ray arrays for the next batch, not give it back to the kernel.
+
+    Each bounce of a batch allocates and frees arrays of up to a few MB.
+    glibc adapts its thresholds to what the process freed before; until
+    they settle, or in a worker thread whose heap they do not suit, freed
+    memory goes back to the kernel and the next batch faults its pages in
+    again (fresh, zeroed). Measured at 512^2: 0.02 page faults per primary
+    ray in a fresh ``gonio simulate`` (4% of its CPU time), 0.03-0.05 in a
+    worker thread started after other work (7-11%). Fixed thresholds keep
+    the memory in the process: arrays up to 32 MiB (glibc's ceiling) come
+    from the heap, and a heap gives memory back only above 64 MiB free.
+    The peak memory grows a little (there: 368-375 MiB against 350, 2
+    threads). Called when a run starts, not on import. Without glibc's
+    ``mallopt`` (macOS, Windows) this does nothing.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError, TypeError):
+        return
+    mallopt(_M_MMAP_THRESHOLD, 32 << 20)
+    mallopt(_M_TRIM_THRESHOLD, 64 << 20)
+
+
+def _store(table: BRDFTable, i: int, e: Estimates, m: Moments) -> None:
+    """Incident cell ``i`` of ``table`` from its estimates and the moments they came from."""
+    table.brdf[i], table.stderr[i], table.stderr_surface[i] = e.brdf, e.stderr, e.stderr_surface
+    if e.btdf is not None:
+        table.btdf[i], table.btdf_stderr[i], table.btdf_stderr_surface[i] = e.btdf, e.btdf_stderr, e.btdf_stderr_surface
+    for term in table.energy:
+        table.energy[term][i] = e.energy[term]
+        table.energy_stderr_surface[term][i] = e.energy_stderr_surface[term]
+    table.batches[:, i], table.batch_rays[:, i] = e.batches, e.batch_rays
+    table.stats["rays"][i], table.stats["segments"][i] = m.rays, m.segments
+    table.stats["seconds"][i], table.stats["done"][i] = m.seconds, True
+
+
+class Run:
+    """One scene being simulated into one table (and, with ``output``, one file).
+
+    Everything that can be refused is refused here, before a ray is traced or
+    a file is created: the output (:func:`_check_output`), the surface (its
+    realisation 0 is built once; the tracer is built from it only when this
+    process traces). What is wrong with the surface is said by :meth:`warn`,
+    once the run goes ahead.
+    """
+
+    def __init__(self, scene: Scene, output=None, resume: bool = False, overwrite: bool = False):
+        check_memory(scene)
+        sim = scene.simulation
+        self.scene = scene
+        self.incident, self.outgoing = scene.incident_partition(), scene.receiver_partition()
+        self.optics = Optics.from_effects(scene.effects)
+        self.realisations = int(scene.surface.get("realisations", 1))
+        self.table = table = BRDFTable.empty(
+            self.incident,
+            self.outgoing,
+            self.optics.channels,
+            sim["max_bounces"],
+            scene.to_toml(),
+            self.optics.transmission,
+        )
+        table.symmetry = scene.effects["symmetry"]
+        if resume and output is None:
+            raise GonioError("resume needs the output file of the interrupted run")
+        self.output = None if output is None else Path(output)
+        if self.output is not None:
+            _check_output(self.output, scene, resume, overwrite)
+        self.heightfield = scene.heightfield()
+        bins = self.outgoing.n * len(self.optics.channels) * (2 if self.optics.transmission else 1)
+        self.pieces = Pieces.of(scene, self.heightfield, bins)
+        if sim.get("target_error_kind") == "surface" and not self.pieces.estimable:
+            raise GonioError(
+                f"target_error_kind = 'surface' needs a surface error, and this surface has none: "
+                f"{self.pieces.describe()}"
+            )
+        plan = make_plan(scene, BATCH, self.heightfield, self.pieces)
+        table.plan, table.warnings, table.surface_error = plan.to_json(), plan.warnings, self.pieces.to_dict()
+        self.resume, self.writer = resume, None
+        self.streams = np.random.SeedSequence(sim["seed"]).spawn(self.incident.n)
+        self.folded = np.zeros(self.incident.n, np.int64)  # realisations added into each cell's sum
+        self.sums: dict[int, Moments] = {}  # cells with some realisations added, not all
+        self.waiting: dict[int, dict[int, CellResult]] = {}  # units that finished before an earlier realisation
+
+    def warn(self) -> None:
+        """Give the surface's warnings (:class:`SurfaceWarning`, one line each on the command line)."""
+        for text in self.table.warnings:
+            warnings.warn(text, SurfaceWarning, stacklevel=2)
+
+    def surface(self, realisation: int):
+        """The heightfield of a realisation (realisation 0 is kept)."""
+        return self.heightfield if realisation == 0 else self.scene.heightfield(realisation)
+
+    def open(self) -> None:
+        """Create (or reopen, to resume) the partial file and read back its finished cells and sums."""
+        if self.output is None:
+            return
+        template = self.job(0).tally().moments() if self.realisations > 1 else None
+        self.writer = _open_writer(self.output, self.table, self.resume, template)
+        if not self.resume:
+            return
+        for i in np.flatnonzero(self.writer.done()):
+            self.writer.read_cell(self.table, int(i))
+        if template is not None:
+            self.folded[:] = np.where(self.table.stats["done"], self.realisations, self.writer.folded())
+            for i in np.flatnonzero((self.folded > 0) & ~self.table.stats["done"]):
+                self.sums[int(i)] = self.writer.read_moments(int(i))
+
+    def todo(self) -> list[CellJob]:
+        """The units still to trace, realisation by realisation."""
+        wanted = self.scene.incident_cells()
+        left = wanted[~self.table.stats["done"][wanted]]
+        return [self.job(int(i), r) for r in range(self.realisations) for i in left if r >= self.folded[i]]
+
+    def job(self, i: int, realisation: int = 0) -> CellJob:
+        """Incident cell ``i`` on ``realisation``: its share of the rays, its stream and its target."""
+        sim, N = self.scene.simulation, self.realisations
+        target = sim.get("target_error")
+        return CellJob(
+            self.incident,
+            self.outgoing,
+            i,
+            _share(sim["rays_per_cell"], N, realisation),
+            sim["max_bounces"],
+            child(self.streams[i], realisation),
+            self.scene.surface.get("margin", FINITE_MARGIN),
+            self.optics,
+            None if target is None else target * math.sqrt(N),  # the mean of N realisations has 1/sqrt(N) of it
+            _share(ray_cap(sim), N, realisation),
+            sim["sampler"],
+            self.scene.effects["symmetry"] == "isotropic",
+            self.pieces,
+            realisation,
+            sim.get("target_error_kind", "mc"),
+        )
+
+    def add(self, result: CellResult) -> bool:
+        """Add a finished unit into its cell, in realisation order; True when that finished the cell.
+
+        A finished cell is stored and written to the file at once (the
+        checkpoint); a cell still waiting for realisations has its sum written.
+        """
+        i = result.cell
+        self.waiting.setdefault(i, {})[result.realisation] = result
+        finished = False
+        while self.folded[i] in self.waiting[i]:
+            unit = self.waiting[i].pop(int(self.folded[i]))
+            self.sums[i] = unit.moments if i not in self.sums else self.sums[i] + unit.moments
+            self.folded[i] += 1
+            if self.folded[i] == self.realisations:
+                moments = self.sums.pop(i)
+                _store(
+                    self.table, i, moments.estimate(self.outgoing.projected_solid_angle, self.pieces.estimator), moments
+                )
+                if self.writer is not None:
+                    self.writer.write_cell(self.table, i)
+                finished = True
+            elif self.writer is not None:
+                self.writer.write_moments(i, int(self.folded[i]), self.sums[i])
+        return finished
+
+    def finish(self) -> None:
+        self.table.complete = True
+        if self.writer is not None:
+            self.writer.finish()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _share(rays: int, realisations: int, k: int) -> int:
+    """Realisation ``k``'s share of ``rays``: as equal as integers allow, the first ones one more."""
+    return rays // realisations + (k < rays % realisations)
+
+
+def simulate(
+    scene: Scene,
+    progress: bool = False,
+    output: Path | str | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    scheduler: str | None = None,
+) -> BRDFTable:
+    """Run the virtual gonioreflectometer on a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    progress : bool
+        Show a progress bar over incident cells (times realisations) on stderr.
+    output : path, optional
+        Write the table here as cells finish (via ``OUTPUT.partial``, renamed
+        when complete). An existing ``output`` is refused unless ``overwrite``.
+    resume : bool
+        Continue an interrupted run from ``OUTPUT.partial``; its scene must
+        match (the thread count may differ).
+    scheduler : str, optional
+        Trace the cells as tasks on Dask (:mod:`gonio.cluster`): ``"local:N"``
+        or a scheduler address ``"tcp://HOST:PORT"``. Default: threads here.
+
+    Returns
+    -------
+    BRDFTable
+        With ``[incident] theta`` only the cells in the range are simulated;
+        the others stay not done (``/stats/done``) and look up as nan.
+        The table does not depend on threads or scheduler.
+    """
+    return simulate_many([scene], [output], progress, resume, overwrite, scheduler)[0]
+
+
+def simulate_many(
+    scenes: list[Scene],
+    outputs: list,
+    progress: bool = False,
+    resume: bool | list[bool] = False,
+    overwrite: bool = False,
+    scheduler: str | None = None,
+) -> list[BRDFTable]:
+    """:func:`simulate` for several scenes at once, their cells fanned out over one executor.
+
+    ``resume``: for every scene, or a list with one flag per scene. Each
+    table is finished (written to its final name) as soon as its last cell
+    is in, so an interruption keeps every finished table.
+    """
+    if not scenes:
+        return []
+    reuse_freed_memory()
+    resumes = resume if isinstance(resume, list) else [resume] * len(scenes)
+    if len(scenes) > 1:
+        check_memory(scenes)  # together; each Run checks its own scene alone
+    runs = [Run(*args, overwrite) for args in zip(scenes, outputs, resumes, strict=True)]
+    if scheduler is not None:
+        from . import cluster
+
+        client = cluster.connect(scheduler)  # refused before any file is written
+    try:
+        for run in runs:
+            run.open()
+        for run in runs:
+            run.warn()
+        jobs = [(r, job) for r, run in enumerate(runs) for job in run.todo()]
+        total = sum(len(run.scene.incident_cells()) * run.realisations for run in runs)
+        several = any(run.realisations > 1 for run in runs)
+        bar = tqdm(
+            total=total,
+            initial=total - len(jobs),
+            unit="cell",
+            disable=not progress,
+            desc="incident cells x realisations" if several else "incident cells",
+            leave=False,
+        )
+        left = Counter(r for r, _ in jobs)  # units still to come, per run
+        for r in [r for r in range(len(runs)) if left[r] == 0]:
+            runs[r].finish()  # resumed with every cell done
+        stop = threading.Event()
+        with bar, _sigint_sets(stop):
+            if scheduler is None:
+                threads = resolve_threads(scenes[0].simulation["threads"])
+                results = _on_threads(runs, jobs, threads, stop)
+            else:
+                results = cluster.on_dask(runs, jobs, client, stop)
+            for r, result in results:
+                runs[r].add(result)
+                left[r] -= 1
+                if left[r] == 0:
+                    runs[r].finish()
+                bar.update()
+                if stop.is_set():
+                    raise KeyboardInterrupt
+    finally:
+        for run in runs:
+            run.close()
+        if scheduler is not None:
+            cluster.disconnect(client)
+    return [run.table for run in runs]
+
+
+@contextmanager
+def _sigint_sets(stop: threading.Event):
+    """While running, Ctrl-C sets ``stop`` rather than raising wherever the main thread is.
+
+    A KeyboardInterrupt raised inside a weakref or GC callback is printed and
+    lost, and the run would go on; instead the cells in flight end at their
+    next batch and the run raises KeyboardInterrupt where it stores results.
+    A second Ctrl-C raises at once.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, stop: threading.Event):
+    """Yield ``(run, CellResult)`` as units finish, traced on ``threads`` threads here.
+
+    All tracing happens in one pool of ``threads`` workers, fed the batches of
+    the units in flight (so one big cell uses every core too); another pool
+    holds the units in flight. A realisation's tracer is built by its first
+    unit and dropped after its last. Once ``stop`` is set the units in flight
+    end at their next batch and this raises KeyboardInterrupt.
+    """
+    pending = Counter((r, job.realisation) for r, job in jobs)
+    tracers, lock = {}, threading.Lock()  # (run, realisation) -> [its own lock, its tracer once built]
+
+    def tracer(key: tuple[int, int]) -> Tracer:
+        with lock:
+            entry = tracers.setdefault(key, [threading.Lock(), None])
+        with entry[0]:  # one build per surface; units of other surfaces need not wait for it
+            if entry[1] is None:
+                r, realisation = key
+                entry[1] = Tracer(build_tile(runs[r].surface(realisation)))
+            return entry[1]
+
+    with ThreadPoolExecutor(threads) as batches, ThreadPoolExecutor(threads + 1) as units:
+        futures = {
+            units.submit(lambda r=r, job=job: job.run(tracer((r, job.realisation)), stop, batches.map)): (r, job)
+            for r, job in jobs
+        }
+        try:
+            for future in as_completed(futures):
+                r, job = futures[future]
+                try:
+                    result = future.result()
+                except Cancelled:
+                    raise KeyboardInterrupt from None
+                yield r, result
+                key = (r, job.realisation)
+                pending[key] -= 1
+                if pending[key] == 0:
+                    with lock:
+                        tracers.pop(key, None)
+        except BaseException:
+            stop.set()  # units in flight end at their next batch
+            units.shutdown(wait=False, cancel_futures=True)
+            batches.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def written_for(table: BRDFTable, scene: Scene) -> bool:
+    """Whether ``table`` was simulated from ``scene`` (up to what cannot change results: threads)."""
+    return Scene.from_toml_text(table.scene).physics_key() == scene.physics_key()
+
+
+def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> None:
+    """Refuse, before anything is traced or written, what would lose or mix up results."""
+    tmp = partial_path(output)
+    if output.exists() and not overwrite:
+        raise GonioError(f"output {str(output)!r} exists; pass --overwrite to replace it")
+    if resume:
+        if not tmp.exists():
+            raise GonioError(f"nothing to resume: {str(tmp)!r} does not exist")
+        if not written_for(BRDFTable.load(tmp), scene):
+            raise GonioError(f"{str(tmp)!r} was written for a different scene; resume needs the same scene")
+    elif tmp.exists() and not overwrite:
+        raise GonioError(
+            f"{str(tmp)!r} holds an interrupted run; pass --resume to continue it or --overwrite to start again"
+        )
+
+
+def _open_writer(output: Path, table: BRDFTable, resume: bool, template: Moments | None) -> TableWriter:
+    try:
+        return TableWriter(output, table, resume=resume, moments=template)
+    except OSError as err:
+        raise GonioError(f"cannot write {str(partial_path(output))!r}: {err}") from None
