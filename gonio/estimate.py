@@ -261,31 +261,37 @@ class Moments:
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Every number, flat, under a path name (for the checkpoint of a run with realisations)."""
+        """Every number under a path name, in a fixed order."""
         out = {}
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, dict):
-                out |= {f"{f.name}/{k}": np.asarray(v) for k, v in value.items()}
+                out |= {f"{f.name}/{k}": np.asarray(v, float) for k, v in sorted(value.items())}
             else:
-                out[f.name] = np.asarray(value)
+                out[f.name] = np.asarray(value, float)
         return out
 
-    @classmethod
-    def from_arrays(cls, arrays: dict) -> Moments:
-        """The inverse of :meth:`arrays`."""
+    def vector(self) -> np.ndarray:
+        """Every number in one float64 vector (the checkpoint of a run with realisations: one write a unit)."""
+        return np.concatenate([a.ravel() for a in self.arrays().values()])
+
+    def from_vector(self, vector: np.ndarray) -> Moments:
+        """Moments shaped as these, holding ``vector`` (:meth:`vector`); counts come back exact as integers."""
         values: dict = {}
-        for path, array in arrays.items():
+        at = 0
+        for path, array in self.arrays().items():
+            part = np.array(vector[at : at + array.size]).reshape(array.shape)
+            at += array.size
             name, _, key = path.partition("/")
             if key:
-                values.setdefault(name, {})[key] = np.array(array)
+                values.setdefault(name, {})[key] = part
             else:
-                values[name] = array[()] if np.ndim(array) == 0 else np.array(array)
+                values[name] = part[()]
         for name in ("rays", "segments", "pieces"):
             values[name] = int(values[name])
         for name in ("seconds", "n2"):
             values[name] = float(values[name])
-        return cls(**values)
+        return Moments(**values)
 
     def estimate(self, P: np.ndarray, surface: str = "pieces") -> Estimates:
         """The estimates of the table and their errors (module docstring); ``P (n_out,)`` projected solid angles.

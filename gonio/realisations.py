@@ -215,22 +215,27 @@ def mesh_alpha(hf: Heightfield) -> float:
     return float(np.sqrt(np.var(sx) + np.var(sy)))
 
 
-def _shortest_length(surface) -> tuple[str, float] | None:
-    """The shortest correlation length a generated surface's keys ask for, and its key; None for other surfaces."""
+def asked_lengths(surface) -> dict[str, tuple[float, float]]:
+    """The correlation lengths a generated surface's keys ask for, per key, along (u, v); {} for other surfaces.
+
+    gaussian: ``correlation_length`` (split by an anisotropic ``alpha`` as
+    :meth:`Heightfield.gaussian` does); brushed: ``along_length`` and
+    ``correlation_length`` (along and across the grooves), and the noise's.
+    """
     generator = surface["generator"]
     if generator == "gaussian":
         lengths = np.broadcast_to(np.asarray(surface["correlation_length"], float), 2)
         if "alpha" in surface and np.ndim(surface["correlation_length"]) == 0:
             ax, ay = np.broadcast_to(np.asarray(surface["alpha"], float), 2)
-            lengths = lengths * np.sqrt([ay / ax, ax / ay])  # as Heightfield.gaussian sets them
-        return "correlation_length", float(lengths.min())
+            lengths = lengths * np.sqrt([ay / ax, ax / ay])
+        return {"correlation_length": (float(lengths[0]), float(lengths[1]))}
     if generator == "brushed":
-        candidates = [("correlation_length", surface["correlation_length"])]
+        out = {"correlation_length": (surface["along_length"], surface["correlation_length"])}
         if surface["noise_alpha"] > 0:
             noise_l = surface.get("noise_correlation_length", surface["correlation_length"] / 2)
-            candidates.append(("noise_correlation_length", noise_l))
-        return min(candidates, key=lambda c: c[1])
-    return None
+            out["noise_correlation_length"] = (noise_l, noise_l)
+        return out
+    return {}
 
 
 def surface_warnings(scene: Scene, hf: Heightfield, pieces: Pieces) -> list[str]:
@@ -243,28 +248,33 @@ def surface_warnings(scene: Scene, hf: Heightfield, pieces: Pieces) -> list[str]
     """
     out = []
     surface = scene.surface
-    shortest = _shortest_length(surface)
-    if shortest is not None:
-        key, length = shortest
-        samples = length / min(hf.spacing)
+    asked = asked_lengths(surface)
+    for key, lengths in asked.items():
+        samples = min(lengths) / min(hf.spacing)
         if samples < MIN_SAMPLES:
             out.append(
-                f"surface.{key} = {length:g} is {samples:.3g} samples of {min(hf.spacing):g}, under "
+                f"surface.{key} = {min(lengths):g} is {samples:.3g} samples of {min(hf.spacing):g}, under "
                 f"{MIN_SAMPLES:g}: the mesh cannot follow such a surface (raise surface.resolution or the length)"
             )
-    asked = requested_alpha(surface)
-    if asked is not None and asked > 0:
+    alpha = requested_alpha(surface)
+    if alpha is not None and alpha > 0:
         got = mesh_alpha(hf)
-        if abs(got / asked - 1) > ALPHA_TOLERANCE:
+        if abs(got / alpha - 1) > ALPHA_TOLERANCE:
             out.append(
-                f"the mesh's alpha is {got:.4g} (RMS over x and y), {got / asked - 1:+.0%} from the {asked:.4g} "
+                f"the mesh's alpha is {got:.4g} (RMS over x and y), {got / alpha - 1:+.0%} from the {alpha:.4g} "
                 f"surface.alpha asks for (more than {ALPHA_TOLERANCE:.0%}): the table is not of that roughness"
             )
     if not pieces.estimable:
-        lx, ly = (L / l if np.isfinite(l) else 0.0 for L, l in zip(pieces.size, pieces.correlation_length, strict=True))
-        fewer = (
-            f"the period holds {lx:.3g} x {ly:.3g} correlation lengths (x, y; 0: longer than half the period): "
-            f"{pieces.describe()}; /stderr_surface is nan"
-        )
-        out.append(fewer)
+        measured = _per_period(pieces.size, pieces.correlation_length)
+        if "correlation_length" in asked:
+            held = f"surface.correlation_length leaves {_per_period(pieces.size, asked['correlation_length'])} "
+            held += f"correlation lengths in the period (measured: {measured})"
+        else:
+            held = f"the period holds {measured} correlation lengths"
+        out.append(f"{held}: {pieces.describe()}; /stderr_surface is nan")
     return out
+
+
+def _per_period(size, lengths) -> str:
+    """``Lx / lx x Ly / ly``, with "?" for a length longer than half the period (not measured)."""
+    return " x ".join(f"{L / l:.3g}" if np.isfinite(l) else "?" for L, l in zip(size, lengths, strict=True))

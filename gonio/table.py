@@ -428,6 +428,7 @@ class TableWriter:
         self.tmp = partial_path(self.path)
         if resume:
             self.file = h5py.File(self.tmp, "r+")
+            self.moments = moments
             return
         self.tmp.parent.mkdir(parents=True, exist_ok=True)
         self.file = f = h5py.File(self.tmp, "w")
@@ -460,9 +461,9 @@ class TableWriter:
             f.create_dataset(f"stats/{name}", data=np.zeros_like(values))
         if moments is not None:
             n_in = table.incident.n
-            for name, values in moments.arrays().items():
-                f.create_dataset(f"accumulated/{name}", data=np.zeros((2, n_in, *np.shape(values))))
+            f.create_dataset("accumulated/sums", data=np.zeros((2, n_in, moments.vector().size)))
             f.create_dataset("accumulated/folded", data=np.zeros(n_in, np.int64))
+        self.moments = moments  # the shapes of a cell's sums
         f.flush()
 
     def done(self) -> np.ndarray:
@@ -484,13 +485,11 @@ class TableWriter:
         """Store incident cell ``i`` of ``table``, flush it, then mark it done (a kill between leaves it not done)."""
         f = self.file
         for name, values in _per_cell(table).items():
-            if name.startswith("surface_batches/"):
-                f[name][:, i] = values[:, i]
-            else:
-                f[name][i] = values[i]
+            axis = 1 if name.startswith("surface_batches/") else 0
+            _put(f[name], axis, i, values[:, i] if axis else values[i])
         for name, values in table.stats.items():
             if name != "done":
-                f["stats"][name][i] = values[i]
+                _put(f["stats"][name], 0, i, values[i])
         f.flush()
         f["stats/done"][i] = True
         f.flush()
@@ -506,26 +505,16 @@ class TableWriter:
         whole until the new ones are: a kill at any instant leaves one or the other.
         """
         f, slot = self.file, realisations % 2
-        for name, values in moments.arrays().items():
-            f[f"accumulated/{name}"][slot, i] = values
+        _put(f["accumulated/sums"], (0, 1), (slot, i), moments.vector())
         f.flush()
         f["accumulated/folded"][i] = realisations
         f.flush()
 
     def read_moments(self, i: int):
         """Cell ``i``'s sums as :meth:`write_moments` last wrote them."""
-        from .estimate import Moments
-
         f = self.file
         slot = int(f["accumulated/folded"][i]) % 2
-        arrays = {}
-
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset) and name != "folded":
-                arrays[name] = obj[slot, i]
-
-        f["accumulated"].visititems(visit)
-        return Moments.from_arrays(arrays)
+        return self.moments.from_vector(f["accumulated/sums"][slot, i])
 
     def finish(self, complete: bool = True) -> None:
         """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file."""
@@ -547,6 +536,23 @@ class TableWriter:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _put(dataset: h5py.Dataset, axes, index, values) -> None:
+    """``dataset[...] = values`` at ``index`` along ``axes`` (an int or a tuple), the rest whole.
+
+    Through h5py's low-level API: its indexing costs about 0.2 ms a call,
+    which the main thread would pay some 20 times per cell while the
+    workers wait for the interpreter.
+    """
+    axes, index = (axes, index) if isinstance(axes, tuple) else ((axes,), (index,))
+    at = dict(zip(axes, index, strict=True))
+    start = tuple(at.get(k, 0) for k in range(dataset.ndim))
+    count = tuple(1 if k in at else n for k, n in enumerate(dataset.shape))
+    space = dataset.id.get_space()
+    space.select_hyperslab(start, count)
+    data = np.ascontiguousarray(np.asarray(values, dataset.dtype).reshape(count))
+    dataset.id.write(h5py.h5s.create_simple(count), space, data)
 
 
 def _per_cell(table: BRDFTable) -> dict[str, np.ndarray]:

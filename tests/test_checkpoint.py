@@ -135,3 +135,46 @@ def test_partial_file_metadata_is_fixed_once_created(tmp_path):
         assert os.path.getsize(run.writer.tmp) == size
     run.close()
     assert BRDFTable.load(tmp_path / "t.h5.partial").stats["done"].sum() == 3
+
+
+def units_folded(path) -> int:
+    """Realisations added into the cells' sums of a partial file another process is writing (0 while unreadable)."""
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f["accumulated/folded"][()].sum() + f["stats/done"][()].sum())
+    except (OSError, KeyError):
+        return 0
+
+
+@pytest.mark.slow
+def test_kill_9_with_realisations_then_resume_gives_the_uninterrupted_table(tmp_path, figure):
+    """Killed while cells hold the sums of some of their 3 realisations: the resumed table is the same bit for bit."""
+    scene = SCENE.replace('generator = "gaussian"\n', 'generator = "gaussian"\nrealisations = 3\n')
+    (tmp_path / "s.toml").write_text(scene)
+    cmd = [sys.executable, "-m", "gonio", "simulate", "s.toml", "-o", "t.h5", "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    partial = tmp_path / "t.h5.partial"
+    deadline = time.monotonic() + 120
+    while units_folded(partial) < 20:  # of 36 cells x 3 realisations
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    with h5py.File(partial, "r") as f:
+        folded, done = f["accumulated/folded"][()], f["stats/done"][()]
+    assert folded.max() >= 1
+    assert not done.all()
+    resumed = subprocess.run(
+        [*cmd, "--resume", "--threads", "2"], cwd=tmp_path, capture_output=True, text=True, check=False
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    table, uninterrupted = BRDFTable.load(tmp_path / "t.h5"), reference(tmp_path)
+    assert_same_table(table, uninterrupted)
+    np.testing.assert_array_equal(table.stderr_surface, uninterrupted.stderr_surface)
+    assert "accumulated" not in h5py.File(tmp_path / "t.h5", "r")  # the sums stay in the partial file
+    figure(
+        "SIGKILL with 3 realisations, then --resume",
+        f"killed with {int(done.sum())} cells done and {int((folded > 0).sum())} holding partial sums; "
+        "the resumed table equals an uninterrupted run bit for bit",
+    )

@@ -30,7 +30,8 @@ def test_default_scene_writes_outputs_default(in_tmp, capsys):
     assert "albedo" in out
     assert "M rays/s" in out
     assert "largest relative standard error" in out
-    assert "Monte Carlo" in out and "surface" in out  # both errors, each named
+    assert "Monte Carlo" in out
+    assert "surface" in out
     table = BRDFTable.load(in_tmp / "outputs" / "default.h5")
     assert table.brdf.shape == (64, 1024, 1)
     assert table.complete

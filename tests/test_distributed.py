@@ -46,6 +46,18 @@ def test_dask_local_cluster_gives_the_threads_table(threads_table, figure):
     figure("Dask local:2 vs 2 threads", f"{dask_table.incident.n} cells, 3 channels, 3 bounces: equal bit for bit")
 
 
+@pytest.mark.slow
+def test_dask_with_realisations_gives_the_threads_table(figure):
+    """Units of one cell on different realisations finish in any order on the workers; they add up in order."""
+    raw = {**RAW, "surface": {**RAW["surface"], "realisations": 3}}
+    threads = gonio.simulate(gonio.Scene.from_dict(raw).replace(threads=2))
+    dask_table = gonio.simulate(gonio.Scene.from_dict(raw), scheduler="local:2")
+    same(dask_table, threads)
+    np.testing.assert_array_equal(dask_table.stderr_surface, threads.stderr_surface)
+    np.testing.assert_array_equal(dask_table.batches, threads.batches)
+    figure("Dask local:2 vs 2 threads, 3 realisations", "equal bit for bit, surface errors and batches included")
+
+
 def test_one_thread_gives_the_two_thread_table(threads_table):
     same(gonio.simulate(gonio.Scene.from_dict(RAW).replace(threads=1)), threads_table)
 

@@ -1,0 +1,349 @@
+"""The error of the material: surface errors against independent surfaces, realisations, warnings.
+
+Every statistical claim here is checked against independent repetitions
+(other surface seeds), never against the code's own formula for it.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import gonio
+from gonio.cli import main
+from gonio.mesh import build_tile
+from gonio.run import Run, SurfaceWarning
+from gonio.tracer import Tracer
+
+from .conftest import one_line_error, run
+
+
+def gaussian(seed=0, resolution=128, samples=4, alpha=0.3, **extra) -> dict:
+    return {
+        "generator": "gaussian",
+        "resolution": resolution,
+        "correlation_length": samples / resolution,
+        "alpha": alpha,
+        "seed": seed,
+        **extra,
+    }
+
+
+def collimated(surface: dict, rays=40_000, receiver=16, seed=0, **simulation) -> dict:
+    return {
+        "surface": surface,
+        "incident": {"scheme": "directions", "directions": [[0.0, 0.0], [50.0, 0.0]]},
+        "receiver": {"resolution": receiver},
+        "simulation": {"rays_per_cell": rays, "seed": seed, **simulation},
+    }
+
+
+def lobe(f: np.ndarray, P: np.ndarray, mass=0.9) -> np.ndarray:
+    """Bins holding ``mass`` of the energy of the mean lobe ``f (n_out,)``."""
+    e = f * P
+    order = np.argsort(-e)
+    return order[(np.cumsum(e[order]) - e[order]) < mass * e.sum()]
+
+
+def spread_ratios(tables, error="surface"):
+    """Per incident cell: spread of f_ij over the tables / their mean reported error, over the lobe bins."""
+    f = np.array([t.brdf[..., 0] for t in tables])
+    s = np.array([t.errors(error)[..., 0] for t in tables])
+    P = tables[0].outgoing.projected_solid_angle
+    out = []
+    for i in range(f.shape[1]):
+        bins = lobe(f[:, i].mean(0), P)
+        out.append(f[:, i].std(0, ddof=1)[bins] / s[:, i].mean(0)[bins])
+    return out
+
+
+def test_surface_error_matches_the_spread_between_independent_surfaces(figure):
+    """Eight surfaces of one process: f_ij scatters as /stderr_surface says, several times what /stderr says.
+
+    With 8 surfaces the spread has 7 degrees of freedom: a right error bar
+    gives a median ratio of about 0.95 (the median of sqrt(chi2_7 / 7)) and
+    an RMS ratio of 1.
+    """
+    tables = [run(collimated(gaussian(seed))) for seed in range(8)]
+    assert tables[0].has_surface_error
+    assert tables[0].surface_error["pieces"] >= 32
+    for theta, surface, mc in zip((0, 50), spread_ratios(tables), spread_ratios(tables, "mc"), strict=True):
+        median, rms = np.median(surface), np.sqrt(np.mean(surface**2))
+        figure(
+            f"8 surfaces, theta_i {theta}",
+            f"spread / stderr_surface median {median:.3f}, RMS {rms:.3f} over {len(surface)} lobe bins; "
+            f"spread / stderr (Monte Carlo) median {np.median(mc):.2f}",
+        )
+        assert 0.8 < median < 1.2
+        assert 0.85 < rms < 1.2
+        assert np.median(mc) > 1.3  # the Monte Carlo error alone misses the surface
+
+
+def test_realisations_are_pieces_too(figure):
+    """A period of 2 correlation lengths has no blocks to spare; 16 realisations make the surface error."""
+    surface = gaussian(resolution=32, samples=16, realisations=16)
+    one = Run(gonio.Scene.from_dict(collimated({**surface, "realisations": 1}))).pieces
+    assert not one.estimable
+    assert one.count == 1
+    tables = [run(collimated({**surface, "seed": seed}, rays=32_000, receiver=8)) for seed in range(6)]
+    assert tables[0].surface_error["pieces"] == 16
+    ratios = np.concatenate(spread_ratios(tables))
+    figure(
+        "6 x 16 realisations of 2 x 2 correlation lengths", f"spread / stderr_surface median {np.median(ratios):.3f}"
+    )
+    assert 0.7 < np.median(ratios) < 1.3
+
+
+def test_realisations_give_the_mean_of_their_surfaces():
+    """The table of N realisations is the mean of N tables, one per surface, each on its share of the rays."""
+    raw = collimated(gaussian(realisations=3), rays=30_000, receiver=8)
+    scene = gonio.Scene.from_dict(raw)
+    table = gonio.simulate(scene)
+    r = Run(scene)
+    units = [r.job(i, k).run(Tracer(build_tile(scene.heightfield(k)))) for k in range(3) for i in range(2)]
+    assert [u.rays for u in units] == [10_000] * 6
+    for i in range(2):
+        mean = np.mean([u.brdf for u in units if u.cell == i], axis=0)
+        np.testing.assert_allclose(table.brdf[i], mean, rtol=1e-12, atol=1e-14)
+    heights = [scene.heightfield(k).height for k in range(3)]
+    assert not np.array_equal(heights[0], heights[1])
+    assert not np.array_equal(heights[1], heights[2])
+    single = gonio.Scene.from_dict({**raw, "surface": {**raw["surface"], "realisations": 1}})
+    np.testing.assert_array_equal(single.heightfield().height, heights[0])  # realisation k whatever N
+
+
+def test_a_deterministic_surface_has_its_monte_carlo_error_as_surface_error():
+    t = run(collimated({"generator": "v_grooves", "facet_angle": 30.0, "grooves": 4}, rays=4000, receiver=8))
+    assert t.has_surface_error
+    assert t.surface_error["kind"] == "deterministic"
+    np.testing.assert_array_equal(t.stderr_surface, t.stderr)
+
+
+def test_albedo_surface_error_follows_the_spread_between_surfaces(figure):
+    """The energy terms' surface errors: the albedo of 16 surfaces at grazing incidence (masking varies most)."""
+    raw = gaussian(alpha=0.8)
+    tables = [
+        run(
+            {
+                **collimated({**raw, "seed": s}, rays=20_000),
+                "incident": {"scheme": "directions", "directions": [[75.0, 0.0]]},
+            }
+        )
+        for s in range(16)
+    ]
+    albedo = np.array([t.albedo()[0, 0] for t in tables])
+    reported = np.mean([t.albedo_stderr("surface")[0, 0] for t in tables])
+    binomial = np.sqrt(albedo.mean() * (1 - albedo.mean()) / 20_000)  # the rays' part alone
+    figure(
+        "albedo at 75 deg, alpha 0.8, 16 surfaces",
+        f"spread {albedo.std(ddof=1):.4f}, surface error {reported:.4f} (binomial Monte Carlo {binomial:.4f})",
+    )
+    assert 0.6 < albedo.std(ddof=1) / reported < 1.6
+    assert np.allclose([t.energy["reflected"][0, 0] for t in tables], albedo)
+    assert reported > 1.2 * binomial  # one surface's masking is not the material's
+
+
+# -- what comparisons make of it ----------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def surfaces():
+    """Six independent surfaces of Beckmann alpha 0.3 (Shirley-Chiu 3 x 3 incident cells)."""
+    return [
+        gonio.simulate(
+            gonio.Scene.from_dict(
+                {
+                    "surface": gaussian(seed, alpha=0.3),
+                    "incident": {"resolution": 3},
+                    "receiver": {"resolution": 12},
+                    "simulation": {"rays_per_cell": 40_000, "seed": seed},
+                }
+            )
+        )
+        for seed in range(6)
+    ]
+
+
+def test_compare_uses_the_surface_error_and_the_generating_model_passes(surfaces, figure):
+    beckmann = gonio.models.MicrofacetBRDF(gonio.models.Beckmann(0.3))
+    surface = [gonio.compare.compare(t, beckmann) for t in surfaces]
+    mc = [gonio.compare.compare(t, beckmann, error="mc") for t in surfaces]
+    assert all(c.error == "surface" for c in surface)
+    assert all(c.error == "mc" for c in mc)
+    chi2 = [c.overall["chi2_per_dof"] for c in surface]
+    figure(
+        "Beckmann 0.3 against its own surfaces",
+        f"chi2/dof with the surface error {np.round(chi2, 2).tolist()}; "
+        f"with the Monte Carlo error {min(c.overall['chi2_per_dof'] for c in mc):.2f}..",
+    )
+    assert 0.6 < np.mean(chi2) < 1.4
+    assert np.mean([c.overall["chi2_per_dof"] for c in mc]) > 1.3 * np.mean(chi2)
+    assert all(np.isnan(c.overall["p_value"]) for c in surface)  # bins that share a surface are not independent
+    o = surface[0].overall
+    assert o["surface_l2"] > 0
+    assert o["noise_l2"] > 0
+
+
+def test_fitted_roughness_errors_follow_the_spread_between_surfaces(surfaces, figure):
+    """The surface error moves every bin of a surface together; the fitted alpha's error bar must hold that."""
+    fits = [gonio.fit(t, "beckmann") for t in surfaces]
+    mc = [gonio.fit(t, "beckmann", error="mc") for t in surfaces]
+    alpha = np.array([f.params["alpha"] for f in fits])
+    reported = np.mean([f.stderr["alpha"] for f in fits])
+    figure(
+        "fitted alpha over 6 surfaces",
+        f"mean {alpha.mean():.4f}, spread {alpha.std(ddof=1):.4f}; reported surface {reported:.4f}, "
+        f"Monte Carlo {np.mean([f.stderr['alpha'] for f in mc]):.5f}",
+    )
+    assert 0.5 < alpha.std(ddof=1) / reported < 2.0
+    assert np.mean([f.stderr["alpha"] for f in mc]) < reported / 4
+    assert abs(alpha.mean() - 0.3) < 3 * reported  # the mean of unbiased surfaces
+
+
+def test_compare_and_fit_take_the_error_on_the_command_line(in_tmp, capsys, surfaces):
+    surfaces[0].save(in_tmp / "t.h5")
+    assert main(["compare", "t.h5", "--model", "beckmann", "--alpha", "0.3"]) == 0
+    out = capsys.readouterr().out
+    assert "surface error (the material)" in out
+    assert "Monte Carlo" in out
+    assert main(["compare", "t.h5", "--model", "beckmann", "--alpha", "0.3", "--error", "mc", "--json"]) == 0
+    assert '"error": "mc"' in capsys.readouterr().out
+    assert main(["fit", "t.h5", "--model", "beckmann", "--error", "surface"]) == 0
+    assert "from the table's surface error" in capsys.readouterr().out
+
+
+def test_a_table_without_surface_error_compares_with_its_monte_carlo_error(capsys, in_tmp):
+    t = run(collimated(gaussian(resolution=32, samples=16), rays=2000, receiver=4))
+    assert not t.has_surface_error
+    assert np.isnan(t.stderr_surface[t.stats["done"]]).all()
+    c = gonio.compare.compare(t, gonio.models.Lambert())
+    assert c.error == "mc"
+    with pytest.raises(gonio.GonioError, match="no surface error"):
+        gonio.compare.compare(t, gonio.models.Lambert(), error="surface")
+
+
+# -- warnings --------------------------------------------------------------------------------
+
+
+def warnings_of(surface: dict) -> list[str]:
+    return gonio.plan.make_plan(gonio.Scene.from_dict({"surface": surface}), 1).warnings
+
+
+def test_a_surface_that_cannot_be_what_its_scene_asks_is_not_silent():
+    tiny = warnings_of({"generator": "gaussian", "resolution": 256, "correlation_length": 0.0001, "alpha": 0.3})
+    assert any("0.0256 samples" in w and "under 2" in w for w in tiny)
+    assert any("from the 0.3 surface.alpha asks for" in w for w in tiny)
+    big = warnings_of({"generator": "gaussian", "resolution": 256, "correlation_length": 0.4, "alpha": 0.3})
+    assert any("2.5 x 2.5 correlation lengths" in w and "/stderr_surface is nan" in w for w in big)
+    assert any("realisations = 16" in w for w in big)
+    enough = {"generator": "gaussian", "resolution": 256, "correlation_length": 0.4, "alpha": 0.3, "realisations": 16}
+    assert not any("/stderr_surface" in w for w in warnings_of(enough))  # the statistics asked are there
+
+
+def test_presets_are_sound():
+    presets = sorted((Path(__file__).parents[1] / "heightfields").glob("*.toml"))
+    assert len(presets) >= 8
+    for path in presets:
+        scene = gonio.Scene.from_toml(path)
+        assert gonio.plan.make_plan(scene, 1).warnings == [], path.name
+
+
+def test_simulate_warns_once_and_the_table_keeps_the_warnings(in_tmp, capsys):
+    raw = {"generator": "gaussian", "resolution": 64, "correlation_length": 0.4, "alpha": 0.3}
+    with pytest.warns(SurfaceWarning, match="correlation lengths in the period"):
+        t = run(collimated(raw, rays=1000, receiver=4))
+    assert any("/stderr_surface is nan" in w for w in t.warnings)
+    (in_tmp / "s.toml").write_text(
+        '[surface]\ngenerator = "gaussian"\nresolution = 64\ncorrelation_length = 0.4\nalpha = 0.3\n'
+        "[incident]\nresolution = 2\n[receiver]\nresolution = 4\n[simulation]\nrays_per_cell = 500\n"
+    )
+    assert main(["simulate", "s.toml", "-o", "t.h5", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("gonio: warning: ")
+    assert "correlation lengths in the period" in err
+    assert any("correlation lengths in the period" in w for w in gonio.BRDFTable.load(in_tmp / "t.h5").warnings)
+    assert main(["info", "t.h5"]) == 0
+    assert "/stderr_surface is nan" in capsys.readouterr().out
+
+
+def test_an_interrupted_run_with_realisations_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
+    """Interrupted after some realisations' sums are written: the resumed table is the uninterrupted one."""
+    from gonio.table import TableWriter
+
+    (in_tmp / "s.toml").write_text(
+        '[surface]\ngenerator = "gaussian"\nresolution = 64\ncorrelation_length = 0.0625\nalpha = 0.4\n'
+        "realisations = 3\n[incident]\nresolution = 3\n[receiver]\nresolution = 6\n[simulation]\nrays_per_cell = 3000\n"
+    )
+    assert main(["simulate", "s.toml", "-o", "full.h5", "--quiet"]) == 0
+    real, written = TableWriter.write_moments, []
+
+    def write_then_interrupt(self, i, realisations, moments):
+        real(self, i, realisations, moments)
+        written.append(i)
+        if len(written) == 11:  # all of realisation 0, and 2 cells of realisation 1
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(TableWriter, "write_moments", write_then_interrupt)
+    assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--threads", "1"]) == 130
+    monkeypatch.setattr(TableWriter, "write_moments", real)
+    assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--resume", "--threads", "2"]) == 0
+    full, resumed = gonio.BRDFTable.load(in_tmp / "full.h5"), gonio.BRDFTable.load(in_tmp / "part.h5")
+    for name in ("brdf", "stderr", "stderr_surface", "batches"):
+        np.testing.assert_array_equal(getattr(resumed, name), getattr(full, name))
+    for term in full.energy:
+        np.testing.assert_array_equal(resumed.energy_stderr_surface[term], full.energy_stderr_surface[term])
+    np.testing.assert_array_equal(resumed.stats["rays"], full.stats["rays"])
+
+
+# -- a target on the surface error ---------------------------------------------------------------
+
+TARGET = {
+    "surface": gaussian(resolution=64, samples=2),
+    "incident": {"resolution": 2},
+    "receiver": {"resolution": 8},
+    "simulation": {"rays_per_cell": 5000, "target_error": 0.02, "target_error_kind": "surface"},
+}
+
+
+def test_more_rays_cannot_reach_a_surface_target_below_what_the_surface_allows(in_tmp, capsys):
+    """The surface part of the error does not fall with rays: the run stops early and says so; plan says what would."""
+    scene = gonio.Scene.from_dict(TARGET)
+    t = gonio.simulate(scene)
+    assert t.stats["rays"].max() < 100 * 5000  # stopped long before the cap
+    floor = gonio.estimate.relative_error(t.brdf, t.surface_part(), t.outgoing.projected_solid_angle)
+    assert (floor.max(axis=1) > 0.02).all()
+    from gonio.summary import target_line
+
+    assert "more rays cannot reach it" in target_line(t, scene)
+    plan = gonio.plan.make_plan(scene, 1)
+    from gonio.simulate import calibrate
+
+    advice = plan.calibrated(calibrate(scene, rays=5000)).advice
+    assert "more rays cannot reach it" in advice[0]
+    assert "surface.realisations = " in advice[1]
+    assert " s)" in advice[1]
+    assert "surface.resolution 64 -> " in advice[2]
+
+
+def test_a_surface_target_is_reached_with_the_realisations_it_needs(figure):
+    raw = {**TARGET, "simulation": {**TARGET["simulation"], "target_error": 0.08}}
+    raw["surface"] = {**raw["surface"], "realisations": 8}
+    t = gonio.simulate(gonio.Scene.from_dict(raw))
+    worst = t.relative_error(error="surface").max()
+    figure(
+        "surface target 8% with 8 realisations",
+        f"reached {worst:.2%} with {t.stats['rays'].min():,}..{t.stats['rays'].max():,} rays per cell",
+    )
+    assert worst <= 0.08 * 1.1  # each realisation aims at 8% x sqrt(8); their mean at 8%
+
+
+def test_a_surface_target_needs_a_surface_error(in_tmp, capsys):
+    (in_tmp / "s.toml").write_text(
+        '[surface]\ngenerator = "gaussian"\nresolution = 32\ncorrelation_length = 0.25\n'
+        '[simulation]\ntarget_error = 0.05\ntarget_error_kind = "surface"\n'
+    )
+    err = one_line_error(capsys, main(["simulate", "s.toml", "--quiet"]))
+    assert "needs a surface error" in err
+    assert "realisations" in err
+    (in_tmp / "s.toml").write_text('[simulation]\ntarget_error_kind = "surface"\n')
+    assert "applies to runs with simulation.target_error" in one_line_error(capsys, main(["simulate", "s.toml"]))
