@@ -224,6 +224,17 @@ class Partition:
         """
         raise NotImplementedError(f"{self.scheme} cells have no extent to map into")
 
+    def singular_edges(self, cells: np.ndarray) -> np.ndarray:
+        """Where the map of :meth:`at` has a square-root singularity, per cell and coordinate. ``(m,) -> (m, 2) int``
+
+        -1: none; 0 or 1: at that end of the coordinate; 2: at both. The lift
+        to the hemisphere has ``z = sqrt(1 - r^2)`` at the horizon (and the
+        equal-angle map ``sin(theta) = sqrt(u)`` at the pole), where a smooth
+        function of direction is not smooth in (u, v): quadrature rules that
+        know it change variables there (:mod:`gonio.projection`).
+        """
+        return np.full((len(np.atleast_1d(cells)), 2), -1)
+
     def quadrature(self, k: int = 8) -> np.ndarray:
         """``(n, k*k, 3)`` midpoint-rule nodes of every cell, in equal projected solid angle.
 
@@ -319,6 +330,11 @@ class ShirleyChiu(Partition):
     def sample(self, cell, n, rng):
         return self.at(int(cell), _stratified_unit_square(n, rng), self._wedge[cell])
 
+    def singular_edges(self, cells):
+        """Cells on the square's border reach the horizon there (a = +-1 or b = +-1)."""
+        ib, ia = np.divmod(np.atleast_1d(cells), self.N)
+        return np.stack([_ends(ia, self.N), _ends(ib, self.N)], -1)
+
 
 class Uniform(Partition):
     """``n_theta x n_phi`` cells of equal angular size; cell ``k = it * n_phi + ip``."""
@@ -353,6 +369,17 @@ class Uniform(Partition):
 
     def sample(self, cell, n, rng):
         return self.at(cell, _stratified_unit_square(n, rng))
+
+    def singular_edges(self, cells):
+        """The first ring of theta holds the pole (u = 0), the last the horizon (u = 1); phi is smooth."""
+        it = np.atleast_1d(cells) // self.n_phi
+        return np.stack([_ends(it, self.n_theta), np.full(len(it), -1)], -1)
+
+
+def _ends(index: np.ndarray, n: int) -> np.ndarray:
+    """For cells ``index`` of ``n`` along a coordinate: -1 inside, 0 the first, 1 the last, 2 if both."""
+    first, last = index == 0, index == n - 1
+    return np.where(first & last, 2, np.where(first, 0, np.where(last, 1, -1)))
 
 
 class Directions(Partition):

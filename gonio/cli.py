@@ -191,8 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--grid",
             type=_positive_int,
-            default=cmp.GRID,
-            help=f"quadrature nodes as fine as a GRID x GRID Shirley-Chiu partition (default {cmp.GRID})",
+            help="project on a fixed midpoint grid as fine as a GRID x GRID Shirley-Chiu partition "
+            f"(e.g. {cmp.GRID}) instead of converging each cell average to 1e-3",
         )
         group = p.add_argument_group("model parameters (angles in degrees)")
         for param in sorted({q for f in cmp.FAMILIES.values() for q in f.parameters}):

@@ -1,17 +1,14 @@
-"""Analytic models against a table: projection onto its cells, metrics, fitting.
+"""Analytic models against a table: metrics and least-squares fitting.
 
 A table entry is the projected-solid-angle average of f_r over an incident
 and an outgoing cell (DESIGN §3), so a model is compared after the same
-averaging, never at cell centres: :func:`project` integrates it over both
-cells with the midpoint rule of :meth:`Partition.quadrature` (k x k nodes of
-equal projected solid angle per cell; exact for a constant, error of order
-``1 / k^2`` for a smooth lobe). By default each side gets the k that spaces
-its nodes as a 48 x 48 Shirley-Chiu grid would: the large incident cells
-of a typical table need many nodes, its small outgoing cells few (8 x 8
-incident cells and 32 x 32 outgoing get k = 6 and 2, within 0.7% of the
-converged projection for a Beckmann lobe of alpha 0.1, where 3 and 3
-leave 3.2% at half the cost). A ``directions`` incident side is collimated and
-projects at the direction itself.
+averaging, never at cell centres: :mod:`gonio.projection` integrates it
+over both cells, by default until each cell average is converged to 1e-3
+relative, or to a tenth of the table's standard error there, where the
+quadrature cannot change the comparison
+(:func:`gonio.projection.project_converged`; its estimated error is
+stated in the comparison); or with a fixed midpoint grid when ``grid`` is
+given.
 
 Metrics (:func:`compare`) weight every bin by ``P_i P_j``, the measure the
 table's entries average over, so they are energies: the relative L2 error
@@ -44,66 +41,18 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import models
-from .binning import Directions, Partition
+from .binning import Directions
 from .errors import GonioError
-from .plan import resolve_threads
+from .projection import GRID, nodes, nodes_per_side, project, project_converged, project_on
 from .table import BRDFTable, chi_square
-from .vec import principal_axes, rotate_z, unit
+from .vec import principal_axes, unit
 
-GRID = 48  # node spacing of the projection: as a Shirley-Chiu grid of this size
-
-
-def nodes_per_side(partition: Partition, grid: int) -> int:
-    """k that spaces k x k nodes per cell as a ``grid`` x ``grid`` Shirley-Chiu partition would."""
-    return max(1, math.ceil(grid / math.sqrt(partition.n)))
-
-
-def nodes(partition: Partition, k: int) -> np.ndarray:
-    """``(n, q, 3)`` quadrature directions of every cell: k x k, or the direction itself for ``directions``."""
-    if isinstance(partition, Directions):
-        return partition.centers[:, None, :]
-    return partition.quadrature(k)
-
-
-def project(
-    model,
-    incident: Partition,
-    outgoing: Partition,
-    k_in: int | None = None,
-    k_out: int | None = None,
-    threads: int = 0,
-    grid: int = GRID,
-    relative: bool = False,
-):
-    """Projected-solid-angle average of ``model(wi, wo)`` over every pair of cells. ``-> (n_in, n_out)``
-
-    ``model`` is a :class:`gonio.models.BRDF` or any ``f(wi, wo)`` on
-    broadcast ``(..., 3)`` arrays. ``k_in``, ``k_out``: nodes per side of
-    each cell, by default from ``grid`` (:func:`nodes_per_side`). Incident
-    cells are spread over ``threads`` threads (0: all cores); numpy
-    releases the GIL in its loops. ``relative``: the outgoing cells are in
-    azimuth from each incident direction (a ``symmetry = "isotropic"`` table).
-    """
-    f = model.eval if hasattr(model, "eval") else model
-    k_in = nodes_per_side(incident, grid) if k_in is None else k_in
-    k_out = nodes_per_side(outgoing, grid) if k_out is None else k_out
-    wi, wo = nodes(incident, k_in), nodes(outgoing, k_out)
-    flat_wo = wo.reshape(1, -1, 3)
-
-    def row(i: int) -> np.ndarray:
-        w = wi[i][:, None, :]
-        out = rotate_z(flat_wo, np.arctan2(w[..., 1], w[..., 0])) if relative else flat_wo
-        values = f(w, out)  # (q_in, n_out * q_out)
-        return values.mean(axis=0).reshape(outgoing.n, -1).mean(axis=1)
-
-    with ThreadPoolExecutor(resolve_threads(threads)) as pool:
-        return np.stack(list(pool.map(row, range(incident.n))))
+__all__ = ["GRID", "compare", "fit", "nodes", "nodes_per_side", "project"]  # and the rest; projection re-exported
 
 
 def done_cells(table: BRDFTable) -> np.ndarray:
@@ -214,7 +163,7 @@ def compare(
     min_rays: int = 20,
     threads: int = 0,
     fitted: int = 0,
-    grid: int = GRID,
+    grid: int | None = None,
     error: str | None = None,
 ) -> Comparison:
     """Project ``model`` onto the table's cells (or take ``values``, already projected) and measure the difference.
@@ -222,7 +171,9 @@ def compare(
     ``theta_max`` (radians) leaves out cells whose centre lies beyond it on
     either side, e.g. to see a model's error away from grazing angles.
     ``fitted``: parameters fitted to this table, taken off the degrees of freedom.
-    ``k_in``, ``k_out``, ``grid``: the quadrature, as in :func:`project`.
+    ``k_in``, ``k_out``, ``grid``: a fixed midpoint grid, as in
+    :func:`gonio.projection.project`; by default (none given) the projection
+    is converged per cell (:func:`gonio.projection.project_converged`).
     ``error``: "surface" or "mc" (module docstring); by default the
     surface error where the table has it (:meth:`BRDFTable.default_error`).
     """
@@ -231,12 +182,21 @@ def compare(
     error = table.default_error() if error is None else error
     s = table.errors(error)[..., channel]  # refuses an error the table does not have
     relative = table.symmetry == "isotropic"
-    if values is None:
-        mv = project(model, table.incident, table.outgoing, k_in, k_out, threads, grid, relative)
-    else:
+    mask = _bin_mask(table, theta_max)  # refuses a table with no finished cell before projecting
+    quadrature = {}
+    if values is not None:
         mv = values
+    elif grid is None and k_in is None and k_out is None:
+        converged = project_converged(model, table.incident, table.outgoing, threads, relative, errors=s)
+        mv = converged.values
+        quadrature = {
+            "quadrature_error": float(np.nanmax(converged.albedo_error(table.outgoing)[table.stats["done"]])),
+            "quadrature_converged": converged.converged,
+            "quadrature_evaluations": converged.evaluations,
+        }
+    else:
+        mv = project(model, table.incident, table.outgoing, k_in, k_out, threads, grid or GRID, relative)
     t, s_mc = table.brdf[..., channel], table.stderr[..., channel]
-    mask = _bin_mask(table, theta_max)
     P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
     d = np.where(mask, mv - t, 0.0)
     t_in = np.where(mask, t, 0.0)
@@ -285,6 +245,7 @@ def compare(
         **test,
         "bins": int(mask.sum()),
         "theta_max_deg": None if theta_max is None else float(np.degrees(theta_max)),
+        **quadrature,
     }
     return result
 
@@ -455,7 +416,7 @@ def fit(
     k_in: int | None = None,
     k_out: int | None = None,
     threads: int = 0,
-    grid: int = GRID,
+    grid: int | None = None,
     error: str | None = None,
 ) -> Fit:
     """Least-squares fit of a model family to a table.
@@ -479,9 +440,14 @@ def fit(
     theta_max : float, optional
         Fit only cells whose centres are within ``theta_max`` (radians).
     k_in, k_out, grid : int, optional
-        Quadrature nodes per side of each cell during the fit; by default
-        from ``grid`` (:func:`nodes_per_side`). The fit's comparison uses
-        the same, so its residual is the one the fit minimised.
+        A fixed midpoint grid for the fit and its comparison
+        (:func:`gonio.projection.project`). By default the fit runs on the
+        grid of :data:`gonio.projection.GRID`, then checks it at the optimum
+        against the converged projection: if the grid is off there by more
+        than half of what the table's errors allow (relative L2), the fit
+        is run again on the converged projection's adapted rule (a sharp
+        lobe). The comparison is converged, so the residual is the model's,
+        not the grid's.
     error : "surface" or "mc", optional
         The table's error behind ``weight="stderr"``, the parameters'
         standard errors and the comparison (module docstring); by default the
@@ -523,14 +489,29 @@ def fit(
     def model_at(x):
         return fam.build(**(first | dict(zip(free, map(float, x), strict=True))))
 
-    def residual(x):
-        values = project(model_at(x), table.incident, table.outgoing, k_in, k_out, threads, grid, relative)
-        return w * (values[mask] - t_used)
-
     from scipy.optimize import least_squares  # here: scipy.optimize takes ~0.5 s to import, fits alone need it
 
+    def solve(projector, start):
+        def residual(x):
+            return w * (projector(model_at(x))[mask] - t_used)
+
+        return least_squares(residual, start, bounds=(lo, hi), x_scale="jac", diff_step=1e-4)
+
+    def on_grid(model):
+        return project(model, table.incident, table.outgoing, k_in, k_out, threads, grid or GRID, relative)
+
     began = time.perf_counter()
-    result = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4)
+    result, nfev = solve(on_grid, x0), 0
+    if grid is None and k_in is None and k_out is None:
+        model = model_at(result.x)
+        converged = project_converged(model, table.incident, table.outgoing, threads, relative, errors=s)
+        energy = np.sqrt(P_in[:, None] * P_out[None, :])[mask]
+        off = np.linalg.norm(energy * (on_grid(model) - converged.values)[mask])
+        allowed = np.linalg.norm(energy * s[mask])
+        if off > 0.5 * allowed:  # the grid misplaces the lobe: fit again on the converged projection's rule
+            nfev = result.nfev
+            rule = converged.rule
+            result = solve(lambda m: project_on(rule, m, table.incident, table.outgoing, threads, relative), result.x)
     J = result.jac
     with np.errstate(invalid="ignore", divide="ignore"):
         A = np.linalg.pinv(J.T @ J)
@@ -560,7 +541,7 @@ def fit(
         stderr=errors,
         comparison=comparison,
         weight=weight,
-        nfev=int(result.nfev),
+        nfev=int(result.nfev + nfev),
         seconds=time.perf_counter() - began,
         success=bool(result.success),
         message=str(result.message),

@@ -80,10 +80,17 @@ def _check(owner, **values) -> None:
 
 
 class BRDF:
-    """Base of the analytic models: ``eval(wi, wo) -> f_r``."""
+    """Base of the analytic models: ``eval(wi, wo) -> f_r``.
+
+    ``lobe_width``: the angular scale (radians) of the model's narrowest
+    feature, about the mirror direction; None for a model without a lobe.
+    Quadratures use it so that no lobe falls between their nodes unseen
+    (:mod:`gonio.projection`).
+    """
 
     reciprocal: ClassVar[bool]
     energy_conserving: ClassVar[bool]
+    lobe_width: ClassVar[float | None] = None
 
     def eval(self, wi, wo) -> np.ndarray:
         raise NotImplementedError
@@ -130,6 +137,11 @@ class _CosineLobe(BRDF):
     n: float = 1.0
     reciprocal: ClassVar[bool] = False
     energy_conserving: ClassVar[bool] = False
+
+    @property
+    def lobe_width(self) -> float:
+        """``c^n ~ exp(-n angle^2 / 2)``: the lobe's angular standard deviation, 1 / sqrt(n)."""
+        return 1 / np.sqrt(max(self.n, 1e-12))
 
     def __post_init__(self):
         _check(self, ks=self.ks, kd=self.kd, n=self.n)
@@ -190,6 +202,12 @@ class ModifiedBlinnPhong(BlinnPhong):
         nh = np.maximum(self._cosine(wi, wo, ci, co), 0.0)
         ks, kd = (self.ks * (self.n + 8) / (8 * np.pi), self.kd / np.pi) if self.normalised else (self.ks, self.kd)
         return np.where(above, ks * nh**self.n + kd, 0.0)
+
+
+def _roughness(distribution) -> float | None:
+    """The narrower roughness of a distribution (``alpha_x, alpha_y``, or Gaussian ``m``), as a lobe width."""
+    axes = [getattr(distribution, name) for name in ("alpha_x", "alpha_y", "m") if hasattr(distribution, name)]
+    return min(axes) if axes else None
 
 
 def _masking(name: str):
@@ -254,6 +272,10 @@ class MicrofacetBRDF(BRDF):
     def energy_conserving(self) -> bool:
         return self.masking != "v-groove"
 
+    @property
+    def lobe_width(self) -> float:
+        return _roughness(self.distribution)
+
     def __post_init__(self):
         _masking(self.masking)
 
@@ -284,6 +306,10 @@ class CookTorrance(BRDF):
     rho_d: float = 0.0
     reciprocal: ClassVar[bool] = True
     energy_conserving: ClassVar[bool] = False
+
+    @property
+    def lobe_width(self) -> float:
+        return _roughness(self.distribution)
 
     def __post_init__(self):
         _masking(self.masking)
@@ -317,6 +343,10 @@ class Ward(BRDF):
     rotation: float = 0.0
     reciprocal: ClassVar[bool] = True
     energy_conserving: ClassVar[bool] = False
+
+    @property
+    def lobe_width(self) -> float:
+        return min(self.alpha_x, self.alpha_y)
 
     def __post_init__(self):
         lobe = Beckmann(self.alpha_x, self.alpha_y, self.rotation)  # checks the roughness

@@ -14,23 +14,25 @@ from .conftest import one_line_error, synthetic_table
 
 @pytest.fixture
 def beckmann_file(in_tmp):
-    """A table holding Beckmann(0.3)'s cell averages, projected as gonio compare projects."""
+    """A table holding Beckmann(0.3)'s cell averages on gonio's fixed grid (compare with --grid 48 to match)."""
     table = synthetic_table(m.MicrofacetBRDF(m.Beckmann(0.3)), ShirleyChiu(4), ShirleyChiu(12))
     table.save(in_tmp / "b.h5")
     return in_tmp / "b.h5"
 
 
 def test_compare_a_table_with_its_own_model_gives_zero(beckmann_file, capsys):
-    assert main(["compare", str(beckmann_file), "--model", "beckmann", "--alpha", "0.3", "--json"]) == 0
+    args = ["compare", str(beckmann_file), "--model", "beckmann", "--alpha", "0.3", "--json", "--grid", "48"]
+    assert main(args) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["relative_l2"] < 1e-14
     assert report["chi2"] < 1e-20
     assert report["model"]["distribution"]["alpha_x"] == 0.3
     assert len(report["incident"]) == 16
-    assert main(["compare", str(beckmann_file), "--model", "beckmann", "--alpha", "0.4"]) == 0
+    assert main(["compare", str(beckmann_file), "--model", "beckmann", "--alpha", "0.3"]) == 0
     text = capsys.readouterr().out
     assert "relative L2 error" in text
     assert "chi2/dof" in text
+    assert "estimated quadrature error" in text  # converged by default, and says how well
 
 
 def test_compare_lambert_projection_is_exact(in_tmp, capsys, figure):

@@ -44,11 +44,13 @@ def test_projection_is_the_projected_solid_angle_average_of_both_cells():
 def test_comparing_a_table_with_the_model_it_holds_gives_zero():
     model = m.MicrofacetBRDF(m.GGX(0.25))
     table = synthetic_table(model, ShirleyChiu(4), ShirleyChiu(12))
-    c = C.compare(table, model)
+    c = C.compare(table, model, grid=C.GRID)  # the grid the table was made on
     assert c.overall["relative_l2"] < 1e-12
     assert c.overall["chi2"] < 1e-20
     np.testing.assert_allclose(c.albedo_model, c.albedo_table, rtol=1e-12)
-    assert C.compare(table, m.MicrofacetBRDF(m.GGX(0.3))).overall["relative_l2"] > 0.05
+    assert C.compare(table, m.MicrofacetBRDF(m.GGX(0.3)), grid=C.GRID).overall["relative_l2"] > 0.05
+    converged = C.compare(table, model)  # converged: what the grid misses
+    assert 1e-4 < converged.overall["relative_l2"] < 0.05
 
 
 def test_chi_square_of_noise_alone_is_one_per_degree_of_freedom():
@@ -152,3 +154,76 @@ def test_simulated_gaussian_surface_fits_beckmann_to_its_slope_alpha():
     assert beckmann.params["alpha"] == pytest.approx(alpha, rel=0.05)
     phong = C.fit(table, "phong", grid=32)
     assert phong.residual > 2 * beckmann.residual
+
+
+# -- the converged projection -------------------------------------------------------------------
+
+
+def beckmann_smith_albedo(alpha: float, theta: float, n: int = 200) -> float:
+    """Directional albedo of Beckmann-Smith, written here in slope space (Gauss-Hermite), apart from gonio's cells.
+
+    ``int f cos_o dwo = int P22(p, q) G1(wi) G1(wo) (wi.h) / (cos_i cos_h) dp dq`` (Walter et al. 2007,
+    with ``D(h) dwh = P22 dp dq / cos_h`` and ``dwo = 4 |wo.h| dwh``).
+    """
+    x, w = np.polynomial.hermite.hermgauss(n)
+    p, q = np.meshgrid(alpha * x, alpha * x)
+    weights = np.outer(w, w) / np.pi
+    wi = np.array([np.sin(theta), 0.0, np.cos(theta)])
+    h = np.stack([-p, -q, np.ones_like(p)], -1)
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    c = h @ wi
+    wo = 2 * c[..., None] * h - wi
+    dist = m.Beckmann(alpha)
+    value = np.where((wo[..., 2] > 0) & (c > 0), dist.G1(wi) * dist.G1(wo) * c / (wi[2] * h[..., 2]), 0.0)
+    return float(np.sum(weights * value))
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.01, 0.003])
+@pytest.mark.parametrize("theta", [40.0, 80.0])
+def test_sharp_lobes_project_to_their_directional_albedo(alpha, theta, figure):
+    """The fixed grid gets sharp lobes wrong by up to 100%; the converged projection to 1e-3, grazing included."""
+    model = m.MicrofacetBRDF(m.Beckmann(alpha))
+    incident, outgoing = Directions(np.radians([theta]), np.zeros(1)), ShirleyChiu(32)
+    P = outgoing.projected_solid_angle
+    reference = beckmann_smith_albedo(alpha, np.radians(theta))
+    grid = float(C.project(model, incident, outgoing)[0] @ P)
+    converged = C.project_converged(model, incident, outgoing)
+    albedo = float(converged.values[0] @ P)
+    figure(
+        f"Beckmann {alpha} at {theta:g} deg",
+        f"directional albedo {reference:.5f}; fixed grid {grid:.4f}, converged {albedo:.5f} "
+        f"({albedo / reference - 1:+.1e}, estimated {converged.albedo_error(outgoing)[0]:.1e}), "
+        f"{converged.evaluations:,} evaluations",
+    )
+    assert converged.converged
+    assert abs(albedo / reference - 1) < 1e-3
+    assert converged.albedo_error(outgoing)[0] < 2e-3
+
+
+def test_converged_cell_averages_agree_with_a_fine_independent_quadrature():
+    """Pairs of wide cells (Shirley-Chiu 4 and 8, all folded or at the rim), against conftest's own map.
+
+    The reference: 48 x 48 midpoint nodes per side, give or take its own
+    error (a third of its difference from 24 x 24).
+    """
+    model = m.MicrofacetBRDF(m.Beckmann(0.2))
+    inc, out = ShirleyChiu(4), ShirleyChiu(8)
+    converged = C.project_converged(model, inc, out)
+    assert converged.converged
+
+    def midpoint(i, j, k):
+        wi, wo = shirley_chiu_cell_points(4, i, k), shirley_chiu_cell_points(8, j, k)
+        return model.eval(wi[:, None, :], wo[None, :, :]).mean()
+
+    for i, j in [(5, 18), (10, 45), (0, 63), (15, 40), (6, 9)]:  # folded, folded, rim to rim, rim, near normal
+        reference = midpoint(i, j, 48)
+        own = abs(reference - midpoint(i, j, 24)) / 3
+        albedo = float(converged.values[i] @ out.projected_solid_angle)
+        tolerance = max(1e-3 * abs(reference), 1e-5 * albedo / out.projected_solid_angle[j])  # RTOL, or FLOOR
+        assert abs(converged.values[i, j] - reference) < 2.5 * tolerance + 2 * own, (i, j)
+
+
+def test_lambert_projects_exactly_by_the_converged_rule():
+    converged = C.project_converged(m.Lambert(0.7), ShirleyChiu(3), ShirleyChiu(6))
+    np.testing.assert_allclose(converged.values, 0.7 / np.pi, rtol=1e-12)
+    assert converged.refined == 0

@@ -1,0 +1,426 @@
+"""Models projected onto a table's cells: the cell averages a table's entries estimate, to a stated accuracy.
+
+A table entry is the projected-solid-angle average of f_r over an incident
+and an outgoing cell (DESIGN §3). Every partition maps the unit square onto
+a cell so that equal areas carry equal projected solid angle
+(:meth:`gonio.binning.Partition.at`), so the average over a pair of cells
+is a plain integral over the product of two unit squares, and the midpoint
+rule on k x k nodes per side (:func:`project`) converges as ``1 / k^2`` for
+a smooth lobe. By default each side gets the k that spaces its nodes as a
+48 x 48 Shirley-Chiu grid would (:func:`nodes_per_side`).
+
+A sharp lobe (alpha 0.01-0.05) is narrower than those nodes, most of all
+toward grazing angles, and there the fixed grid is wrong by tens of per
+cent. :func:`project_converged` refines it where needed: the pairs of cells
+whose estimate from k nodes differs from that of k / 2 (the Richardson
+estimate of the error of the midpoint rule, a third of the difference) by
+more than the tolerance are cut into boxes, each a sub-square of the
+incident cell times one of the outgoing cell, with 2 x 2 nodes on each side;
+a box whose own estimate disagrees with its coarser ones is split on the
+side that disagrees, until every box meets the tolerance per unit of its
+area. A model that says how narrow its lobe is (:attr:`lobe_width` of
+:mod:`gonio.models`) also has every box near the mirror direction split
+until it is no wider than half the lobe, so that no lobe can fall between
+nodes unseen. The refinement runs breadth first, all boxes of all pairs
+together, in numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .binning import Directions, Partition
+from .plan import resolve_threads
+from .vec import rotate_z
+
+GRID = 48  # node spacing of the projection: as a Shirley-Chiu grid of this size
+RTOL = 1e-3  # relative accuracy of each cell average
+FLOOR = 1e-5  # ... or this much of the incident cell's albedo, in a pair's energy share f_ij P_j
+NOISE = 0.1  # ... or this share of a compared table's standard error of the pair
+MAX_LEVELS = 12  # halvings of a box's side, at most
+MAX_EVALUATIONS = 1e8  # model evaluations one projection may spend refining (about 10 s)
+CHUNK = 1 << 19  # pairs of directions evaluated at once
+
+
+def nodes_per_side(partition: Partition, grid: int) -> int:
+    """k that spaces k x k nodes per cell as a ``grid`` x ``grid`` Shirley-Chiu partition would."""
+    return max(1, math.ceil(grid / math.sqrt(partition.n)))
+
+
+def nodes(partition: Partition, k: int) -> np.ndarray:
+    """``(n, q, 3)`` quadrature directions of every cell: k x k, or the direction itself for ``directions``."""
+    if isinstance(partition, Directions):
+        return partition.centers[:, None, :]
+    return partition.quadrature(k)
+
+
+def project(
+    model,
+    incident: Partition,
+    outgoing: Partition,
+    k_in: int | None = None,
+    k_out: int | None = None,
+    threads: int = 0,
+    grid: int = GRID,
+    relative: bool = False,
+):
+    """Projected-solid-angle average of ``model(wi, wo)`` over every pair of cells, k x k nodes. ``-> (n_in, n_out)``
+
+    ``model`` is a :class:`gonio.models.BRDF` or any ``f(wi, wo)`` on
+    broadcast ``(..., 3)`` arrays. ``k_in``, ``k_out``: nodes per side of
+    each cell, by default from ``grid`` (:func:`nodes_per_side`). Incident
+    cells are spread over ``threads`` threads (0: all cores); numpy
+    releases the GIL in its loops. ``relative``: the outgoing cells are in
+    azimuth from each incident direction (a ``symmetry = "isotropic"`` table).
+    """
+    f = _function(model)
+    k_in = nodes_per_side(incident, grid) if k_in is None else k_in
+    k_out = nodes_per_side(outgoing, grid) if k_out is None else k_out
+    wi, wo = nodes(incident, k_in), nodes(outgoing, k_out)
+    flat_wo = wo.reshape(1, -1, 3)
+
+    def row(i: int) -> np.ndarray:
+        w = wi[i][:, None, :]
+        out = rotate_z(flat_wo, np.arctan2(w[..., 1], w[..., 0])) if relative else flat_wo
+        values = f(w, out)  # (q_in, n_out * q_out)
+        return values.mean(axis=0).reshape(outgoing.n, -1).mean(axis=1)
+
+    with ThreadPoolExecutor(resolve_threads(threads)) as pool:
+        return np.stack(list(pool.map(row, range(incident.n))))
+
+
+def _function(model):
+    return model.eval if hasattr(model, "eval") else model
+
+
+@dataclass
+class Projection:
+    """Cell averages of a model and their estimated quadrature error, both ``(n_in, n_out)``.
+
+    ``error`` is the sum of the Richardson estimates of the boxes of each
+    pair (0 for a collimated side's single node); ``converged``: every pair
+    within its tolerance (``RTOL`` of its value, or ``FLOOR`` of its incident
+    cell's albedo over ``P_j``, or ``NOISE`` of a compared table's error);
+    ``evaluations``: model evaluations spent.
+    """
+
+    values: np.ndarray
+    error: np.ndarray
+    converged: bool
+    evaluations: int
+    refined: int  # pairs that needed more than one box
+    rule: Rule | None = None  # the boxes it ended with, to evaluate other models on (fits)
+
+    def albedo_error(self, outgoing: Partition) -> np.ndarray:
+        """Estimated quadrature error of each incident cell's albedo, relative to it. ``(n_in,)``"""
+        P = outgoing.projected_solid_angle
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return (self.error @ P) / np.abs(self.values @ P)
+
+
+def project_converged(
+    model,
+    incident: Partition,
+    outgoing: Partition,
+    threads: int = 0,
+    relative: bool = False,
+    rtol: float = RTOL,
+    floor: float = FLOOR,
+    errors: np.ndarray | None = None,
+) -> Projection:
+    """The cell averages of ``model`` over every pair of cells, each to ``rtol`` (module docstring).
+
+    ``errors (n_in, n_out)``: the standard errors of a table the projection
+    is compared with; a pair is then also converged once its quadrature
+    error is below :data:`NOISE` of that error, where it cannot change the
+    comparison.
+
+    Every pair starts as one box; a box's estimate is the product
+    Gauss-Legendre rule of 3 x 3 nodes on each side (exact for polynomials
+    of degree 5 in each coordinate), and its error on each side the
+    difference from the 2 x 2 rule on that side. A box is split on the sides
+    whose error exceeds half the pair's tolerance per unit of its area.
+    """
+    f = _function(model)
+    n_in, n_out = incident.n, outgoing.n
+    pairs = np.stack(np.divmod(np.arange(n_in * n_out), n_out), -1)
+    refinement = _Refinement(f, incident, outgoing, relative, getattr(model, "lobe_width", None), threads)
+    # The tolerance needs the values: a first pass at a loose one, then the pairs beyond the real one again.
+    values, error, spent, rule = refinement.run(pairs, np.full(len(pairs), np.inf))
+    values, error = values.reshape(n_in, n_out), error.reshape(n_in, n_out)
+    tol = _tolerance(values, outgoing, rtol, floor)
+    if errors is not None:
+        tol = np.maximum(tol, NOISE * np.nan_to_num(errors))
+    again = np.argwhere(error > tol)
+    if len(again):
+        v, e, more, finer = refinement.run(again, tol[tuple(again.T)])
+        values[tuple(again.T)], error[tuple(again.T)] = v, e
+        spent += more
+        redone = np.zeros(n_in * n_out, bool)
+        redone[again[:, 0] * n_out + again[:, 1]] = True
+        rule = rule.without(redone).joined(finer)
+    converged = bool(np.all(error <= tol * (1 + 1e-9)))
+    return Projection(values, error, converged, spent, len(again), rule)
+
+
+@dataclass
+class Rule:
+    """An adapted quadrature: boxes of pairs of cells (an incident and an outgoing sub-square), 3 x 3 nodes a side.
+
+    ``pairs (p, 2)`` the (incident, outgoing) cells; per box: ``pair`` (its
+    row of ``pairs``), corners ``box_in``, ``box_out`` ``(b, 2)`` and sides
+    ``size_in``, ``size_out`` ``(b,)`` in cell coordinates.
+    """
+
+    pairs: np.ndarray
+    pair: np.ndarray
+    box_in: np.ndarray
+    size_in: np.ndarray
+    box_out: np.ndarray
+    size_out: np.ndarray
+
+    def without(self, drop: np.ndarray) -> Rule:
+        """The rule with the boxes of the pairs marked in ``drop (p,)`` removed (pairs keep their rows)."""
+        keep = ~drop[self.pair]
+        return Rule(self.pairs, *(a[keep] for a in (self.pair, self.box_in, self.size_in, self.box_out, self.size_out)))
+
+    def joined(self, other: Rule) -> Rule:
+        """Both rules' boxes, ``other``'s pairs named by their row in this rule's ``pairs``."""
+        n_out = int(self.pairs[:, 1].max()) + 1 if len(self.pairs) else 1
+        key = self.pairs[:, 0] * n_out + self.pairs[:, 1]
+        row = np.searchsorted(key, other.pairs[other.pair, 0] * n_out + other.pairs[other.pair, 1])
+        arrays = zip(
+            (self.pair, self.box_in, self.size_in, self.box_out, self.size_out),
+            (row, other.box_in, other.size_in, other.box_out, other.size_out),
+            strict=True,
+        )
+        return Rule(self.pairs, *(np.concatenate([a, b]) for a, b in arrays))
+
+
+def project_on(rule: Rule, model, incident: Partition, outgoing: Partition, threads: int = 0, relative=False):
+    """``model``'s cell averages by an adapted ``rule`` (of :func:`project_converged`), not refined. ``(n_in, n_out)``"""
+    refinement = _Refinement(_function(model), incident, outgoing, relative, None, threads)
+    q = refinement.fine(rule.pairs[rule.pair], rule.box_in, rule.size_in, rule.box_out, rule.size_out)
+    area = rule.size_in**2 * rule.size_out**2
+    values = np.zeros((incident.n, outgoing.n))
+    np.add.at(values, (rule.pairs[rule.pair, 0], rule.pairs[rule.pair, 1]), area * q)
+    return values
+
+
+def _even(k: int) -> int:
+    return k + (k % 2)
+
+
+def _tolerance(values: np.ndarray, outgoing: Partition, rtol: float, floor: float) -> np.ndarray:
+    """Per pair: ``rtol`` of its value, or ``floor`` of its incident cell's albedo spread over ``P_j``."""
+    P = outgoing.projected_solid_angle
+    albedo = np.abs(values) @ P
+    return np.maximum(rtol * np.abs(values), floor * albedo[:, None] / P[None, :])
+
+
+def _mirror(w: np.ndarray) -> np.ndarray:
+    return w * np.array([-1.0, -1.0, 1.0])
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle between unit vectors, broadcast. ``(..., 3), (..., 3) -> (...)``"""
+    return 2 * np.arcsin(np.clip(0.5 * np.linalg.norm(a - b, axis=-1), 0.0, 1.0))
+
+
+_G3 = (np.array([0.5 - 0.5 * math.sqrt(0.6), 0.5, 0.5 + 0.5 * math.sqrt(0.6)]), np.array([5.0, 8.0, 5.0]) / 18)
+_G2 = (np.array([0.5 - 0.5 / math.sqrt(3), 0.5 + 0.5 / math.sqrt(3)]), np.array([0.5, 0.5]))
+
+
+def _square_rule(rule) -> tuple[np.ndarray, np.ndarray]:
+    """A 1-D rule on [0, 1] as its tensor product on the unit square: nodes ``(q, 2)`` and weights ``(q,)``."""
+    x, w = rule
+    u, v = np.meshgrid(x, x, indexing="ij")
+    return np.stack([u.ravel(), v.ravel()], -1), np.outer(w, w).ravel()
+
+
+FINE, COARSE = _square_rule(_G3), _square_rule(_G2)
+_CORNERS = np.array([[0.5, 0.5], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])  # a box's centre, then corners
+CENTRE = (np.array([[0.5, 0.5]]), np.array([1.0]))
+
+
+class _Refinement:
+    """Boxes of the pairs of cells being projected, split breadth first (:func:`project_converged`)."""
+
+    def __init__(self, f, incident, outgoing, relative, width, threads):
+        self.f, self.incident, self.outgoing = f, incident, outgoing
+        self.relative, self.width, self.threads = relative, width, resolve_threads(threads)
+        self.collimated = isinstance(incident, Directions)
+
+    def run(self, pairs: np.ndarray, tol: np.ndarray):
+        """Project ``pairs (p, 2)`` of (incident, outgoing) cells to ``tol (p,)``: values, errors, evaluations."""
+        p = len(pairs)
+        pair = np.arange(p)
+        box_in, box_out = np.zeros((p, 2)), np.zeros((p, 2))
+        size_in, size_out = np.ones(p), np.ones(p)
+        values, errors = np.zeros(p), np.zeros(p)
+        spent, kept = 0, []
+        for level in range(MAX_LEVELS + 1):
+            q, e_in, e_out, cost = self._estimate(pairs[pair], box_in, size_in, box_out, size_out)
+            spent += cost
+            area = size_in**2 * size_out**2  # share of the pair's domain
+            force_in, force_out = self._too_wide(pairs[pair], box_in, size_in, box_out, size_out)
+            allowed = tol[pair]
+            split_in = (force_in | (e_in > allowed / 2)) & (not self.collimated)
+            split_out = force_out | (e_out > allowed / 2)
+            done = ~(split_in | split_out)
+            if level == MAX_LEVELS or spent > MAX_EVALUATIONS:
+                done[:] = True
+            np.add.at(values, pair[done], area[done] * q[done])
+            np.add.at(errors, pair[done], area[done] * (e_in[done] + e_out[done]))
+            kept.append(tuple(a[done] for a in (pair, box_in, size_in, box_out, size_out)))
+            keep = ~done
+            if not keep.any():
+                break
+            pair, box_in, size_in, box_out, size_out = (a[keep] for a in (pair, box_in, size_in, box_out, size_out))
+            pair, box_in, size_in, box_out, size_out = _split(
+                pair, box_in, size_in, box_out, size_out, split_in[keep], split_out[keep]
+            )
+        rule = Rule(pairs, *(np.concatenate(parts) for parts in zip(*kept, strict=True)))
+        return values, errors, spent, rule
+
+    def fine(self, pairs, box_in, size_in, box_out, size_out) -> np.ndarray:
+        """Per box: the 3 x 3 Gauss estimate on each side alone. ``(b,)``"""
+        fine_in = CENTRE if self.collimated else FINE
+        wi, ji = self._directions(pairs[:, 0], self.incident, box_in, size_in, fine_in[0])
+        wo, jo = self._directions(pairs[:, 1], self.outgoing, box_out, size_out, FINE[0])
+        return self._mean(wi, ji * fine_in[1], wo, jo * FINE[1])
+
+    def _directions(self, cells, partition, corner, size, nodes):
+        """Directions at ``nodes`` (box units) of boxes of ``cells``, and the Jacobian there. ``-> (b, q, 3), (b, q)``
+
+        Coordinates that reach a square-root singularity of the cell's map
+        (:meth:`Partition.singular_edges`) are stretched toward it, ``u = s^2``
+        at 0, ``1 - (1 - s)^2`` at 1 and ``3 s^2 - 2 s^3`` at both, which makes
+        the integrand smooth in s again.
+        """
+        if self.collimated and partition is self.incident:
+            return np.repeat(partition.centers[cells][:, None, :], len(nodes), axis=1), np.ones(
+                (len(cells), len(nodes))
+            )
+        uv = np.empty((len(cells), len(nodes), 2))
+        jacobian = np.empty((len(cells), len(nodes)))
+        _stretch(corner, size, nodes, partition.singular_edges(cells), uv, jacobian)
+        flat = partition.at(np.repeat(cells, len(nodes)), uv.reshape(-1, 2))
+        return flat.reshape(len(cells), len(nodes), 3), jacobian
+
+    def _estimate(self, pairs, box_in, size_in, box_out, size_out):
+        """Per box: the 3 x 3 Gauss estimate, and the error of each side (:func:`_error`). ``-> 3 x (b,), cost``"""
+        fine_in = CENTRE if self.collimated else FINE
+        wi, ji = self._directions(pairs[:, 0], self.incident, box_in, size_in, fine_in[0])
+        rules_out = [
+            self._directions(pairs[:, 1], self.outgoing, box_out, size_out, r[0]) for r in (FINE, COARSE, CENTRE)
+        ]
+        wo, jo = rules_out[0]
+        sides = [
+            self._mean(wi, ji * fine_in[1], w, j * r[1])
+            for (w, j), r in zip(rules_out, (FINE, COARSE, CENTRE), strict=True)
+        ]
+        fine, error_out = sides[0], _error(*sides)
+        cost = len(pairs) * len(fine_in[1]) * 14
+        if self.collimated:
+            return fine, np.zeros_like(fine), error_out, cost
+        coarse_in = [self._directions(pairs[:, 0], self.incident, box_in, size_in, r[0]) for r in (COARSE, CENTRE)]
+        ins = [self._mean(w, j * r[1], wo, jo * FINE[1]) for (w, j), r in zip(coarse_in, (COARSE, CENTRE), strict=True)]
+        return fine, _error(fine, *ins), error_out, cost + len(pairs) * 9 * 5
+
+    def _mean(self, wi: np.ndarray, w_in: np.ndarray, wo: np.ndarray, w_out: np.ndarray) -> np.ndarray:
+        """Weighted mean of f over every node pair of each box: ``(b, a, 3), (b, a), (b, c, 3), (b, c) -> (b,)``."""
+        b, a, c = len(wi), wi.shape[1], wo.shape[1]
+        per = max(1, CHUNK // (a * c))
+
+        def chunk(start: int) -> np.ndarray:
+            end = start + per
+            i = wi[start:end][:, :, None, :]
+            o = wo[start:end][:, None, :, :]
+            if self.relative:
+                o = rotate_z(o, np.arctan2(i[..., 1], i[..., 0]))
+            return np.einsum("bac,ba,bc->b", self.f(i, o), w_in[start:end], w_out[start:end])
+
+        with ThreadPoolExecutor(self.threads) as pool:
+            return np.concatenate(list(pool.map(chunk, range(0, b, per)))) if b else np.zeros(0)
+
+    def _too_wide(self, pairs, box_in, size_in, box_out, size_out) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes near the mirror direction whose side is wider than half the model's lobe (incident, outgoing)."""
+        if self.width is None:
+            none = np.zeros(len(pairs), bool)
+            return none, none
+        ci, ri = self._extent(pairs[:, 0], self.incident, box_in, size_in)
+        co, ro = self._extent(pairs[:, 1], self.outgoing, box_out, size_out)
+        if self.relative:
+            ci = rotate_z(ci, -np.arctan2(ci[:, 1], ci[:, 0]))
+        near = _angle(_mirror(ci), co) <= ri + ro + 4 * self.width
+        return near & (ri > self.width), near & (ro > self.width)
+
+    def _extent(self, cells, partition, corner, size) -> tuple[np.ndarray, np.ndarray]:
+        """Centre direction ``(b, 3)`` and angular radius ``(b,)`` of boxes, in the coordinates the rule uses."""
+        w, _ = self._directions(cells, partition, corner, size, _CORNERS)
+        return w[:, 0], _angle(w[:, :1], w[:, 1:]).max(axis=1)
+
+
+def _error(q3: np.ndarray, q2: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """The error of the 3-node Gauss estimate ``q3`` on one side, from the 2-node ``q2`` and the midpoint ``q1``.
+
+    ``|q3 - q2|`` bounds it safely but, where the integrand is smooth, by
+    far: each rule then gains a steady factor on the last, and the error of
+    ``q3`` is about ``|q3 - q2|`` times that factor, ``|q3 - q2| / |q2 - q1|``.
+    Twice the factor is taken, and never less than a hundredth of the
+    difference nor more than all of it (where the rules do not converge, at
+    a kink, the factor is near 1 and so is the estimate), as QUADPACK
+    tempers its Gauss-Kronrod differences (Piessens et al. 1983, §2.2.2).
+    """
+    d3, d2 = np.abs(q3 - q2), np.abs(q2 - q1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        factor = np.where(d2 > 0, 2 * d3 / d2, 1.0)
+    return d3 * np.clip(factor, 0.01, 1.0)
+
+
+@numba.njit(nogil=True, cache=True)
+def _stretch(corner, size, nodes, edges, uv, jacobian):
+    """Cell coordinates ``uv (b, q, 2)`` of box nodes, stretched toward singular edges, and the Jacobian ``(b, q)``."""
+    for b in range(len(corner)):
+        for q in range(len(nodes)):
+            jacobian[b, q] = 1.0
+            for k in range(2):
+                s = corner[b, k] + nodes[q, k] * size[b]
+                e = edges[b, k]
+                if e == 0:
+                    u, du = s * s, 2 * s
+                elif e == 1:
+                    u, du = 1 - (1 - s) * (1 - s), 2 * (1 - s)
+                elif e == 2:
+                    u, du = s * s * (3 - 2 * s), 6 * s * (1 - s)
+                else:
+                    u, du = s, 1.0
+                uv[b, q, k] = min(max(u, 0.0), 1.0)
+                jacobian[b, q] *= du
+
+
+def _grid(m: int) -> np.ndarray:
+    """Lower-left corners, in box units, of an m x m grid of boxes. ``(m * m, 2)``"""
+    v, u = np.divmod(np.arange(m * m), m)
+    return np.stack([u, v], -1).astype(float)
+
+
+def _split(pair, box_in, size_in, box_out, size_out, split_in, split_out):
+    """Each box into 4 along the sides marked to split (16 when both are)."""
+    quarters = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)
+    parts = []
+    for k_in in range(4):
+        for k_out in range(4):
+            use = (split_in | (k_in == 0)) & (split_out | (k_out == 0))
+            half_in = np.where(split_in, size_in / 2, size_in)
+            half_out = np.where(split_out, size_out / 2, size_out)
+            corner_in = box_in + np.where(split_in[:, None], quarters[k_in] * half_in[:, None], 0.0)
+            corner_out = box_out + np.where(split_out[:, None], quarters[k_out] * half_out[:, None], 0.0)
+            parts.append((pair[use], corner_in[use], half_in[use], corner_out[use], half_out[use]))
+    return tuple(np.concatenate(arrays) for arrays in zip(*parts, strict=True))
