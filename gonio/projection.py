@@ -203,7 +203,7 @@ class Rule:
 
 
 def project_on(rule: Rule, model, incident: Partition, outgoing: Partition, threads: int = 0, relative=False):
-    """``model``'s cell averages by an adapted ``rule`` (of :func:`project_converged`), not refined. ``(n_in, n_out)``"""
+    """``model``'s cell averages by an adapted ``rule`` (of :func:`project_converged`), unrefined. ``(n_in, n_out)``"""
     refinement = _Refinement(_function(model), incident, outgoing, relative, None, threads)
     q = refinement.fine(rule.pairs[rule.pair], rule.box_in, rule.size_in, rule.box_out, rule.size_out)
     area = rule.size_in**2 * rule.size_out**2
