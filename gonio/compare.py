@@ -48,7 +48,7 @@ import numpy as np
 from . import models
 from .binning import Directions
 from .errors import GonioError
-from .projection import GRID, nodes, nodes_per_side, project, project_converged, project_on
+from .projection import GRID, nodes, nodes_per_side, project, project_converged, reproject
 from .table import BRDFTable, chi_square
 from .vec import principal_axes, unit
 
@@ -445,7 +445,7 @@ def fit(
         grid of :data:`gonio.projection.GRID`, then checks it at the optimum
         against the converged projection: if the grid is off there by more
         than half of what the table's errors allow (relative L2), the fit
-        is run again on the converged projection's adapted rule (a sharp
+        is run again on the converged projection's quadrature (a sharp
         lobe). The comparison is converged, so the residual is the model's,
         not the grid's.
     error : "surface" or "mc", optional
@@ -510,8 +510,11 @@ def fit(
         allowed = np.linalg.norm(energy * s[mask])
         if off > 0.5 * allowed:  # the grid misplaces the lobe: fit again on the converged projection's rule
             nfev = result.nfev
-            rule = converged.rule
-            result = solve(lambda m: project_on(rule, m, table.incident, table.outgoing, threads, relative), result.x)
+
+            def on_rule(m):
+                return reproject(converged, m, table.incident, table.outgoing, threads, relative)
+
+            result = solve(on_rule, result.x)
     J = result.jac
     with np.errstate(invalid="ignore", divide="ignore"):
         A = np.linalg.pinv(J.T @ J)

@@ -43,7 +43,7 @@ RTOL = 1e-3  # relative accuracy of each cell average
 FLOOR = 1e-5  # ... or this much of the incident cell's albedo, in a pair's energy share f_ij P_j
 NOISE = 0.1  # ... or this share of a compared table's standard error of the pair
 MAX_LEVELS = 12  # halvings of a box's side, at most
-MAX_EVALUATIONS = 1e8  # model evaluations one projection may spend refining (about 10 s)
+MAX_EVALUATIONS = 3e7  # model evaluations one projection may spend refining (about 3 s); beyond, it says so
 CHUNK = 1 << 19  # pairs of directions evaluated at once
 
 
@@ -113,8 +113,9 @@ class Projection:
     error: np.ndarray
     converged: bool
     evaluations: int
-    refined: int  # pairs that needed more than one box
-    rule: Rule | None = None  # the boxes it ended with, to evaluate other models on (fits)
+    refined: int  # pairs that needed more than the grid
+    rule: Rule | None = None  # the boxes of the refined pairs that kept them, to evaluate other models on (fits)
+    grid: tuple[int, int] = (1, 1)  # (k_in, k_out) of the grid of the other pairs
 
     def albedo_error(self, outgoing: Partition) -> np.ndarray:
         """Estimated quadrature error of each incident cell's albedo, relative to it. ``(n_in,)``"""
@@ -140,32 +141,91 @@ def project_converged(
     error is below :data:`NOISE` of that error, where it cannot change the
     comparison.
 
-    Every pair starts as one box; a box's estimate is the product
-    Gauss-Legendre rule of 3 x 3 nodes on each side (exact for polynomials
-    of degree 5 in each coordinate), and its error on each side the
-    difference from the 2 x 2 rule on that side. A box is split on the sides
-    whose error exceeds half the pair's tolerance per unit of its area.
+    The fixed grid of :data:`GRID` (k rounded up to even) comes first, its
+    error estimated from the grids of half as many nodes on either side (a
+    third of the difference: the midpoint rule errs as 1/k^2). The pairs
+    beyond tolerance, and those near the mirror direction whose nodes are
+    wider than half the model's ``lobe_width``, are refined: each starts as
+    one box, whose estimate is the product Gauss-Legendre rule of 3 x 3
+    nodes on each side and whose error on each side its difference from the
+    2 x 2 rule there; a box is split on the sides whose error exceeds half
+    the pair's tolerance per unit of its area. Where the grid is too
+    coarse for the lobe, a first refinement, with boxes split only until
+    the lobe is resolved, takes the grid's place. A pair keeps whichever
+    estimate has the smaller error (the refinement stops at
+    :data:`MAX_EVALUATIONS`).
     """
     f = _function(model)
-    n_in, n_out = incident.n, outgoing.n
-    pairs = np.stack(np.divmod(np.arange(n_in * n_out), n_out), -1)
-    refinement = _Refinement(f, incident, outgoing, relative, getattr(model, "lobe_width", None), threads)
-    # The tolerance needs the values: a first pass at a loose one, then the pairs beyond the real one again.
-    values, error, spent, rule = refinement.run(pairs, np.full(len(pairs), np.inf))
-    values, error = values.reshape(n_in, n_out), error.reshape(n_in, n_out)
-    tol = _tolerance(values, outgoing, rtol, floor)
+    collimated = isinstance(incident, Directions)
+    k_in = 1 if collimated else _even(nodes_per_side(incident, GRID))
+    k_out = _even(nodes_per_side(outgoing, GRID))
+    grid = project(f, incident, outgoing, k_in, k_out, threads, relative=relative)
+    error = np.abs(grid - project(f, incident, outgoing, k_in, k_out // 2, threads, relative=relative)) / 3
+    if not collimated:
+        error += np.abs(grid - project(f, incident, outgoing, k_in // 2, k_out, threads, relative=relative)) / 3
+    spent = int(incident.n * outgoing.n * k_in**2 * k_out**2 * (1.25 if collimated else 1.5))
+    tol = _tolerance(grid, outgoing, rtol, floor)
     if errors is not None:
         tol = np.maximum(tol, NOISE * np.nan_to_num(errors))
+    width = getattr(model, "lobe_width", None)
+    refinement = _Refinement(f, incident, outgoing, relative, width, threads)
+    values, rule = grid.copy(), None
+    coarse = refinement.too_coarse(k_in, k_out)  # where the grid may miss the lobe, its values and errors mean nothing
+    if coarse.any():  # there a first look, boxes split until the lobe is resolved, takes their place
+        seen = np.argwhere(coarse)
+        at = tuple(seen.T)
+        values[at], error[at], more, rule = refinement.run(seen, np.full(len(seen), np.inf))
+        spent += more
+        tol = _tolerance(values, outgoing, rtol, floor)
+        if errors is not None:
+            tol = np.maximum(tol, NOISE * np.nan_to_num(errors))
     again = np.argwhere(error > tol)
     if len(again):
-        v, e, more, finer = refinement.run(again, tol[tuple(again.T)])
-        values[tuple(again.T)], error[tuple(again.T)] = v, e
+        at = tuple(again.T)
+        v, e, more, finer = refinement.run(again, tol[at])
         spent += more
-        redone = np.zeros(n_in * n_out, bool)
-        redone[again[:, 0] * n_out + again[:, 1]] = True
-        rule = rule.without(redone).joined(finer)
-    converged = bool(np.all(error <= tol * (1 + 1e-9)))
-    return Projection(values, error, converged, spent, len(again), rule)
+        better = e < error[at]
+        chosen = tuple(again[better].T)
+        values[chosen], error[chosen] = v[better], e[better]
+        rule = _merged(rule, finer.only(better), coarse, again[better], outgoing.n)
+    final = _tolerance(values, outgoing, rtol, floor)
+    converged = bool(np.all(error <= np.maximum(tol, final) * (1 + 1e-9)))
+    return Projection(values, error, converged, spent, len(again), rule, (k_in, k_out))
+
+
+def _merged(first: Rule | None, better: Rule, coarse: np.ndarray, replaced: np.ndarray, n_out: int) -> Rule:
+    """The boxes of the pairs the first look resolved, but for those ``replaced`` by ``better``, and ``better``'s."""
+    if first is None:
+        return better
+    gone = np.zeros(coarse.size, bool)
+    gone[replaced[:, 0] * n_out + replaced[:, 1]] = True
+    kept = first.only(~gone[first.pairs[:, 0] * n_out + first.pairs[:, 1]])
+    pairs = np.concatenate([kept.pairs, better.pairs])
+    pair = np.concatenate([kept.pair, better.pair + len(kept.pairs)])
+    arrays = zip(
+        (kept.box_in, kept.size_in, kept.box_out, kept.size_out),
+        (better.box_in, better.size_in, better.box_out, better.size_out),
+        strict=True,
+    )
+    return Rule(pairs, pair, *(np.concatenate([a, b]) for a, b in arrays))
+
+
+def reproject(projection: Projection, model, incident: Partition, outgoing: Partition, threads=0, relative=False):
+    """Another ``model``'s cell averages on the quadrature ``projection`` ended with: its grid, and its boxes.
+
+    No error estimate and no refinement: for fits, whose models stay near
+    the one the quadrature was adapted to. ``-> (n_in, n_out)``
+    """
+    values = project(model, incident, outgoing, *projection.grid, threads, relative=relative)
+    rule = projection.rule
+    if rule is not None and len(rule.pair):
+        refinement = _Refinement(_function(model), incident, outgoing, relative, None, threads)
+        q = refinement.fine(rule.pairs[rule.pair], rule.box_in, rule.size_in, rule.box_out, rule.size_out)
+        refined = np.zeros((incident.n, outgoing.n))
+        np.add.at(refined, (rule.pairs[rule.pair, 0], rule.pairs[rule.pair, 1]), rule.size_in**2 * rule.size_out**2 * q)
+        used = tuple(np.unique(rule.pairs[rule.pair], axis=0).T)
+        values[used] = refined[used]
+    return values
 
 
 @dataclass
@@ -184,32 +244,10 @@ class Rule:
     box_out: np.ndarray
     size_out: np.ndarray
 
-    def without(self, drop: np.ndarray) -> Rule:
-        """The rule with the boxes of the pairs marked in ``drop (p,)`` removed (pairs keep their rows)."""
-        keep = ~drop[self.pair]
+    def only(self, kept: np.ndarray) -> Rule:
+        """The rule with the boxes of the pairs marked in ``kept (p,)`` alone (pairs keep their rows)."""
+        keep = kept[self.pair]
         return Rule(self.pairs, *(a[keep] for a in (self.pair, self.box_in, self.size_in, self.box_out, self.size_out)))
-
-    def joined(self, other: Rule) -> Rule:
-        """Both rules' boxes, ``other``'s pairs named by their row in this rule's ``pairs``."""
-        n_out = int(self.pairs[:, 1].max()) + 1 if len(self.pairs) else 1
-        key = self.pairs[:, 0] * n_out + self.pairs[:, 1]
-        row = np.searchsorted(key, other.pairs[other.pair, 0] * n_out + other.pairs[other.pair, 1])
-        arrays = zip(
-            (self.pair, self.box_in, self.size_in, self.box_out, self.size_out),
-            (row, other.box_in, other.size_in, other.box_out, other.size_out),
-            strict=True,
-        )
-        return Rule(self.pairs, *(np.concatenate([a, b]) for a, b in arrays))
-
-
-def project_on(rule: Rule, model, incident: Partition, outgoing: Partition, threads: int = 0, relative=False):
-    """``model``'s cell averages by an adapted ``rule`` (of :func:`project_converged`), unrefined. ``(n_in, n_out)``"""
-    refinement = _Refinement(_function(model), incident, outgoing, relative, None, threads)
-    q = refinement.fine(rule.pairs[rule.pair], rule.box_in, rule.size_in, rule.box_out, rule.size_out)
-    area = rule.size_in**2 * rule.size_out**2
-    values = np.zeros((incident.n, outgoing.n))
-    np.add.at(values, (rule.pairs[rule.pair, 0], rule.pairs[rule.pair, 1]), area * q)
-    return values
 
 
 def _even(k: int) -> int:
@@ -273,8 +311,9 @@ class _Refinement:
             split_in = (force_in | (e_in > allowed / 2)) & (not self.collimated)
             split_out = force_out | (e_out > allowed / 2)
             done = ~(split_in | split_out)
-            if level == MAX_LEVELS or spent > MAX_EVALUATIONS:
-                done[:] = True
+            children = np.sum(np.where(split_in, 4, 1) * np.where(split_out, 4, 1) * ~done)
+            if level == MAX_LEVELS or spent + children * cost / max(len(q), 1) > MAX_EVALUATIONS:
+                done[:] = True  # the next level would pass the budget: these boxes stand, with their errors
             np.add.at(values, pair[done], area[done] * q[done])
             np.add.at(errors, pair[done], area[done] * (e_in[done] + e_out[done]))
             kept.append(tuple(a[done] for a in (pair, box_in, size_in, box_out, size_out)))
@@ -361,6 +400,19 @@ class _Refinement:
         near = _angle(_mirror(ci), co) <= ri + ro + 4 * self.width
         return near & (ri > self.width), near & (ro > self.width)
 
+    def too_coarse(self, k_in: int, k_out: int) -> np.ndarray:
+        """Pairs a lobe of the model's width about the mirror direction may reach, on a grid too coarse for it."""
+        n_in, n_out = self.incident.n, self.outgoing.n
+        if self.width is None:
+            return np.zeros((n_in, n_out), bool)
+        whole = np.zeros((max(n_in, n_out), 2)), np.ones(max(n_in, n_out))
+        ci, ri = self._extent(np.arange(n_in), self.incident, whole[0][:n_in], whole[1][:n_in])
+        co, ro = self._extent(np.arange(n_out), self.outgoing, whole[0][:n_out], whole[1][:n_out])
+        if self.relative:
+            ci = rotate_z(ci, -np.arctan2(ci[:, 1], ci[:, 0]))
+        near = _angle(_mirror(ci)[:, None, :], co[None, :, :]) <= ri[:, None] + ro[None, :] + 4 * self.width
+        return near & ((ri[:, None] / k_in > self.width / 2) | (ro[None, :] / k_out > self.width / 2))
+
     def _extent(self, cells, partition, corner, size) -> tuple[np.ndarray, np.ndarray]:
         """Centre direction ``(b, 3)`` and angular radius ``(b,)`` of boxes, in the coordinates the rule uses."""
         w, _ = self._directions(cells, partition, corner, size, _CORNERS)
@@ -368,20 +420,16 @@ class _Refinement:
 
 
 def _error(q3: np.ndarray, q2: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """The error of the 3-node Gauss estimate ``q3`` on one side, from the 2-node ``q2`` and the midpoint ``q1``.
+    """The error of the 3-node Gauss estimate ``q3`` on one side: its difference from the 2-node ``q2``.
 
-    ``|q3 - q2|`` bounds it safely but, where the integrand is smooth, by
-    far: each rule then gains a steady factor on the last, and the error of
-    ``q3`` is about ``|q3 - q2|`` times that factor, ``|q3 - q2| / |q2 - q1|``.
-    Twice the factor is taken, and never less than a hundredth of the
-    difference nor more than all of it (where the rules do not converge, at
-    a kink, the factor is near 1 and so is the estimate), as QUADPACK
-    tempers its Gauss-Kronrod differences (Piessens et al. 1983, §2.2.2).
+    A safe bound where the integrand is smooth (there ``q3`` is far better
+    than ``q2``), and about right where it is not (a kink: both err alike).
+    The midpoint ``q1`` must agree too: a lobe that falls between the
+    2-node points but not the 3-node ones, or the other way, shows there.
+    Tempering the bound by the ratio of the differences, as QUADPACK does,
+    was tried and let a lobe centred on a cell corner through 2% off.
     """
-    d3, d2 = np.abs(q3 - q2), np.abs(q2 - q1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        factor = np.where(d2 > 0, 2 * d3 / d2, 1.0)
-    return d3 * np.clip(factor, 0.01, 1.0)
+    return np.maximum(np.abs(q3 - q2), np.abs(q3 - q1) / 4)
 
 
 @numba.njit(nogil=True, cache=True)

@@ -166,8 +166,8 @@ def surfaces():
 
 def test_compare_uses_the_surface_error_and_the_generating_model_passes(surfaces, figure):
     beckmann = gonio.models.MicrofacetBRDF(gonio.models.Beckmann(0.3))
-    surface = [gonio.compare.compare(t, beckmann) for t in surfaces]
-    mc = [gonio.compare.compare(t, beckmann, error="mc") for t in surfaces]
+    surface = [gonio.compare.compare(t, beckmann, grid=gonio.compare.GRID) for t in surfaces]
+    mc = [gonio.compare.compare(t, beckmann, error="mc", grid=gonio.compare.GRID) for t in surfaces]
     assert all(c.error == "surface" for c in surface)
     assert all(c.error == "mc" for c in mc)
     chi2 = [c.overall["chi2_per_dof"] for c in surface]
@@ -186,8 +186,8 @@ def test_compare_uses_the_surface_error_and_the_generating_model_passes(surfaces
 
 def test_fitted_roughness_errors_follow_the_spread_between_surfaces(surfaces, figure):
     """The surface error moves every bin of a surface together; the fitted alpha's error bar must hold that."""
-    fits = [gonio.fit(t, "beckmann") for t in surfaces]
-    mc = [gonio.fit(t, "beckmann", error="mc") for t in surfaces]
+    fits = [gonio.fit(t, "beckmann", grid=gonio.compare.GRID) for t in surfaces]  # the errors, not the quadrature
+    mc = [gonio.fit(t, "beckmann", error="mc", grid=gonio.compare.GRID) for t in surfaces]
     alpha = np.array([f.params["alpha"] for f in fits])
     reported = np.mean([f.stderr["alpha"] for f in fits])
     figure(
