@@ -487,21 +487,25 @@ def _theta_max(args):
     return None if args.theta_max is None else np.radians(args.theta_max)
 
 
+def _compare(table: BRDFTable, model, args, channel: int):
+    """The comparison the options of ``plot`` and ``compare`` ask for."""
+    return cmp.compare(
+        table,
+        model,
+        channel=channel,
+        theta_max=_theta_max(args),
+        threads=args.threads,
+        grid=args.grid,
+        error=args.error,
+    )
+
+
 def _cmd_plot(args) -> int:
     table = BRDFTable.load(args.table)
     channel = _channel(table, args.channel)
     comparison = None
     if args.model is not None:
-        model = cmp.build(args.model, _model_params(args))
-        comparison = cmp.compare(
-            table,
-            model,
-            channel=channel,
-            theta_max=_theta_max(args),
-            threads=args.threads,
-            grid=args.grid,
-            error=args.error,
-        )
+        comparison = _compare(table, cmp.build(args.model, _model_params(args)), args, channel)
     elif _model_params(args):
         raise GonioError("model parameters need --model")
     _brdf_figure(table, args, comparison, str(args.table), channel)
@@ -517,15 +521,7 @@ def _cmd_compare(args) -> int:
     model = cmp.build(args.model, params)
     began = time.perf_counter()
     channel = _channel(table, args.channel)
-    c = cmp.compare(
-        table,
-        model,
-        channel=channel,
-        theta_max=_theta_max(args),
-        threads=args.threads,
-        grid=args.grid,
-        error=args.error,
-    )
+    c = _compare(table, model, args, channel)
     seconds = time.perf_counter() - began
     if args.output:
         _brdf_figure(table, args, c, f"{args.table} vs {args.model}", channel)

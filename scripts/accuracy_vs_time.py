@@ -1,32 +1,34 @@
-"""What accuracy costs in time: the error of a simulated table, its parts, and the price of each effect.
+"""What accuracy costs in time, honestly: the error against the analytic truth, against wall time.
 
-One base scene (Gaussian surface, Beckmann alpha 0.4, correlation length 8
-samples, Shirley-Chiu 4 x 4 incident cells, single scattering, F = 1) and
-the error separated into its sources:
+A Gaussian surface of Beckmann alpha 0.3 (8 samples per correlation length),
+single scattering, F = 1, collimated incidence at theta_i 0, 30 and 60 deg,
+where Beckmann-Smith is the surface's own BRDF (scripts/smith_validation.py),
+on a Shirley-Chiu 16 x 16 receiver. Every table is measured against the
+truth, Beckmann-Smith alpha 0.3 projected onto its cells, as a relative L2
+error (weighted by projected solid angle, over the three directions): what
+a user of the table is really off by. Beside it, the error the table
+reports (``/stderr_surface``, Monte Carlo included) and its Monte Carlo part
+alone (``/stderr``).
 
-- Monte Carlo noise: relative L2 distance to a 2,000,000-ray reference of
-  the same surface, against rays per cell and wall time, for random and
-  scrambled-Sobol rays;
-- lookup (binning) error: ``table.eval`` (piecewise constant over cells)
-  against the pointwise Beckmann-Smith BRDF of the surface's own alpha at
-  random directions, against the resolution of both partitions (incident
-  N x N, receiver 4N x 4N) at a fixed number of rays per bin;
-- surface realisation noise: the spread of the error against Beckmann-Smith
-  over five independent surfaces, against the number of correlation lengths per
-  period (heightfield resolution at 8 samples per correlation length);
+The grid: rays per direction x realisations x the period's size (16, 32
+and 64 correlation lengths at the same sampling), each point traced once,
+its wall time measured. The Monte Carlo curve (one surface, error against a
+high-ray table of the same surface) stays as one line: it falls as
+1/sqrt(time) to zero, while the error against the truth stops at what one
+patch of surface allows. The cheapest point that reaches 5%, 2% and 1% is
+picked out. Last, a table of what each effect costs in seconds and rays/s.
 
-and a table of what each effect costs, in seconds and rays per second.
+    python scripts/accuracy_vs_time.py [--quick]
 
-    python scripts/accuracy_vs_time.py
-
-Writes outputs/accuracy_vs_time.csv, outputs/accuracy_vs_time.png and
-outputs/accuracy_vs_time.md.
+Writes outputs/accuracy_vs_time.{csv,png,md}.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,165 +37,122 @@ from matplotlib.figure import Figure
 import gonio
 from gonio import models
 from gonio.plot import save
+from gonio.run import SurfaceWarning
 
 OUT = Path(__file__).resolve().parents[1] / "outputs"
-ALPHA = 0.4
-REFERENCE_RAYS = 2_000_000
-SURFACES = 5  # independent realisations per heightfield resolution
+ALPHA = 0.3
+THETAS = (0.0, 30.0, 60.0)
+SAMPLES = 8  # per correlation length
+TARGETS = (0.05, 0.02, 0.01)
+EFFECT_RAYS = 800_000  # per direction, for the table of what each effect costs
 
 
-def scene(resolution=256, rays=100_000, receiver=32, seed=0, simulation=None, effects=None, incident=4) -> dict:
-    raw = {
+def scene(lengths: int = 32, realisations: int = 1, rays: int = 100_000, seed: int = 0, **simulation) -> dict:
+    resolution = lengths * SAMPLES
+    return {
         "surface": {
             "generator": "gaussian",
             "resolution": resolution,
-            "correlation_length": 8 / resolution,
+            "correlation_length": SAMPLES / resolution,
             "alpha": ALPHA,
+            "realisations": realisations,
             "seed": seed,
         },
-        "incident": {"resolution": incident},
-        "receiver": {"resolution": receiver},
-        "simulation": {"rays_per_cell": rays, "seed": 1} | (simulation or {}),
+        "incident": {"scheme": "directions", "directions": [[t, 0.0] for t in THETAS]},
+        "receiver": {"resolution": 16},
+        "simulation": {"rays_per_cell": rays, "seed": 1, **simulation},
     }
-    if effects:
-        raw["effects"] = effects
-    return raw
 
 
 def timed(raw: dict) -> tuple[gonio.BRDFTable, float]:
     began = time.perf_counter()
-    table = gonio.simulate(gonio.Scene.from_dict(raw))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SurfaceWarning)  # small periods without blocks: measured here on purpose
+        table = gonio.simulate(gonio.Scene.from_dict(raw))
     return table, time.perf_counter() - began
 
 
-def relative_l2(table: gonio.BRDFTable, reference: np.ndarray) -> float:
-    w = table.incident.projected_solid_angle[:, None] * table.outgoing.projected_solid_angle[None, :]
-    d = table.brdf[..., 0] - reference
-    return float(np.sqrt(np.sum(w * d**2) / np.sum(w * reference**2)))
-
-
-def noise_l2(table: gonio.BRDFTable, reference: np.ndarray) -> float:
-    w = table.incident.projected_solid_angle[:, None] * table.outgoing.projected_solid_angle[None, :]
-    return float(np.sqrt(np.sum(w * table.stderr[..., 0] ** 2) / np.sum(w * reference**2)))
-
-
-def lookup_error(table: gonio.BRDFTable, model, n=400_000, seed=5) -> float:
-    """Relative L2 of ``table.eval`` against ``model`` at directions drawn with density cos_i cos_o."""
-    rng = np.random.default_rng(seed)
-
-    def cosine(k):
-        r, phi = np.sqrt(rng.random(k)), 2 * np.pi * rng.random(k)
-        return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - r * r)], -1)
-
-    wi, wo = cosine(n), cosine(n)
-    f, t = model.eval(wi, wo), table.eval(wi, wo)[:, 0]
-    return float(np.sqrt(np.mean((t - f) ** 2) / np.mean(f**2)))
-
-
-def surface_alpha(raw: dict) -> float:
-    ax, ay = gonio.surface_stats(gonio.Scene.from_dict(raw).heightfield()).alpha
-    return float(np.sqrt((ax**2 + ay**2) / 2))
+def l2(table: gonio.BRDFTable, values: np.ndarray, reference: np.ndarray) -> float:
+    """Relative L2 of ``values`` about ``reference`` over all directions and bins, P_j-weighted."""
+    P = table.outgoing.projected_solid_angle
+    return float(np.sqrt(np.sum((values - reference) ** 2 @ P) / np.sum(reference**2 @ P)))
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a smaller grid (about a minute)")
+    args = ap.parse_args()
     OUT.mkdir(exist_ok=True)
+    rays_grid = (25_000, 100_000, 400_000) if args.quick else (25_000, 100_000, 400_000, 1_600_000)
+    realisations_grid = (1, 4, 16) if args.quick else (1, 4, 16, 64)
+    lengths_grid = (16, 32) if args.quick else (16, 32, 64)
+    truth = None
     rows = []
-
-    # -- Monte Carlo noise against rays and time ------------------------------------------
-    reference, ref_seconds = timed(scene(rays=REFERENCE_RAYS, simulation={"seed": 99}))
-    ref = reference.brdf[..., 0]
-    print(f"reference: {REFERENCE_RAYS:,} rays per cell in {ref_seconds:.1f} s", flush=True)
-    for sampler, counts in (
-        ("random", (12_500, 25_000, 50_000, 100_000, 200_000, 400_000)),
-        ("sobol", tuple(16 * 2**k for k in range(10, 15))),
-    ):
-        for rays in counts:
-            table, seconds = timed(scene(rays=rays, simulation={"sampler": sampler}))
-            total = relative_l2(table, ref)
-            floor = noise_l2(reference, ref)  # what the reference itself contributes
-            rows.append(
-                {
-                    "study": "monte carlo",
-                    "sampler": sampler,
-                    "rays_per_cell": rays,
-                    "receiver": 32,
-                    "incident": 4,
-                    "resolution": 256,
-                    "seconds": round(seconds, 3),
-                    "error": round(float(np.sqrt(max(total**2 - floor**2, 0))), 5),
-                    "reported_error": round(noise_l2(table, ref), 5),
-                    "what": "relative L2 to the reference, its own noise removed; reported: from the table's stderr",
-                }
-            )
-            print(
-                f"{sampler:6s} {rays:8,d} rays: error {rows[-1]['error']:.4f} "
-                f"(reported {rows[-1]['reported_error']:.4f}) in {seconds:.2f} s",
-                flush=True,
-            )
-
-    # -- lookup error against receiver resolution, rays per bin fixed ------------------------
-    alpha = surface_alpha(scene())
-    beckmann = models.MicrofacetBRDF(models.Beckmann(alpha))
-    for incident in (2, 4, 8):
-        receiver = 4 * incident
-        rays = 250 * receiver * receiver  # ~250 rays per outgoing bin
-        table, seconds = timed(scene(rays=rays, receiver=receiver, incident=incident))
+    for lengths in lengths_grid:
+        for realisations in realisations_grid:
+            for rays in rays_grid:
+                if rays < 1_000 * realisations:
+                    continue
+                table, seconds = timed(scene(lengths, realisations, rays))
+                if truth is None:
+                    beckmann = models.MicrofacetBRDF(models.Beckmann(ALPHA))
+                    truth = gonio.compare.project_converged(beckmann, table.incident, table.outgoing).values
+                f = table.brdf[..., 0]
+                reported = l2(table, f + table.stderr_surface[..., 0], f) if table.has_surface_error else None
+                rows.append(
+                    {
+                        "study": "honest",
+                        "correlation_lengths": lengths,
+                        "realisations": realisations,
+                        "rays_per_direction": rays,
+                        "seconds": round(seconds, 2),
+                        "error_vs_truth": round(l2(table, f, truth), 5),
+                        "reported_error": None if reported is None else round(reported, 5),
+                        "monte_carlo_part": round(l2(table, f + table.stderr[..., 0], f), 5),
+                    }
+                )
+                r = rows[-1]
+                print(
+                    f"{lengths:3d} l, {realisations:3d} realisations, {rays:9,d} rays: error {r['error_vs_truth']:.4f} "
+                    f"(reported {r['reported_error']}, Monte Carlo {r['monte_carlo_part']:.4f}) in {seconds:.1f} s",
+                    flush=True,
+                )
+    # -- the Monte Carlo curve: one surface, against a high-ray table of the same surface ------------------
+    raw = scene(rays=4 * rays_grid[-1])
+    raw["simulation"]["seed"] = 99  # other rays, the same surface
+    reference, _ = timed(raw)
+    for rays in rays_grid:
+        table, seconds = timed(scene(rays=rays))
+        own = l2(reference, reference.brdf[..., 0] + reference.stderr[..., 0], reference.brdf[..., 0])
+        error = l2(table, table.brdf[..., 0], reference.brdf[..., 0])
         rows.append(
             {
-                "study": "lookup",
-                "sampler": "random",
-                "rays_per_cell": rays,
-                "receiver": receiver,
-                "incident": incident,
-                "resolution": 256,
-                "seconds": round(seconds, 3),
-                "error": round(lookup_error(table, beckmann), 5),
-                "reported_error": round(noise_l2(table, table.brdf[..., 0]), 5),
-                "what": "table.eval against pointwise Beckmann-Smith of the surface's alpha; reported: MC noise",
+                "study": "monte carlo",
+                "correlation_lengths": 32,
+                "realisations": 1,
+                "rays_per_direction": rays,
+                "seconds": round(seconds, 2),
+                "error_vs_truth": round(float(np.sqrt(max(error**2 - own**2, 0.0))), 5),  # vs the same surface
+                "reported_error": None,
+                "monte_carlo_part": round(l2(table, table.brdf[..., 0] + table.stderr[..., 0], table.brdf[..., 0]), 5),
             }
         )
-        print(f"incident {incident}, receiver {receiver}: lookup error {rows[-1]['error']:.4f} in {seconds:.2f} s")
+    cost = effect_costs(EFFECT_RAYS)
+    with open(OUT / "accuracy_vs_time.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    _figure(rows)
+    _summary(rows, cost)
+    print(f"wrote {OUT / 'accuracy_vs_time.csv'}, .png and .md")
 
-    # -- surface realisation noise against correlation lengths per period ---------------------
-    for resolution in (128, 256, 512):
-        errors, seconds_all = [], 0.0
-        for seed in range(SURFACES):
-            raw = scene(resolution=resolution, rays=200_000, seed=seed)
-            table, seconds = timed(raw)
-            seconds_all += seconds
-            fit = models.MicrofacetBRDF(models.Beckmann(surface_alpha(raw)))
-            overall = gonio.compare.compare(table, fit).overall
-            # the Monte Carlo part taken out: what the surface itself adds
-            errors.append(np.sqrt(max(overall["relative_l2"] ** 2 - overall["noise_l2"] ** 2, 0.0)))
-        rows.append(
-            {
-                "study": "realisation",
-                "sampler": "random",
-                "rays_per_cell": 200_000,
-                "receiver": 32,
-                "incident": 4,
-                "resolution": resolution,
-                "seconds": round(seconds_all / SURFACES, 3),
-                "error": round(float(np.std(errors, ddof=1)), 5),
-                "reported_error": round(float(np.mean(errors)), 5),
-                "what": f"spread over {SURFACES} surfaces of the error against Beckmann-Smith, Monte Carlo part "
-                f"removed ({resolution // 8} correlation lengths per period); reported: its mean",
-            }
-        )
-        print(f"resolution {resolution}: errors {np.round(errors, 4)} in {seconds_all:.1f} s", flush=True)
 
-    # -- what each effect costs ---------------------------------------------------------------
+def effect_costs(rays: int) -> list[dict]:
+    """Seconds and rays per second of each effect on the 32-length surface."""
     effects = [
         ("baseline: mirror facets, F = 1, 1 channel, 1 bounce", {}, None),
         ("fresnel dielectric", {}, {"fresnel": "dielectric", "ior": 1.5}),
-        ("fresnel conductor, 1 channel", {}, {"fresnel": "conductor", "ior": [0.27, 2.78]}),
         ("conductor Au, 3 channels (rgb)", {}, {"fresnel": "conductor", "material": "Au"}),
-        (
-            "conductor Au, 31 channels",
-            {},
-            {"fresnel": "conductor", "material": "Au", "channels": [float(w) for w in range(400, 701, 10)]},
-        ),
-        ("2 bounces", {"max_bounces": 2}, None),
         ("8 bounces", {"max_bounces": 8}, None),
         ("lambertian facets, 8 bounces", {"max_bounces": 8}, {"facet": "lambertian", "albedo": 0.8}),
         (
@@ -201,106 +160,133 @@ def main() -> None:
             {"max_bounces": 8},
             {"fresnel": "dielectric", "ior": 1.5, "transmission": True},
         ),
+        ("16 realisations", {}, None),
     ]
-    cost = []
+    out = []
     for name, simulation, eff in effects:
-        table, seconds = timed(scene(rays=200_000, simulation=simulation, effects=eff))
-        rays = int(table.stats["rays"].sum())
-        cost.append(
+        raw = scene(realisations=16 if "realisations" in name else 1, rays=rays, **simulation)
+        if eff:
+            raw["effects"] = eff
+        table, seconds = timed(raw)
+        total = int(table.stats["rays"].sum())
+        out.append(
             {
                 "effect": name,
                 "seconds": round(seconds, 2),
-                "rays_per_second": round(rays / seconds),
-                "segments_per_ray": round(float(table.stats["segments"].sum()) / rays, 3),
+                "rays_per_second": round(total / seconds),
+                "segments_per_ray": round(float(table.stats["segments"].sum()) / total, 3),
             }
         )
-        print(f"{name}: {seconds:.2f} s, {rays / seconds / 1e6:.3f} M rays/s", flush=True)
+        print(f"{name}: {seconds:.2f} s, {total / seconds / 1e6:.3f} M rays/s", flush=True)
+    return out
 
-    with open(OUT / "accuracy_vs_time.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    _figure(rows)
-    _summary(rows, cost, ref_seconds)
-    print(f"wrote {OUT / 'accuracy_vs_time.csv'}, .png and .md")
+
+def cheapest(rows: list[dict], target: float) -> dict | None:
+    reached = [r for r in rows if r["study"] == "honest" and r["error_vs_truth"] <= target]
+    return min(reached, key=lambda r: r["seconds"]) if reached else None
 
 
 def _figure(rows: list[dict]) -> None:
-    fig = Figure(figsize=(15, 4.6), layout="constrained")
-    ax_t, ax_b, ax_r = fig.subplots(1, 3)
-    for sampler, marker in (("random", "o"), ("sobol", "s")):
-        pts = [r for r in rows if r["study"] == "monte carlo" and r["sampler"] == sampler]
-        t, e = np.array([r["seconds"] for r in pts]), np.array([r["error"] for r in pts])
-        ax_t.loglog(t, e, marker + "-", label=f"{sampler}: error against the reference")
-        ax_t.loglog(t, [r["reported_error"] for r in pts], marker + ":", mfc="none", label=f"{sampler}: reported")
-    t = np.array([r["seconds"] for r in rows if r["study"] == "monte carlo"])
-    e0 = rows[0]["error"] * np.sqrt(rows[0]["seconds"])
-    ax_t.loglog(np.sort(t), e0 / np.sqrt(np.sort(t)), "k--", lw=0.8, label="slope -1/2")
-    ax_t.set(xlabel="wall time (s, 16 incident cells)", ylabel="relative L2 error", title="Monte Carlo noise")
-    ax_t.legend(fontsize=7)
-    pts = [r for r in rows if r["study"] == "lookup"]
-    ax_b.loglog([r["incident"] for r in pts], [r["error"] for r in pts], "o-", label="table.eval vs Beckmann-Smith")
-    ax_b.loglog(
-        [r["incident"] for r in pts],
-        [r["reported_error"] for r in pts],
-        "o:",
-        mfc="none",
-        label="Monte Carlo part (~250 rays per bin)",
+    fig = Figure(figsize=(11, 4.6), layout="constrained")
+    ax, ax_r = fig.subplots(1, 2)
+    honest = [r for r in rows if r["study"] == "honest"]
+    counts = sorted({r["realisations"] for r in honest})
+    for lengths, marker in zip(sorted({r["correlation_lengths"] for r in honest}), "osD^", strict=False):
+        for realisations in counts:
+            pts = [r for r in honest if r["correlation_lengths"] == lengths and r["realisations"] == realisations]
+            ax.loglog(
+                [r["seconds"] for r in pts],
+                [r["error_vs_truth"] for r in pts],
+                marker + "-",
+                color=f"C{counts.index(realisations)}",
+                ms=4,
+                lw=0.8,
+                label=f"{lengths} l, {realisations} real.",
+            )
+    mc = [r for r in rows if r["study"] == "monte carlo"]
+    ax.loglog(
+        [r["seconds"] for r in mc],
+        [r["error_vs_truth"] for r in mc],
+        "k--",
+        lw=1.5,
+        label="Monte Carlo alone (one surface, vs itself)",
     )
-    ax_b.set(
-        xlabel="incident resolution N (N x N cells; receiver 4N x 4N)",
-        ylabel="relative L2 error",
-        title="lookup error (nearest cell)",
+    for t in TARGETS:
+        ax.axhline(t, color="0.7", lw=0.6)
+    ax.set(
+        xlabel="wall time (s, 3 directions)",
+        ylabel="relative L2 error against Beckmann-Smith",
+        title=f"error of the material, alpha {ALPHA}",
     )
-    ax_b.legend(fontsize=7)
-    pts = [r for r in rows if r["study"] == "realisation"]
-    ax_r.loglog([r["resolution"] // 8 for r in pts], [r["error"] for r in pts], "o-", label="spread over surfaces")
+    ax.legend(fontsize=6, ncol=2)
+    have = [r for r in honest if r["reported_error"] is not None]
+    ax_r.loglog([r["reported_error"] for r in have], [r["error_vs_truth"] for r in have], "o", mfc="none")
+    lim = [min(r["reported_error"] for r in have) * 0.8, max(r["error_vs_truth"] for r in have) * 1.2]
+    ax_r.loglog(lim, lim, "k:", lw=0.8, label="error = reported")
     ax_r.loglog(
-        [r["resolution"] // 8 for r in pts],
-        [r["reported_error"] for r in pts],
-        "s:",
-        mfc="none",
-        label="mean error against Beckmann-Smith",
+        [r["monte_carlo_part"] for r in honest],
+        [r["error_vs_truth"] for r in honest],
+        "x",
+        ms=4,
+        color="C3",
+        label="against the Monte Carlo part alone",
     )
-    ax_r.set(xlabel="correlation lengths per period", ylabel="relative L2 error", title="surface realisation")
+    ax_r.set(xlabel="error the table reports (relative L2)", ylabel="error against the truth", title="honesty")
     ax_r.legend(fontsize=7)
     save(fig, OUT / "accuracy_vs_time.png")
 
 
-def _summary(rows: list[dict], cost: list[dict], ref_seconds: float) -> None:
+def _summary(rows: list[dict], cost: list[dict]) -> None:
     def table(items: list[dict], keys: list[str]) -> list[str]:
         lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
         return lines + ["| " + " | ".join("n/a" if r[k] is None else str(r[k]) for k in keys) + " |" for r in items]
 
     keys = [
         "study",
-        "sampler",
-        "rays_per_cell",
-        "incident",
-        "receiver",
-        "resolution",
+        "correlation_lengths",
+        "realisations",
+        "rays_per_direction",
         "seconds",
-        "error",
+        "error_vs_truth",
         "reported_error",
+        "monte_carlo_part",
     ]
+    best = []
+    for t in TARGETS:
+        r = cheapest(rows, t)
+        best.append(
+            f"- {t:.0%}: "
+            + (
+                "not reached on this grid"
+                if r is None
+                else f"{r['realisations']} realisations of {r['correlation_lengths']} correlation lengths, "
+                f"{r['rays_per_direction']:,} rays per direction: {r['error_vs_truth']:.2%} in {r['seconds']} s"
+            )
+        )
+    honest = [r for r in rows if r["study"] == "honest" and r["reported_error"]]
+    ratio = np.array([r["error_vs_truth"] / r["reported_error"] for r in honest])
     text = [
         "# What accuracy costs in time",
         "",
-        f"Gaussian surface, Beckmann alpha {ALPHA}, 8 samples per correlation length; Shirley-Chiu 4 x 4 incident "
-        f"cells, single scattering, F = 1; {REFERENCE_RAYS:,}-ray reference in {ref_seconds:.1f} s. "
-        "Errors are projected-weighted relative L2 (DESIGN §3 weights).",
+        f"Gaussian surface, Beckmann alpha {ALPHA}, {SAMPLES} samples per correlation length, single scattering, "
+        f"F = 1; collimated incidence at theta_i {', '.join(f'{t:g}' for t in THETAS)} deg; Shirley-Chiu 16 x 16 "
+        "receiver. error_vs_truth: relative L2 error (P-weighted) of the table against Beckmann-Smith projected "
+        "onto its cells; reported_error: what /stderr_surface says it is; monte_carlo_part: what /stderr says. "
+        "The 'monte carlo' rows are one surface against a high-ray table of the same surface (its own noise "
+        "taken out): the curve of rays alone.",
         "",
-        "- monte carlo: error against the reference (its own noise removed) and the error the table reports "
-        "from its stderr, against rays per cell and wall time, random and scrambled Sobol rays;",
-        "- lookup: `table.eval` (nearest cell, no interpolation) against the pointwise Beckmann-Smith BRDF of the "
-        "surface's slope alpha, against the resolution of both partitions, with ~250 rays per bin;",
-        f"- realisation: spread over {SURFACES} independent surfaces of the error against Beckmann-Smith with "
-        "the Monte Carlo part removed (reported_error: its mean), against heightfield resolution at 8 samples "
-        "per correlation length.",
+        "## The cheapest way to",
+        "",
+        *best,
+        "",
+        f"Error against the truth over the error the table reports: median {np.median(ratio):.2f} "
+        f"({ratio.min():.2f} to {ratio.max():.2f}) over {len(ratio)} tables with a surface error; against the "
+        f"Monte Carlo part alone it is {np.median([r['error_vs_truth'] / r['monte_carlo_part'] for r in honest]):.1f} "
+        "times larger (median).",
         "",
         *table(rows, keys),
         "",
-        "## What each effect costs (200,000 rays per cell, 16 cells)",
+        f"## What each effect costs ({EFFECT_RAYS:,} rays per direction, 3 directions)",
         "",
         *table(cost, ["effect", "seconds", "rays_per_second", "segments_per_ray"]),
         "",

@@ -125,11 +125,13 @@ def _verdict(rows: list[dict]) -> list[str]:
                 worst = max(bad, key=lambda r: abs(r[f"z_{name}"]))
                 where = ", ".join(f"{r['theta_i']:g}" for r in bad)
                 parts.append(
-                    f"{name} fails at theta_i {where} deg (worst {worst['theta_i']:g} deg: albedo "
-                    f"{worst[f'albedo_{name}']:.4f} against {worst['albedo']:.4f}, z = {worst[f'z_{name}']:+.1f}, "
-                    f"L2 {worst[f'l2_{name}']:.1%})"
+                    f"{name} fails at theta_i {where} deg (worst {worst['theta_i']:g} deg: its albedo "
+                    f"{worst[f'albedo_{name}']:.4f} where the surfaces give {worst['albedo']:.4f} +- "
+                    f"{worst['albedo_stderr']:.4f}, z = {worst[f'z_{name}']:+.1f}; L2 {worst[f'l2_{name}']:.1%})"
                 )
         out.append(f"- alpha {alpha}: " + "; ".join(parts) + ".")
+        closer = sum(abs(r["z_height-correlated"]) < abs(r["z_uncorrelated"]) for r in fine if r["theta_i"] > 0)
+        out.append(f"  Height-correlated is the closer in albedo at {closer} of {len(fine) - 1} oblique angles.")
     return out
 
 
@@ -152,8 +154,8 @@ def _summary(rows: list[dict], realisations: int, rays: int) -> list[str]:
                 next(r for r in rows if r["alpha"] == alpha and r["theta_i"] == theta and r["samples_per_l"] == s)
                 for s in (8, 16)
             )
-            z = (a16["albedo"] - a8["albedo"]) / np.hypot(a8["albedo_stderr"], a16["albedo_stderr"])
-            drift.append(abs(z))
+            sd = max(np.hypot(a8["albedo_stderr"], a16["albedo_stderr"]), ALBEDO_FLOOR)
+            drift.append(abs(a16["albedo"] - a8["albedo"]) / sd)
     return [
         "# Which Smith do the traced surfaces follow?",
         "",

@@ -5,6 +5,7 @@ import pytest
 
 import gonio
 from gonio import compare as C
+from gonio import fitting
 from gonio import models as m
 from gonio.binning import Directions, ShirleyChiu, Uniform
 
@@ -103,7 +104,7 @@ def test_anisotropic_fit_recovers_axes_and_rotation_in_canonical_form():
 
 
 def test_canonical_form_moves_errors_with_their_axes():
-    values, errors = C._canonical({"alpha_x": 0.2, "alpha_y": 0.5, "rotation": 2.0}, {"alpha_x": 0.01})
+    values, errors = fitting._canonical({"alpha_x": 0.2, "alpha_y": 0.5, "rotation": 2.0}, {"alpha_x": 0.01})
     assert values["alpha_x"] == 0.5
     assert values["alpha_y"] == 0.2
     assert errors == {"alpha_y": 0.01}
