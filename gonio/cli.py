@@ -392,11 +392,13 @@ def _cmd_sweep(args) -> int:
     tables = [finished[k] if k in finished else traced[todo.index(k)] for k in range(len(scenes))]
     kept = f" ({len(finished)} finished before)" if finished else ""
     print(f"sweep of {len(tables)} scenes{kept} on {_executor(args.scheduler, scenes[0])}: {seconds:.2f} s")
-    print(f"{'table':<48} {'albedo':>15}  {'rel.err':>7}  {'rays':>12}  {'seconds':>8}")
+    print(f"{'table':<48} {'albedo':>15}  {'rel.mc':>7}  {'rel.surf':>8}  {'rays':>12}  {'seconds':>8}")
     for table, output in zip(tables, outputs, strict=True):
         albedo = table.albedo()[table.stats["done"]][:, 0]
+        surface = np.nanmax(table.relative_error(error="surface")) if table.has_surface_error else np.nan
         print(
             f"{output!s:<48} {albedo.min():7.4f}-{albedo.max():.4f}  {np.nanmax(table.relative_error()):7.2%}  "
+            f"{'n/a' if np.isnan(surface) else f'{surface:.2%}':>8}  "
             f"{int(table.stats['rays'].sum()):12,}  {table.stats['seconds'].sum():8.2f}"
         )
     return 0

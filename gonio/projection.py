@@ -453,12 +453,6 @@ def _stretch(corner, size, nodes, edges, uv, jacobian):
                 jacobian[b, q] *= du
 
 
-def _grid(m: int) -> np.ndarray:
-    """Lower-left corners, in box units, of an m x m grid of boxes. ``(m * m, 2)``"""
-    v, u = np.divmod(np.arange(m * m), m)
-    return np.stack([u, v], -1).astype(float)
-
-
 def _split(pair, box_in, size_in, box_out, size_out, split_in, split_out):
     """Each box into 4 along the sides marked to split (16 when both are)."""
     quarters = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], float)

@@ -54,20 +54,13 @@ class Cancelled(Exception):
 
 @dataclass
 class CellResult:
-    """What one incident cell on one realisation produced: its moments, and its estimates on their own.
-
-    ``unreachable``: a run aiming at a surface-error target stopped this
-    cell early because the surface part of its error alone was above the
-    target (more rays could not reach it); ``floor``: that part.
-    """
+    """What one incident cell on one realisation produced: its moments, and its estimates on their own."""
 
     cell: int
     realisation: int
     moments: Moments
     P: np.ndarray  # (n_out,) projected solid angles of the outgoing cells
     estimator: str = "none"  # how the surface error is told (Pieces.estimator)
-    unreachable: bool = False
-    floor: float = float("nan")
 
     @cached_property
     def estimates(self) -> Estimates:
@@ -192,24 +185,20 @@ class CellJob:
         segments = launched = batches = 0
         target, rays = self.target_error, self.rays
         budget = rays if target is None else max(self.max_rays or rays, rays)
-        unreachable, floor = False, float("nan")
         while launched < budget:
             if target is not None and launched >= rays:
                 worst, floor = self._errors(Moments.of(tally, launched, segments, self.first_piece))
                 if worst <= target:
                     break
                 if self.target_kind == "surface" and floor > target and 2 * floor * floor > worst * worst:
-                    unreachable = True  # the surface part alone is above the target and dominates
-                    break
+                    break  # the surface part alone is above the target and dominates: rays cannot reach it
             size = min(rays, budget - launched)  # one round
             jobs = [(batches + j, min(BATCH, size - first)) for j, first in enumerate(range(0, size, BATCH))]
             for part, used in map(batch, jobs):
                 tally.merge(part)
                 segments += used
             launched, batches = launched + size, batches + len(jobs)
-        result = self._result(Moments.of(tally, launched, segments, self.first_piece))
-        result.unreachable, result.floor = unreachable, floor
-        return result
+        return self._result(Moments.of(tally, launched, segments, self.first_piece))
 
     def _result(self, moments: Moments) -> CellResult:
         return CellResult(
