@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import compare as cmp
+from .checkpoint import partial_path
 from .errors import GonioError, GonioWarning
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, Heightfield
 from .mesh import build_tile
@@ -31,7 +32,7 @@ from .scene import Scene
 from .simulate import BATCH, calibrate
 from .summary import ERROR_NAMES, json_text, print_comparison, print_run, print_surface, show_params, table_info
 from .surface import analyse
-from .table import BRDFTable, cells_done, gonio_version, partial_path
+from .table import BRDFTable, cells_done, gonio_version
 from .vec import spherical
 
 DEFAULT_OUTPUT = Path("outputs/default.h5")

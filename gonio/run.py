@@ -7,7 +7,7 @@ flight, never all of them. A cell's realisations are added in realisation
 order whatever order they finish in, so a table is the same, bit for bit, on
 any number of threads, on Dask, and after a resume.
 
-Checkpoint: a run writes ``NAME.partial`` as it goes (:class:`gonio.table.TableWriter`).
+Checkpoint: a run writes ``NAME.partial`` as it goes (:class:`gonio.checkpoint.TableWriter`).
 A finished cell is written, flushed, then marked done; with realisations,
 a cell still waiting for some has the sum of those it has
 (:class:`gonio.estimate.Moments`) written to one of two slots, and only
@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .checkpoint import TableWriter, partial_path
 from .effects import Optics
 from .errors import GonioError, GonioWarning
 from .estimate import Estimates, Moments
@@ -45,7 +46,7 @@ from .rays import child
 from .realisations import Pieces
 from .scene import FINITE_MARGIN, Scene, ray_cap
 from .simulate import BATCH, Cancelled, CellJob, CellResult
-from .table import BRDFTable, TableWriter, partial_path
+from .table import BRDFTable
 from .tracer import Tracer
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)

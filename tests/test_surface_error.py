@@ -268,7 +268,7 @@ def test_simulate_warns_once_and_the_table_keeps_the_warnings(in_tmp, capsys):
 
 def test_an_interrupted_run_with_realisations_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
     """Interrupted after some realisations' sums are written: the resumed table is the uninterrupted one."""
-    from gonio.table import TableWriter
+    from gonio.checkpoint import TableWriter
 
     (in_tmp / "s.toml").write_text(
         '[surface]\ngenerator = "gaussian"\nresolution = 64\ncorrelation_length = 0.0625\nalpha = 0.4\n'

@@ -1,0 +1,216 @@
+"""The file a run writes as it goes: ``NAME.partial``, cell by cell, then the table at ``NAME``.
+
+Files are written under a temporary name (``NAME.partial``), one incident
+cell at a time with ``/stats/done`` marking finished cells, and given their
+final name only when complete: an interrupted run loses at most the cells in
+flight and can be resumed, even after SIGKILL. The partial file is laid out
+so that a kill at any instant leaves it readable: every dataset is
+contiguous and written in full when the file is created, so adding a cell
+only overwrites raw data in place (no HDF5 metadata changes), and a cell's
+``done`` flag is written after its data is flushed. A complete table is then
+copied to its final name chunked and compressed (§7), through a staging name
+and an atomic rename.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import h5py
+import numpy as np
+
+from .table import FORMAT, FORMAT_VERSION
+
+if TYPE_CHECKING:
+    from .table import BRDFTable
+
+
+def partial_path(path: Path | str) -> Path:
+    """Where a table is written until it is complete."""
+    path = Path(path)
+    return path.with_name(path.name + ".partial")
+
+
+def _compact(src: h5py.File, dst: h5py.File) -> None:
+    """Copy a partial file into ``dst`` with the §7 storage: per-incident-cell chunks, gzip."""
+    dst.attrs.update(src.attrs)
+    for name in ("channels", "incident", "outgoing"):
+        src.copy(src[name], dst, name=name)
+
+    def copy(name, obj):
+        if not isinstance(obj, h5py.Dataset) or name.startswith(("channels", "incident", "outgoing", "accumulated")):
+            return
+        values = obj[()]
+        # Per-cell rows of /brdf and by_bounce are chunked one incident cell each; small books stay plain.
+        extra = {}
+        if values.ndim >= 3:
+            cell = (values.shape[0], 1) if name.startswith("surface_batches") else (1,)  # batches: (G, n_in, ...)
+            chunks = (*cell, *values.shape[len(cell) :])
+            extra = dict(chunks=chunks, compression="gzip", compression_opts=4, shuffle=True)
+        dst.create_dataset(name, data=values, **extra)
+
+    src.visititems(copy)
+
+
+class TableWriter:
+    """Writes a table to ``NAME.partial`` cell by cell; :meth:`finish` puts it at ``NAME``.
+
+    Open an existing partial file with ``resume=True`` to add cells to it.
+    Used as a context manager: leaving it without :meth:`finish` keeps the
+    partial file (for ``--resume``) and never touches ``NAME``. ``moments``:
+    for a run with realisations, a :class:`gonio.estimate.Moments` of the
+    shapes a cell's sums have; the file then keeps, per cell, the sums of the
+    realisations it has in two slots (``/accumulated``, dropped from the
+    final table).
+    """
+
+    def __init__(self, path: Path | str, table: BRDFTable, resume: bool = False, moments=None):
+        self.path = Path(path)
+        self.tmp = partial_path(self.path)
+        if resume:
+            self.file = h5py.File(self.tmp, "r+")
+            self.moments = moments
+            return
+        self.tmp.parent.mkdir(parents=True, exist_ok=True)
+        self.file = f = h5py.File(self.tmp, "w")
+        f.attrs.update(
+            format=FORMAT,
+            format_version=FORMAT_VERSION,
+            gonio_version=table.version,
+            created=table.created,
+            units="1/sr",
+            scene=table.scene,
+            complete=False,
+        )
+        if table.plan:
+            f.attrs["plan"] = table.plan
+        f.attrs["symmetry"] = table.symmetry
+        f.attrs["warnings"] = json.dumps(table.warnings)
+        f.attrs["surface_error"] = json.dumps(table.surface_error)
+        # Every dataset contiguous and written in full now: later writes change no metadata.
+        for name, values in _per_cell(table).items():
+            f.create_dataset(name, data=np.zeros_like(values))
+        channels = table.channels
+        f["channels"] = channels.astype(h5py.string_dtype()) if channels.dtype.kind in "UO" else channels
+        for name, part in (("incident", table.incident), ("outgoing", table.outgoing)):
+            g = f.create_group(name)
+            g.attrs["scheme"] = part.scheme
+            g.attrs["resolution"] = np.asarray(part.resolution, dtype=np.int64)
+            for key, values in part.arrays().items():
+                g[key] = values
+        for name, values in table.stats.items():
+            f.create_dataset(f"stats/{name}", data=np.zeros_like(values))
+        if moments is not None:
+            n_in = table.incident.n
+            f.create_dataset("accumulated/sums", data=np.zeros((2, n_in, moments.vector().size)))
+            f.create_dataset("accumulated/folded", data=np.zeros(n_in, np.int64))
+        self.moments = moments  # the shapes of a cell's sums
+        f.flush()
+
+    def done(self) -> np.ndarray:
+        """``/stats/done`` of the file being written."""
+        return self.file["stats/done"][()]
+
+    def read_cell(self, table: BRDFTable, i: int) -> None:
+        """Copy incident cell ``i`` from the file into ``table`` (for resume)."""
+        f = self.file
+        for name, values in _per_cell(table).items():
+            if name.startswith("surface_batches/"):
+                values[:, i] = f[name][:, i]
+            else:
+                values[i] = f[name][i]
+        for name in table.stats:
+            table.stats[name][i] = f["stats"][name][i]
+
+    def write_cell(self, table: BRDFTable, i: int) -> None:
+        """Store incident cell ``i`` of ``table``, flush it, then mark it done (a kill between leaves it not done)."""
+        f = self.file
+        for name, values in _per_cell(table).items():
+            axis = 1 if name.startswith("surface_batches/") else 0
+            _put(f[name], axis, i, values[:, i] if axis else values[i])
+        for name, values in table.stats.items():
+            if name != "done":
+                _put(f["stats"][name], 0, i, values[i])
+        f.flush()
+        f["stats/done"][i] = True
+        f.flush()
+
+    def folded(self) -> np.ndarray:
+        """Realisations already added into each cell's sums (``/accumulated/folded``). ``(n_in,) int``"""
+        return self.file["accumulated/folded"][()]
+
+    def write_moments(self, i: int, realisations: int, moments) -> None:
+        """Cell ``i``'s sums over its first ``realisations``: into the slot not in use, flushed, then the count.
+
+        The slot is ``realisations % 2``, so the sums the count names stay
+        whole until the new ones are: a kill at any instant leaves one or the other.
+        """
+        f, slot = self.file, realisations % 2
+        _put(f["accumulated/sums"], (0, 1), (slot, i), moments.vector())
+        f.flush()
+        f["accumulated/folded"][i] = realisations
+        f.flush()
+
+    def read_moments(self, i: int):
+        """Cell ``i``'s sums as :meth:`write_moments` last wrote them."""
+        f = self.file
+        slot = int(f["accumulated/folded"][i]) % 2
+        return self.moments.from_vector(f["accumulated/sums"][slot, i])
+
+    def finish(self, complete: bool = True) -> None:
+        """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file."""
+        self.file.close()
+        staging = self.path.with_name(self.path.name + ".staging")
+        with h5py.File(self.tmp, "r") as src, h5py.File(staging, "w") as dst:
+            _compact(src, dst)
+            dst.attrs["complete"] = bool(complete)
+        os.replace(staging, self.path)
+        os.remove(self.tmp)
+
+    def close(self) -> None:
+        """Close the file if still open; an unfinished file stays as ``NAME.partial``."""
+        if self.file.id.valid:
+            self.file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _put(dataset: h5py.Dataset, axes, index, values) -> None:
+    """``dataset[...] = values`` at ``index`` along ``axes`` (an int or a tuple), the rest whole.
+
+    Through h5py's low-level API: its indexing costs about 0.2 ms a call,
+    which the main thread would pay some 20 times per cell while the
+    workers wait for the interpreter.
+    """
+    axes, index = (axes, index) if isinstance(axes, tuple) else ((axes,), (index,))
+    at = dict(zip(axes, index, strict=True))
+    start = tuple(at.get(k, 0) for k in range(dataset.ndim))
+    count = tuple(1 if k in at else n for k, n in enumerate(dataset.shape))
+    space = dataset.id.get_space()
+    space.select_hyperslab(start, count)
+    data = np.ascontiguousarray(np.asarray(values, dataset.dtype).reshape(count))
+    dataset.id.write(h5py.h5s.create_simple(count), space, data)
+
+
+def _per_cell(table: BRDFTable) -> dict[str, np.ndarray]:
+    """The table's arrays indexed by incident cell, under their HDF5 names (the batches: second axis)."""
+    out = {"brdf": table.brdf, "stderr": table.stderr}
+    optional = {
+        "stderr_surface": table.stderr_surface,
+        "btdf": table.btdf,
+        "btdf_stderr": table.btdf_stderr,
+        "btdf_stderr_surface": table.btdf_stderr_surface,
+        "surface_batches/brdf": table.batches,
+        "surface_batches/rays": table.batch_rays,
+    }
+    out |= {name: values for name, values in optional.items() if values is not None}
+    out |= {f"energy/{term}": values for term, values in table.energy.items()}
+    out |= {f"energy_stderr_surface/{term}": values for term, values in table.energy_stderr_surface.items()}
+    return out
