@@ -235,6 +235,21 @@ class Partition:
         """
         return np.full((len(np.atleast_1d(cells)), 2), -1)
 
+    def folds(self, cells: np.ndarray) -> np.ndarray:
+        """Where the map of :meth:`at` has a kink inside a cell: ``(m,) -> (m, 4)`` float, one row per cell.
+
+        Columns: ``pieces`` (1: smooth; 2: cut by one diagonal of its
+        coordinates, ``u = v`` or ``u + v = 1``; 4: by both), the corner
+        ``(u, v)`` of the kink nearest the pole (the centre for 4), and
+        ``far`` (1 where the cell's edges away from that corner lie on the
+        horizon). The pieces are triangles on which the map is smooth, and
+        quadrature rules that know it integrate them apart
+        (:mod:`gonio.projection`).
+        """
+        rows = np.zeros((len(np.atleast_1d(cells)), 4))
+        rows[:, 0] = 1
+        return rows
+
     def quadrature(self, k: int = 8) -> np.ndarray:
         """``(n, k*k, 3)`` midpoint-rule nodes of every cell, in equal projected solid angle.
 
@@ -334,6 +349,24 @@ class ShirleyChiu(Partition):
         """Cells on the square's border reach the horizon there (a = +-1 or b = +-1)."""
         ib, ia = np.divmod(np.atleast_1d(cells), self.N)
         return np.stack([_ends(ia, self.N), _ends(ib, self.N)], -1)
+
+    def folds(self, cells):
+        """The concentric map switches wedges on the square's diagonals ``|a| = |b|`` (Shirley and Chiu 1997).
+
+        They cut the cells with ``ia = ib`` and ``ia + ib = N - 1`` corner to
+        corner, and both cut the centre cell of an odd N at the pole.
+        """
+        ib, ia = np.divmod(np.atleast_1d(cells), self.N)
+        main, anti = ia == ib, ia + ib == self.N - 1
+        a0 = -1 + 2 * ia / self.N
+        rows = np.zeros((len(ia), 4))
+        rows[:, 0] = np.where(main & anti, 4, np.where(main | anti, 2, 1))
+        positive = a0 >= 0  # the cell's a runs away from the pole
+        rows[:, 1] = np.where(main & anti, 0.5, np.where(positive, 0.0, 1.0))
+        rows[:, 2] = np.where(main & anti, 0.5, np.where(main, rows[:, 1], 1.0 - rows[:, 1]))
+        rim = (ia == 0) | (ia == self.N - 1)
+        rows[:, 3] = ((main | anti) & rim) | (self.N == 1)
+        return rows
 
 
 class Uniform(Partition):

@@ -15,14 +15,26 @@ cent. :func:`project_converged` refines it where needed: the pairs of cells
 whose estimate from k nodes differs from that of k / 2 (the Richardson
 estimate of the error of the midpoint rule, a third of the difference) by
 more than the tolerance are cut into boxes, each a sub-square of the
-incident cell times one of the outgoing cell, with 2 x 2 nodes on each side;
-a box whose own estimate disagrees with its coarser ones is split on the
-side that disagrees, until every box meets the tolerance per unit of its
-area. A model that says how narrow its lobe is (:attr:`lobe_width` of
+incident cell times one of the outgoing cell, with 4 x 4 Gauss nodes on
+each side; a box whose estimate disagrees with the 3 x 3 rule's on a side
+is split there, until every box meets the tolerance per unit of its area.
+A model that says how narrow its lobe is (:attr:`lobe_width` of
 :mod:`gonio.models`) also has every box near the mirror direction split
-until it is no wider than half the lobe, so that no lobe can fall between
-nodes unseen. The refinement runs breadth first, all boxes of all pairs
-together, in numpy.
+until it is no wider than twice the lobe, so that no lobe can fall between
+nodes unseen. The integrand is made smooth on every box first: coordinates
+are stretched where the lift to the hemisphere has a square root (the
+horizon, and the pole of equal-angle cells), and cells that the concentric
+map folds along a diagonal are integrated as their two (or four) triangles
+(:meth:`gonio.binning.Partition.folds`); on a kink, Gauss rules converge as
+slowly as the midpoint rule and their error estimates mean nothing. The
+refinement runs breadth first, all boxes of all pairs together, in numpy.
+
+Cost: a 64 x 1024 Shirley-Chiu table against Beckmann alpha 0.3 converges
+in about a second, alpha 0.1 in 6 s, alpha 0.05 in 11 s (2 cores). Lobes
+much narrower than the incident cells (alpha 0.01 on 64 cells, and the
+grazing corners of 16 cells) reach :data:`MAX_EVALUATIONS` first and state
+their error: the forward-grazing lobe narrows in azimuth as the elevation
+of both directions, and there the boxes must follow it.
 """
 
 from __future__ import annotations
@@ -43,7 +55,9 @@ RTOL = 1e-3  # relative accuracy of each cell average
 FLOOR = 1e-5  # ... or this much of the incident cell's albedo, in a pair's energy share f_ij P_j
 NOISE = 0.1  # ... or this share of a compared table's standard error of the pair
 MAX_LEVELS = 12  # halvings of a box's side, at most
-MAX_EVALUATIONS = 3e7  # model evaluations one projection may spend refining (about 3 s); beyond, it says so
+MAX_EVALUATIONS = 4e8  # model evaluations one projection may spend refining (about 15 s on 2 cores); beyond, it says so
+NEAR = 2  # boxes this many lobe widths (beyond their radii) from the mirror direction are near it ...
+WIDEST = 3  # ... and are split until their radius is at most this many lobe widths
 CHUNK = 1 << 19  # pairs of directions evaluated at once
 
 
@@ -146,9 +160,10 @@ def project_converged(
     third of the difference: the midpoint rule errs as 1/k^2). The pairs
     beyond tolerance, and those near the mirror direction whose nodes are
     wider than half the model's ``lobe_width``, are refined: each starts as
-    one box, whose estimate is the product Gauss-Legendre rule of 3 x 3
-    nodes on each side and whose error on each side its difference from the
-    2 x 2 rule there; a box is split on the sides whose error exceeds half
+    one box (four on each side of a folded cell), whose estimate is the
+    product Gauss-Legendre rule of 4 x 4 nodes on each side and whose error
+    on each side its difference from the 3 x 3 rule there (:func:`_error`);
+    a box is split on the sides whose error exceeds half
     the pair's tolerance per unit of its area. Where the grid is too
     coarse for the lobe, a first refinement, with boxes split only until
     the lobe is resolved, takes the grid's place. A pair keeps whichever
@@ -230,7 +245,7 @@ def reproject(projection: Projection, model, incident: Partition, outgoing: Part
 
 @dataclass
 class Rule:
-    """An adapted quadrature: boxes of pairs of cells (an incident and an outgoing sub-square), 3 x 3 nodes a side.
+    """An adapted quadrature: boxes of pairs of cells (an incident and an outgoing sub-square), 4 x 4 nodes a side.
 
     ``pairs (p, 2)`` the (incident, outgoing) cells; per box: ``pair`` (its
     row of ``pairs``), corners ``box_in``, ``box_out`` ``(b, 2)`` and sides
@@ -270,10 +285,6 @@ def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return 2 * np.arcsin(np.clip(0.5 * np.linalg.norm(a - b, axis=-1), 0.0, 1.0))
 
 
-_G3 = (np.array([0.5 - 0.5 * math.sqrt(0.6), 0.5, 0.5 + 0.5 * math.sqrt(0.6)]), np.array([5.0, 8.0, 5.0]) / 18)
-_G2 = (np.array([0.5 - 0.5 / math.sqrt(3), 0.5 + 0.5 / math.sqrt(3)]), np.array([0.5, 0.5]))
-
-
 def _square_rule(rule) -> tuple[np.ndarray, np.ndarray]:
     """A 1-D rule on [0, 1] as its tensor product on the unit square: nodes ``(q, 2)`` and weights ``(q,)``."""
     x, w = rule
@@ -281,7 +292,12 @@ def _square_rule(rule) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([u.ravel(), v.ravel()], -1), np.outer(w, w).ravel()
 
 
-FINE, COARSE = _square_rule(_G3), _square_rule(_G2)
+def _gauss(n: int):
+    x, w = np.polynomial.legendre.leggauss(n)
+    return (x + 1) / 2, w / 2
+
+
+FINE, COARSE = _square_rule(_gauss(4)), _square_rule(_gauss(3))  # a box's estimate, and the rule that checks it
 _CORNERS = np.array([[0.5, 0.5], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])  # a box's centre, then corners
 CENTRE = (np.array([[0.5, 0.5]]), np.array([1.0]))
 
@@ -302,6 +318,12 @@ class _Refinement:
         size_in, size_out = np.ones(p), np.ones(p)
         values, errors = np.zeros(p), np.zeros(p)
         spent, kept = 0, []
+        folded_in = np.zeros(p, bool) if self.collimated else self.incident.folds(pairs[:, 0])[:, 0] > 1
+        folded_out = self.outgoing.folds(pairs[:, 1])[:, 0] > 1
+        if folded_in.any() or folded_out.any():  # no box of a folded cell straddles its kink
+            pair, box_in, size_in, box_out, size_out = _split(
+                pair, box_in, size_in, box_out, size_out, folded_in, folded_out
+            )
         for level in range(MAX_LEVELS + 1):
             q, e_in, e_out, cost = self._estimate(pairs[pair], box_in, size_in, box_out, size_out)
             spent += cost
@@ -328,7 +350,7 @@ class _Refinement:
         return values, errors, spent, rule
 
     def fine(self, pairs, box_in, size_in, box_out, size_out) -> np.ndarray:
-        """Per box: the 3 x 3 Gauss estimate on each side alone. ``(b,)``"""
+        """Per box: the 4 x 4 Gauss estimate. ``(b,)``"""
         fine_in = CENTRE if self.collimated else FINE
         wi, ji = self._directions(pairs[:, 0], self.incident, box_in, size_in, fine_in[0])
         wo, jo = self._directions(pairs[:, 1], self.outgoing, box_out, size_out, FINE[0])
@@ -348,29 +370,24 @@ class _Refinement:
             )
         uv = np.empty((len(cells), len(nodes), 2))
         jacobian = np.empty((len(cells), len(nodes)))
-        _stretch(corner, size, nodes, partition.singular_edges(cells), uv, jacobian)
+        _stretch(corner, size, nodes, partition.singular_edges(cells), partition.folds(cells), uv, jacobian)
         flat = partition.at(np.repeat(cells, len(nodes)), uv.reshape(-1, 2))
         return flat.reshape(len(cells), len(nodes), 3), jacobian
 
     def _estimate(self, pairs, box_in, size_in, box_out, size_out):
-        """Per box: the 3 x 3 Gauss estimate, and the error of each side (:func:`_error`). ``-> 3 x (b,), cost``"""
+        """Per box: the 4 x 4 Gauss estimate, and the error of each side (:func:`_error`). ``-> 3 x (b,), cost``"""
         fine_in = CENTRE if self.collimated else FINE
         wi, ji = self._directions(pairs[:, 0], self.incident, box_in, size_in, fine_in[0])
-        rules_out = [
-            self._directions(pairs[:, 1], self.outgoing, box_out, size_out, r[0]) for r in (FINE, COARSE, CENTRE)
-        ]
-        wo, jo = rules_out[0]
-        sides = [
-            self._mean(wi, ji * fine_in[1], w, j * r[1])
-            for (w, j), r in zip(rules_out, (FINE, COARSE, CENTRE), strict=True)
-        ]
-        fine, error_out = sides[0], _error(*sides)
-        cost = len(pairs) * len(fine_in[1]) * 14
+        wo, jo = self._directions(pairs[:, 1], self.outgoing, box_out, size_out, FINE[0])
+        w2, j2 = self._directions(pairs[:, 1], self.outgoing, box_out, size_out, COARSE[0])
+        fine = self._mean(wi, ji * fine_in[1], wo, jo * FINE[1])
+        error_out = _error(fine, self._mean(wi, ji * fine_in[1], w2, j2 * COARSE[1]))
+        cost = len(pairs) * len(fine_in[1]) * (len(FINE[1]) + len(COARSE[1]))
         if self.collimated:
             return fine, np.zeros_like(fine), error_out, cost
-        coarse_in = [self._directions(pairs[:, 0], self.incident, box_in, size_in, r[0]) for r in (COARSE, CENTRE)]
-        ins = [self._mean(w, j * r[1], wo, jo * FINE[1]) for (w, j), r in zip(coarse_in, (COARSE, CENTRE), strict=True)]
-        return fine, _error(fine, *ins), error_out, cost + len(pairs) * 9 * 5
+        w2, j2 = self._directions(pairs[:, 0], self.incident, box_in, size_in, COARSE[0])
+        error_in = _error(fine, self._mean(w2, j2 * COARSE[1], wo, jo * FINE[1]))
+        return fine, error_in, error_out, cost + len(pairs) * len(COARSE[1]) * len(FINE[1])
 
     def _mean(self, wi: np.ndarray, w_in: np.ndarray, wo: np.ndarray, w_out: np.ndarray) -> np.ndarray:
         """Weighted mean of f over every node pair of each box: ``(b, a, 3), (b, a), (b, c, 3), (b, c) -> (b,)``."""
@@ -389,7 +406,7 @@ class _Refinement:
             return np.concatenate(list(pool.map(chunk, range(0, b, per)))) if b else np.zeros(0)
 
     def _too_wide(self, pairs, box_in, size_in, box_out, size_out) -> tuple[np.ndarray, np.ndarray]:
-        """Boxes near the mirror direction whose side is wider than half the model's lobe (incident, outgoing)."""
+        """Boxes near the mirror direction (:data:`NEAR`) wider than :data:`WIDEST` lobe widths (incident, outgoing)."""
         if self.width is None:
             none = np.zeros(len(pairs), bool)
             return none, none
@@ -397,8 +414,8 @@ class _Refinement:
         co, ro = self._extent(pairs[:, 1], self.outgoing, box_out, size_out)
         if self.relative:
             ci = rotate_z(ci, -np.arctan2(ci[:, 1], ci[:, 0]))
-        near = _angle(_mirror(ci), co) <= ri + ro + 4 * self.width
-        return near & (ri > self.width), near & (ro > self.width)
+        near = _angle(_mirror(ci), co) <= ri + ro + NEAR * self.width
+        return near & (ri > WIDEST * self.width), near & (ro > WIDEST * self.width)
 
     def too_coarse(self, k_in: int, k_out: int) -> np.ndarray:
         """Pairs a lobe of the model's width about the mirror direction may reach, on a grid too coarse for it."""
@@ -410,7 +427,7 @@ class _Refinement:
         co, ro = self._extent(np.arange(n_out), self.outgoing, whole[0][:n_out], whole[1][:n_out])
         if self.relative:
             ci = rotate_z(ci, -np.arctan2(ci[:, 1], ci[:, 0]))
-        near = _angle(_mirror(ci)[:, None, :], co[None, :, :]) <= ri[:, None] + ro[None, :] + 4 * self.width
+        near = _angle(_mirror(ci)[:, None, :], co[None, :, :]) <= ri[:, None] + ro[None, :] + NEAR * self.width
         return near & ((ri[:, None] / k_in > self.width / 2) | (ro[None, :] / k_out > self.width / 2))
 
     def _extent(self, cells, partition, corner, size) -> tuple[np.ndarray, np.ndarray]:
@@ -419,38 +436,85 @@ class _Refinement:
         return w[:, 0], _angle(w[:, :1], w[:, 1:]).max(axis=1)
 
 
-def _error(q3: np.ndarray, q2: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """The error of the 3-node Gauss estimate ``q3`` on one side: its difference from the 2-node ``q2``.
+def _error(fine: np.ndarray, coarse: np.ndarray) -> np.ndarray:
+    """The error of a box's estimate on one side: its difference from the lower-order rule's.
 
-    A safe bound where the integrand is smooth (there ``q3`` is far better
-    than ``q2``), and about right where it is not (a kink: both err alike).
-    The midpoint ``q1`` must agree too: a lobe that falls between the
-    2-node points but not the 3-node ones, or the other way, shows there.
-    Tempering the bound by the ratio of the differences, as QUADPACK does,
-    was tried and let a lobe centred on a cell corner through 2% off.
+    That is the error of the 3-node Gauss rule (degree 5), an upper bound
+    for the 4-node one (degree 7) wherever the integrand is smooth on the
+    box, which is what the folds and stretches of :func:`_stretch` and the
+    lobe-width splits of :meth:`_Refinement._too_wide` see to. A check
+    against the box's midpoint as well (a lobe between the nodes) errs as
+    the midpoint rule does, 1/k^2, and kept boxes splitting long after
+    their estimates had converged (at 1e-6, for an error stated at 5e-3).
     """
-    return np.maximum(np.abs(q3 - q2), np.abs(q3 - q1) / 4)
+    return np.abs(fine - coarse)
 
 
 @numba.njit(nogil=True, cache=True)
-def _stretch(corner, size, nodes, edges, uv, jacobian):
-    """Cell coordinates ``uv (b, q, 2)`` of box nodes, stretched toward singular edges, and the Jacobian ``(b, q)``."""
+def _stretched(s, e):
+    """A coordinate ``s`` stretched toward a singular end ``e`` (-1 none, 0, 1, 2 both), and its derivative."""
+    if e == 0:
+        return s * s, 2 * s
+    if e == 1:
+        return 1 - (1 - s) * (1 - s), 2 * (1 - s)
+    if e == 2:
+        return s * s * (3 - 2 * s), 6 * s * (1 - s)
+    return s, 1.0
+
+
+_QUADRANT_TRIANGLES = (
+    (0.0, 0.0, 1.0, 0.0),
+    (1.0, 0.0, 0.0, 1.0),
+    (0.0, 1.0, 0.0, -1.0),
+    (1.0, 1.0, -1.0, 0.0),
+)  # C, C' - C
+
+
+@numba.njit(nogil=True, cache=True)
+def _stretch(corner, size, nodes, edges, folds, uv, jacobian):
+    """Cell coordinates ``uv (b, q, 2)`` of box nodes, and the Jacobian ``(b, q)``.
+
+    A smooth cell's coordinates are stretched toward its singular edges. A
+    cell the map folds (:meth:`gonio.binning.Partition.folds`) is laid out
+    as its triangles, the kinks on the lines ``t = 1/2`` (and ``s = 1/2``
+    for four): a triangle with apex V (the kink's end at the pole) and far
+    edge from C to C' is ``V + r ((C - V) + w (C' - C))`` (the Duffy map,
+    smooth at a pole in V), r stretched toward a far edge on the horizon.
+    """
     for b in range(len(corner)):
+        pieces, vu, vv, far = folds[b, 0], folds[b, 1], folds[b, 2], folds[b, 3]
         for q in range(len(nodes)):
-            jacobian[b, q] = 1.0
-            for k in range(2):
-                s = corner[b, k] + nodes[q, k] * size[b]
-                e = edges[b, k]
-                if e == 0:
-                    u, du = s * s, 2 * s
-                elif e == 1:
-                    u, du = 1 - (1 - s) * (1 - s), 2 * (1 - s)
-                elif e == 2:
-                    u, du = s * s * (3 - 2 * s), 6 * s * (1 - s)
+            s = corner[b, 0] + nodes[q, 0] * size[b]
+            t = corner[b, 1] + nodes[q, 1] * size[b]
+            if pieces == 1:
+                u, du = _stretched(s, edges[b, 0])
+                v, dv = _stretched(t, edges[b, 1])
+                uv[b, q, 0], uv[b, q, 1] = min(max(u, 0.0), 1.0), min(max(v, 0.0), 1.0)
+                jacobian[b, q] = du * dv
+                continue
+            if pieces == 2:  # apex V, far corner W = 1 - V; the triangles (V, C, W) for t < 1/2, (V, W, C') beyond
+                wu, wv = 1 - vu, 1 - vv
+                if t < 0.5:
+                    r, w, cu, cv, du_, dv_ = s, 2 * t, wu, vv, 0.0, wv - vv  # C = (wu, vv), C' = W
                 else:
-                    u, du = s, 1.0
-                uv[b, q, k] = min(max(u, 0.0), 1.0)
-                jacobian[b, q] *= du
+                    r, w, cu, cv, du_, dv_ = s, 2 * t - 1, wu, wv, vu - wu, 0.0  # C = W, C' = (vu, wv)
+                scale = 2.0
+            else:  # four triangles about the centre, one per quadrant, far edges the cell's sides
+                k = (1 if s >= 0.5 else 0) + (2 if t >= 0.5 else 0)
+                r, w = 2 * s - (k % 2), 2 * t - (k // 2)
+                cu, cv, du_, dv_ = (
+                    (0.0, 0.0, 1.0, 0.0),
+                    (1.0, 0.0, 0.0, 1.0),
+                    (0.0, 1.0, 0.0, -1.0),
+                    (1.0, 1.0, -1.0, 0.0),
+                )[k]
+                scale = 4.0
+            r, dr = _stretched(r, 1 if far == 1 else -1)
+            eu, ev = cu - vu, cv - vv
+            u = vu + r * (eu + w * du_)
+            v = vv + r * (ev + w * dv_)
+            uv[b, q, 0], uv[b, q, 1] = min(max(u, 0.0), 1.0), min(max(v, 0.0), 1.0)
+            jacobian[b, q] = scale * dr * r * abs(eu * dv_ - ev * du_)
 
 
 def _split(pair, box_in, size_in, box_out, size_out, split_in, split_out):

@@ -238,7 +238,13 @@ def print_comparison(c, table: BRDFTable, seconds: float) -> None:
         f"({o['dof']:,} bins with enough rays{p}), max |z| {o['max_abs_z']:.3g}"
     )
     if "quadrature_error" in o:
-        print(f"projection: estimated quadrature error {o['quadrature_error']:.1e} of each cell's albedo at most")
+        state = (
+            "every cell average within 1e-3 of itself or a tenth of the table's error"
+            if o.get("quadrature_converged", True)
+            else "not converged within the refinement's budget: the error stated is its estimate, beyond tolerance"
+        )
+        error = o["quadrature_error"]
+        print(f"projection: estimated quadrature error {error:.1e} of each cell's albedo at most ({state})")
     print(f"max |model - table| {o['max_abs']:.4g} 1/sr, max |albedo difference| {o['max_albedo_difference']:.4g}")
     print(f"cell  theta_i  phi_i   rel.L2   albedo table +- stderr ({c.error})   model")
     for i in np.flatnonzero(c.mask.any(axis=1)):

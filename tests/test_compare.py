@@ -225,6 +225,50 @@ def test_converged_cell_averages_agree_with_a_fine_independent_quadrature():
         assert abs(converged.values[i, j] - reference) < 2.5 * stated + 2 * own, (i, j)
 
 
+@pytest.mark.parametrize("N", [1, 3, 4])
+def test_folded_cells_are_tiled_by_their_triangles(N):
+    """A folded cell's triangles carry its whole area and its mean direction (conftest's own map as the judge)."""
+    from gonio.projection import FINE, _Refinement
+
+    sc = ShirleyChiu(N)
+    cells = np.arange(sc.n)
+    refinement = _Refinement(None, sc, sc, False, None, 1)
+    quarters = np.array([[0, 0], [0.5, 0], [0, 0.5], [0.5, 0.5]])
+    for cell in cells[sc.folds(cells)[:, 0] > 1]:
+        w, jac = refinement._directions(np.full(4, cell), sc, quarters, np.full(4, 0.5), FINE[0])
+        weights = jac * FINE[1] / 4
+        assert weights.sum() == pytest.approx(1.0, abs=1e-12)
+        reference = shirley_chiu_cell_points(N, cell, 400).mean(axis=0)
+        np.testing.assert_allclose(np.einsum("bq,bqk->k", weights, w), reference, atol=2e-4)
+
+
+@pytest.mark.slow
+def test_a_default_sized_table_converges_on_every_pair_grazing_corners_included():
+    """64 x 1024 cells against Beckmann 0.3: every pair within its tolerance, checked where it is hardest.
+
+    The pairs: corner to opposite corner (both cells folded by the concentric
+    map's diagonals and reaching the horizon on two sides: forward grazing),
+    rim to rim, and a pole cell; the reference is conftest's own midpoint map
+    (96 x 96 nodes a side, give or take a third of its difference from 48).
+    """
+    model = m.MicrofacetBRDF(m.Beckmann(0.3))
+    inc, out = ShirleyChiu(8), ShirleyChiu(32)
+    converged = C.project_converged(model, inc, out)
+    assert converged.converged
+
+    def midpoint(i, j, k):
+        wi, wo = shirley_chiu_cell_points(8, i, k), shirley_chiu_cell_points(32, j, k)
+        return np.mean([model.eval(wi[a : a + 256, None, :], wo[None, :, :]).mean() for a in range(0, len(wi), 256)])
+
+    P = out.projected_solid_angle
+    for i, j in [(7, 992), (39, 448), (27, 528)]:  # corner to corner, rim to rim, pole cell
+        reference = midpoint(i, j, 96)
+        own = abs(reference - midpoint(i, j, 48)) / 3
+        albedo = float(converged.values[i] @ P)
+        tolerance = max(1e-3 * abs(reference), 1e-5 * albedo / P[j])
+        assert abs(converged.values[i, j] - reference) < max(tolerance, converged.error[i, j]) + 2 * own, (i, j)
+
+
 def test_lambert_projects_exactly_by_the_converged_rule():
     converged = C.project_converged(m.Lambert(0.7), ShirleyChiu(3), ShirleyChiu(6))
     np.testing.assert_allclose(converged.values, 0.7 / np.pi, rtol=1e-12)
