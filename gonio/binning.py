@@ -244,7 +244,7 @@ class Partition:
         ``far`` (1 where the cell's edges away from that corner lie on the
         horizon). The pieces are triangles on which the map is smooth, and
         quadrature rules that know it integrate them apart
-        (:mod:`gonio.projection`).
+        (:mod:`gonio.cellmap`).
         """
         rows = np.zeros((len(np.atleast_1d(cells)), 4))
         rows[:, 0] = 1

@@ -20,17 +20,17 @@ each side; a box whose estimate disagrees with the 3 x 3 rule's on a side
 is split there, until every box meets the tolerance per unit of its area.
 A model that says how narrow its lobe is (:attr:`lobe_width` of
 :mod:`gonio.models`) also has every box near the mirror direction split
-until it is no wider than twice the lobe, so that no lobe can fall between
+until it is no wider than three times the lobe, so that no lobe can fall between
 nodes unseen. The integrand is made smooth on every box first: coordinates
 are stretched where the lift to the hemisphere has a square root (the
 horizon, and the pole of equal-angle cells), and cells that the concentric
 map folds along a diagonal are integrated as their two (or four) triangles
-(:meth:`gonio.binning.Partition.folds`); on a kink, Gauss rules converge as
+(:mod:`gonio.cellmap`); on a kink, Gauss rules converge as
 slowly as the midpoint rule and their error estimates mean nothing. The
 refinement runs breadth first, all boxes of all pairs together, in numpy.
 
 Cost: a 64 x 1024 Shirley-Chiu table against Beckmann alpha 0.3 converges
-in about a second, alpha 0.1 in 6 s, alpha 0.05 in 11 s (2 cores). Lobes
+in about 2 s, alpha 0.1 in 6 s, alpha 0.05 in 9 s (2 cores). Lobes
 much narrower than the incident cells (alpha 0.01 on 64 cells, and the
 grazing corners of 16 cells) reach :data:`MAX_EVALUATIONS` first and state
 their error: the forward-grazing lobe narrows in azimuth as the elevation
@@ -43,10 +43,10 @@ import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from .binning import Directions, Partition
+from .cellmap import smooth_coordinates
 from .plan import resolve_threads
 from .vec import rotate_z
 
@@ -370,7 +370,7 @@ class _Refinement:
             )
         uv = np.empty((len(cells), len(nodes), 2))
         jacobian = np.empty((len(cells), len(nodes)))
-        _stretch(corner, size, nodes, partition.singular_edges(cells), partition.folds(cells), uv, jacobian)
+        smooth_coordinates(corner, size, nodes, partition.singular_edges(cells), partition.folds(cells), uv, jacobian)
         flat = partition.at(np.repeat(cells, len(nodes)), uv.reshape(-1, 2))
         return flat.reshape(len(cells), len(nodes), 3), jacobian
 
@@ -441,80 +441,13 @@ def _error(fine: np.ndarray, coarse: np.ndarray) -> np.ndarray:
 
     That is the error of the 3-node Gauss rule (degree 5), an upper bound
     for the 4-node one (degree 7) wherever the integrand is smooth on the
-    box, which is what the folds and stretches of :func:`_stretch` and the
+    box, which is what :func:`gonio.cellmap.smooth_coordinates` and the
     lobe-width splits of :meth:`_Refinement._too_wide` see to. A check
     against the box's midpoint as well (a lobe between the nodes) errs as
     the midpoint rule does, 1/k^2, and kept boxes splitting long after
     their estimates had converged (at 1e-6, for an error stated at 5e-3).
     """
     return np.abs(fine - coarse)
-
-
-@numba.njit(nogil=True, cache=True)
-def _stretched(s, e):
-    """A coordinate ``s`` stretched toward a singular end ``e`` (-1 none, 0, 1, 2 both), and its derivative."""
-    if e == 0:
-        return s * s, 2 * s
-    if e == 1:
-        return 1 - (1 - s) * (1 - s), 2 * (1 - s)
-    if e == 2:
-        return s * s * (3 - 2 * s), 6 * s * (1 - s)
-    return s, 1.0
-
-
-_QUADRANT_TRIANGLES = (
-    (0.0, 0.0, 1.0, 0.0),
-    (1.0, 0.0, 0.0, 1.0),
-    (0.0, 1.0, 0.0, -1.0),
-    (1.0, 1.0, -1.0, 0.0),
-)  # C, C' - C
-
-
-@numba.njit(nogil=True, cache=True)
-def _stretch(corner, size, nodes, edges, folds, uv, jacobian):
-    """Cell coordinates ``uv (b, q, 2)`` of box nodes, and the Jacobian ``(b, q)``.
-
-    A smooth cell's coordinates are stretched toward its singular edges. A
-    cell the map folds (:meth:`gonio.binning.Partition.folds`) is laid out
-    as its triangles, the kinks on the lines ``t = 1/2`` (and ``s = 1/2``
-    for four): a triangle with apex V (the kink's end at the pole) and far
-    edge from C to C' is ``V + r ((C - V) + w (C' - C))`` (the Duffy map,
-    smooth at a pole in V), r stretched toward a far edge on the horizon.
-    """
-    for b in range(len(corner)):
-        pieces, vu, vv, far = folds[b, 0], folds[b, 1], folds[b, 2], folds[b, 3]
-        for q in range(len(nodes)):
-            s = corner[b, 0] + nodes[q, 0] * size[b]
-            t = corner[b, 1] + nodes[q, 1] * size[b]
-            if pieces == 1:
-                u, du = _stretched(s, edges[b, 0])
-                v, dv = _stretched(t, edges[b, 1])
-                uv[b, q, 0], uv[b, q, 1] = min(max(u, 0.0), 1.0), min(max(v, 0.0), 1.0)
-                jacobian[b, q] = du * dv
-                continue
-            if pieces == 2:  # apex V, far corner W = 1 - V; the triangles (V, C, W) for t < 1/2, (V, W, C') beyond
-                wu, wv = 1 - vu, 1 - vv
-                if t < 0.5:
-                    r, w, cu, cv, du_, dv_ = s, 2 * t, wu, vv, 0.0, wv - vv  # C = (wu, vv), C' = W
-                else:
-                    r, w, cu, cv, du_, dv_ = s, 2 * t - 1, wu, wv, vu - wu, 0.0  # C = W, C' = (vu, wv)
-                scale = 2.0
-            else:  # four triangles about the centre, one per quadrant, far edges the cell's sides
-                k = (1 if s >= 0.5 else 0) + (2 if t >= 0.5 else 0)
-                r, w = 2 * s - (k % 2), 2 * t - (k // 2)
-                cu, cv, du_, dv_ = (
-                    (0.0, 0.0, 1.0, 0.0),
-                    (1.0, 0.0, 0.0, 1.0),
-                    (0.0, 1.0, 0.0, -1.0),
-                    (1.0, 1.0, -1.0, 0.0),
-                )[k]
-                scale = 4.0
-            r, dr = _stretched(r, 1 if far == 1 else -1)
-            eu, ev = cu - vu, cv - vv
-            u = vu + r * (eu + w * du_)
-            v = vv + r * (ev + w * dv_)
-            uv[b, q, 0], uv[b, q, 1] = min(max(u, 0.0), 1.0), min(max(v, 0.0), 1.0)
-            jacobian[b, q] = scale * dr * r * abs(eu * dv_ - ev * du_)
 
 
 def _split(pair, box_in, size_in, box_out, size_out, split_in, split_out):
