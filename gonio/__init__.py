@@ -8,6 +8,7 @@ tabulated BRDF in HDF5.
 from . import compare, models
 from .compare import fit
 from .errors import GonioError, GonioWarning
+from .export import export
 from .heightfield import Heightfield, SeamWarning
 from .run import simulate
 from .scene import Scene
@@ -23,6 +24,7 @@ __all__ = [
     "SeamWarning",
     "analyse",
     "compare",
+    "export",
     "fit",
     "measure_masking",
     "measure_ndf",

@@ -11,7 +11,7 @@ phi from +x toward +y (DESIGN §2).
 References
 ----------
 - Shirley, P. and Chiu, K. (1997). A low distortion map between disk and
-  square. Journal of Graphics Tools 2(3).
+  square. Journal of Graphics Tools 2(3); the map is in :mod:`gonio.concentric`.
 - Malley's method: a uniform point on the unit disk lifted to the hemisphere
   is a cosine-distributed direction (e.g. Pharr, Jakob & Humphreys,
   Physically Based Rendering, 4th ed., §A.5.3).
@@ -19,16 +19,19 @@ References
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
+from .concentric import (
+    _QUARTER_PI,
+    _corner_integral,
+    _shirley_chiu_cells,
+    _wedge_angles,
+    square_to_disk,
+    square_to_hemisphere,
+)
 from .errors import GonioError
 from .vec import angles, spherical
-
-_QUARTER_PI = np.pi / 4
-_WEDGES = {None: 0, "wide": 1, "tall": 2}  # square_to_hemisphere's choice of formula
 
 
 def _stratified_unit_square(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -59,106 +62,6 @@ def lift(disk_xy: np.ndarray) -> np.ndarray:
     x, y = disk_xy[..., 0], disk_xy[..., 1]
     z = np.sqrt(np.maximum(0.0, 1.0 - x * x - y * y))
     return np.stack([x, y, z], axis=-1)
-
-
-def square_to_disk(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Shirley-Chiu concentric map from [-1, 1]^2 to the unit disk. Area-preserving up to pi/4.
-
-    ``(...), (...) -> (..., 2)``: the (x, y) of :func:`square_to_hemisphere`.
-    """
-    a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    return square_to_hemisphere(a.ravel(), b.ravel())[:, :2].reshape(*a.shape, 2)
-
-
-def square_to_hemisphere(a: np.ndarray, b: np.ndarray, wedge: str | None = None) -> np.ndarray:
-    """Concentric map then Malley lift: uniform (a, b) give cosine-distributed directions.
-
-    ``(n,), (n,) -> (n, 3)``. ``wedge = "wide"`` (all |a| > |b|) or ``"tall"``
-    (all |b| >= |a|) skips the per-point choice of formula.
-    """
-    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
-    out = np.empty((len(a), 3))
-    _square_to_hemisphere(a, b, _WEDGES[wedge], out)
-    return out
-
-
-@numba.njit(nogil=True, cache=True, error_model="numpy")
-def _square_to_hemisphere(a, b, wedge, out):
-    for i in range(len(a)):
-        ai, bi = a[i], b[i]
-        if wedge == 1 or (wedge == 0 and abs(ai) > abs(bi)):  # wide: r = a, phi = pi/4 b/a
-            r, phi = ai, bi * (_QUARTER_PI / ai)
-        elif bi != 0:  # tall: r = b, phi = pi/2 - pi/4 a/b
-            r, phi = bi, 2 * _QUARTER_PI - ai * (_QUARTER_PI / bi)
-        else:  # the centre
-            r, phi = 0.0, 0.0
-        out[i, 0] = math.cos(phi) * r
-        out[i, 1] = math.sin(phi) * r
-        out[i, 2] = math.sqrt(max(1.0 - r * r, 0.0))
-
-
-def disk_to_square(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of :func:`square_to_disk`. ``(...), (...) -> (a, b)``, each in [-1, 1]."""
-    x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-    xy = np.stack([x.ravel(), y.ravel(), np.ones(x.size)], -1)
-    ab = np.empty((x.size, 2))
-    _to_square(*_wedge_angles(xy, False), ab)
-    return ab[:, 0].reshape(x.shape), ab[:, 1].reshape(x.shape)
-
-
-def _wedge_angles(w: np.ndarray, normalise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where directions ``w`` (n, 3) (or disk points (x, y, 1)) fall in the wedges of the concentric map.
-
-    Returns the signed radius (+-r on the wedge's axis), the angle to that
-    axis in units of pi/4, and whether the wedge is |x| >= |y| ("wide").
-    The arctan runs on the whole array (numpy's SIMD arctan: 5x faster than
-    a compiled scalar loop), the rest in compiled loops.
-    """
-    signed_r, angle, wide = np.empty(len(w)), np.empty(len(w)), np.empty(len(w), np.bool_)
-    _wedge_ratios(np.ascontiguousarray(w), normalise, signed_r, angle, wide)
-    np.arctan(angle, out=angle)
-    angle *= 1 / _QUARTER_PI
-    return signed_r, angle, wide
-
-
-@numba.njit(nogil=True, cache=True, error_model="numpy")
-def _wedge_ratios(w, normalise, signed_r, ratio, wide):
-    """Per point: the signed radius, minor / major coordinate (|ratio| <= 1, 0 at the centre), the wedge."""
-    for i in range(len(w)):
-        x, y = w[i, 0], w[i, 1]
-        if normalise:
-            z = w[i, 2]
-            norm = math.sqrt(x * x + y * y + z * z)
-            if not (norm > 1e-150 and norm < 1e150):  # squares under- or overflow: the slow, exact norm
-                norm = math.hypot(math.hypot(x, y), z)
-            x, y = x / norm, y / norm
-        wide[i] = abs(x) >= abs(y)
-        major, minor = (x, y) if wide[i] else (y, x)
-        signed_r[i] = math.copysign(min(math.sqrt(x * x + y * y), 1.0), major)
-        ratio[i] = minor / major if major != 0 else 0.0
-
-
-@numba.njit(nogil=True, cache=True)
-def _to_square(signed_r, angle, wide, ab):
-    for i in range(len(wide)):
-        ab[i, 0], ab[i, 1] = _square_point(signed_r[i], angle[i], wide[i])
-
-
-@numba.njit(nogil=True, cache=True)
-def _square_point(signed_r, angle, wide):
-    """(a, b): the wedge's axis coordinate is +-r, the other +-r times the angle to that axis."""
-    along = signed_r * angle
-    return (signed_r, along) if wide else (along, signed_r)
-
-
-def _corner_integral(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``int_0^u int_0^v ds dt / sqrt(1 - max(s, t)^2)`` for 0 <= u, v <= 1.
-
-    The square [0, m]^2 (m = min) contributes ``int_0^m 2 s ds / sqrt(1-s^2)``
-    and the strip beyond it ``m (asin M - asin m)``.
-    """
-    m, big = np.minimum(u, v), np.maximum(u, v)
-    return 2 * (1 - np.sqrt(1 - m**2)) + m * (np.arcsin(big) - np.arcsin(m))
 
 
 class Partition:
@@ -369,30 +272,35 @@ class ShirleyChiu(Partition):
         return rows
 
 
-class Uniform(Partition):
-    """``n_theta x n_phi`` cells of equal angular size; cell ``k = it * n_phi + ip``."""
+class _Rings(Partition):
+    """Cells in rings of theta, each ring cut into equal azimuths; cells counted ring by ring from the pole.
 
-    scheme = "uniform"
+    ``theta_edges (rings + 1,)`` radians, ``n_phi (rings,)``; the first cell
+    of each ring starts at ``phi = offset * d_phi`` (0, or -1/2: centred on
+    phi = 0). Within a cell, ``sin^2(theta)`` and phi are linear in (u, v),
+    which keeps equal areas of (u, v) equal in projected solid angle.
+    """
 
-    def __init__(self, n_theta: int, n_phi: int):
-        for name, value in (("n_theta", n_theta), ("n_phi", n_phi)):
-            if not (isinstance(value, (int, np.integer)) and value >= 1):
-                raise GonioError(f"uniform resolution {name} = {value!r}: must be a positive integer")
-        self.n_theta, self.n_phi = int(n_theta), int(n_phi)
-        self.resolution = [self.n_theta, self.n_phi]
-        it, ip = np.divmod(np.arange(self.n_theta * self.n_phi), self.n_phi)
-        d_theta, d_phi = (np.pi / 2) / self.n_theta, 2 * np.pi / self.n_phi
-        self.theta_lo, self.theta_hi = it * d_theta, (it + 1) * d_theta
-        self.phi_lo, self.phi_hi = ip * d_phi, (ip + 1) * d_phi
-        self.theta_center, self.phi_center = (it + 0.5) * d_theta, (ip + 0.5) * d_phi
+    def _rings(self, theta_edges, n_phi, offset: float, theta_center):
+        self._edges, self._n_phi, self._offset = np.asarray(theta_edges, float), np.asarray(n_phi), offset
+        self._ring = np.repeat(np.arange(len(n_phi)), n_phi)
+        self._first = np.concatenate([[0], np.cumsum(n_phi)[:-1]])
+        ip = np.arange(self._ring.size) - self._first[self._ring]
+        d_phi = 2 * np.pi / self._n_phi[self._ring]
+        self.theta_lo, self.theta_hi = self._edges[self._ring], self._edges[self._ring + 1]
+        self.theta_center = np.asarray(theta_center, float)[self._ring]
+        self.phi_lo = np.mod((ip + offset) * d_phi, 2 * np.pi)
+        self.phi_hi = self.phi_lo + d_phi
+        self.phi_center = np.mod((ip + offset + 0.5) * d_phi, 2 * np.pi)
         self.solid_angle = (np.cos(self.theta_lo) - np.cos(self.theta_hi)) * d_phi
         self.projected_solid_angle = 0.5 * (np.sin(self.theta_hi) ** 2 - np.sin(self.theta_lo) ** 2) * d_phi
 
     def cell_of(self, w):
         theta, phi = angles(w)
-        it = np.clip((theta * (2 * self.n_theta / np.pi)).astype(np.int64), 0, self.n_theta - 1)
-        ip = np.clip((phi * (self.n_phi / (2 * np.pi))).astype(np.int64), 0, self.n_phi - 1)
-        return it * self.n_phi + ip
+        ring = np.clip(np.searchsorted(self._edges, theta, side="right") - 1, 0, len(self._n_phi) - 1)
+        n = self._n_phi[ring]
+        ip = np.mod(np.floor(phi * (n / (2 * np.pi)) - self._offset).astype(np.int64), n)
+        return self._first[ring] + ip
 
     def at(self, cell, uv, wedge=None):
         s2_lo, s2_hi = np.sin(self.theta_lo[cell]) ** 2, np.sin(self.theta_hi[cell]) ** 2
@@ -404,9 +312,75 @@ class Uniform(Partition):
         return self.at(cell, _stratified_unit_square(n, rng))
 
     def singular_edges(self, cells):
-        """The first ring of theta holds the pole (u = 0), the last the horizon (u = 1); phi is smooth."""
-        it = np.atleast_1d(cells) // self.n_phi
-        return np.stack([_ends(it, self.n_theta), np.full(len(it), -1)], -1)
+        """The first ring holds the pole (u = 0), the last reaches the horizon (u = 1); phi is smooth."""
+        ring = self._ring[np.atleast_1d(cells)]
+        return np.stack([_ends(ring, len(self._n_phi)), np.full(len(ring), -1)], -1)
+
+
+class Uniform(_Rings):
+    """``n_theta x n_phi`` cells of equal angular size; cell ``k = it * n_phi + ip``."""
+
+    scheme = "uniform"
+
+    def __init__(self, n_theta: int, n_phi: int):
+        for name, value in (("n_theta", n_theta), ("n_phi", n_phi)):
+            if not (isinstance(value, (int, np.integer)) and value >= 1):
+                raise GonioError(f"uniform resolution {name} = {value!r}: must be a positive integer")
+        self.n_theta, self.n_phi = int(n_theta), int(n_phi)
+        self.resolution = [self.n_theta, self.n_phi]
+        d_theta = (np.pi / 2) / self.n_theta
+        self._rings(
+            np.arange(self.n_theta + 1) * d_theta,
+            np.full(self.n_theta, self.n_phi),
+            0.0,
+            d_theta * (np.arange(self.n_theta) + 0.5),
+        )
+        self.phi_hi = (np.arange(self.n) % self.n_phi + 1) * (2 * np.pi / self.n_phi)  # as written before rings
+
+    def cell_of(self, w):
+        theta, phi = angles(w)
+        it = np.clip((theta * (2 * self.n_theta / np.pi)).astype(np.int64), 0, self.n_theta - 1)
+        ip = np.clip((phi * (self.n_phi / (2 * np.pi))).astype(np.int64), 0, self.n_phi - 1)
+        return it * self.n_phi + ip
+
+
+KLEMS_BASES = {  # LBNL/Klems angle bases: lower theta edge (deg) and azimuths of each ring (Radiance, bsdf_m.c)
+    "full": ((0, 5, 15, 25, 35, 45, 55, 65, 75, 90), (1, 8, 16, 20, 24, 24, 24, 16, 12)),
+    "half": ((0, 6.5, 19.5, 32.5, 46.5, 61.5, 76.5, 90), (1, 8, 12, 16, 20, 12, 4)),
+    "quarter": ((0, 9, 27, 46, 66, 90), (1, 8, 12, 12, 8)),
+}
+
+
+class Klems(_Rings):
+    """The LBNL/Klems angle bases of WINDOW and Radiance: 145 (full), 73 (half) or 41 (quarter) cells.
+
+    A polar cap, then rings whose azimuths are centred on ``phi = k 360 / n``
+    (the first straddles phi = 0). Each cell's representative direction is
+    the one the bases list: theta at the middle of its ring (0 for the cap),
+    phi at its centre. Cells are counted from the pole outward, each ring
+    from phi = 0 counterclockwise, as the XML's matrices are.
+    """
+
+    scheme = "klems"
+
+    def __init__(self, basis: str = "full"):
+        if isinstance(basis, (list, tuple)) and len(basis) == 1:
+            basis = basis[0]
+        basis = basis.decode() if isinstance(basis, bytes) else basis
+        if basis not in KLEMS_BASES:
+            raise GonioError(f"klems resolution = {basis!r}: must be one of {', '.join(map(repr, KLEMS_BASES))}")
+        self.basis = basis
+        self.resolution = [basis]
+        edges, n_phi = KLEMS_BASES[basis]
+        edges = np.radians(edges)
+        center = 0.5 * (edges[:-1] + edges[1:])
+        center[0] = 0.0
+        self._rings(edges, np.array(n_phi), -0.5, center)
+
+    @property
+    def name(self) -> str:
+        """The basis' name in WINDOW's XML: ``LBNL/Klems Full``, ``Half`` or ``Quarter``."""
+        return f"LBNL/Klems {self.basis.capitalize()}"
 
 
 def _ends(index: np.ndarray, n: int) -> np.ndarray:
@@ -449,16 +423,7 @@ class Directions(Partition):
         return np.repeat(self.centers[cell][None, :], n, axis=0)
 
 
-@numba.njit(nogil=True, cache=True)
-def _shirley_chiu_cells(signed_r, angle, wide, N, cells):
-    """Cell ``ib N + ia`` of each point of the square (a, b), given by its wedge (:func:`_wedge_angles`)."""
-    for i in range(len(wide)):
-        a, b = _square_point(signed_r[i], angle[i], wide[i])
-        # a, b are in [-1, 1] so only the upper edge needs clamping.
-        cells[i] = min(int((b + 1) * (0.5 * N)), N - 1) * N + min(int((a + 1) * (0.5 * N)), N - 1)
-
-
-SCHEMES = {"shirley-chiu": ShirleyChiu, "uniform": Uniform, "directions": Directions}
+SCHEMES = {"shirley-chiu": ShirleyChiu, "uniform": Uniform, "klems": Klems, "directions": Directions}
 
 
 def make_partition(scheme: str, resolution=None, directions=None) -> Partition:
@@ -470,6 +435,8 @@ def make_partition(scheme: str, resolution=None, directions=None) -> Partition:
         if res.shape != (2,):
             raise GonioError(f"uniform resolution = {resolution!r}: must be [n_theta, n_phi]")
         return Uniform(*(int(v) if float(v).is_integer() else v for v in res))
+    if scheme == "klems":
+        return Klems("full" if resolution is None else resolution)
     if scheme == "directions":
         return Directions.from_degrees(directions)
     raise GonioError(f"partition scheme = {scheme!r}: must be one of {', '.join(map(repr, SCHEMES))}")

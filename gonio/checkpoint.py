@@ -98,7 +98,8 @@ class TableWriter:
         for name, part in (("incident", table.incident), ("outgoing", table.outgoing)):
             g = f.create_group(name)
             g.attrs["scheme"] = part.scheme
-            g.attrs["resolution"] = np.asarray(part.resolution, dtype=np.int64)
+            named = isinstance(part.resolution[0], str)  # a Klems basis
+            g.attrs["resolution"] = part.resolution[0] if named else np.asarray(part.resolution, dtype=np.int64)
             for key, values in part.arrays().items():
                 g[key] = values
         for name, values in table.stats.items():

@@ -24,6 +24,7 @@ import numpy as np
 from . import compare as cmp
 from .checkpoint import partial_path
 from .errors import GonioError, GonioWarning
+from .export import FORMATS, export
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, Heightfield
 from .mesh import build_tile
 from .plan import check_memory, make_plan, resolve_threads
@@ -170,6 +171,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wi", type=_direction, required=True, metavar="THETA,PHI", help="toward the light, degrees")
     p.add_argument("--wo", type=_direction, required=True, metavar="THETA,PHI", help="toward the viewer, degrees")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+
+    p = sub.add_parser("export", help="write a BRDF table in a format renderers and lighting tools read")
+    p.add_argument("table", help="HDF5 table written by gonio")
+    p.add_argument("--format", required=True, choices=sorted(FORMATS), help="klems: WINDOW/Radiance BSDF XML")
+    p.add_argument("-o", "--output", required=True, help="file to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
 
     for name, text in (
         ("plot", "figure of one incident cell: hemisphere, slices, lobe, albedo (and a model if given)"),
@@ -575,6 +582,13 @@ def _cmd_fit(args) -> int:
     return 0
 
 
+def _cmd_export(args) -> int:
+    table = BRDFTable.load(args.table)
+    path = export(table, args.output, args.format, overwrite=args.overwrite)
+    print(f"wrote {path} ({args.format}: {table.incident.n} x {table.outgoing.n} cells)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -584,6 +598,7 @@ def main(argv: list[str] | None = None) -> int:
             "plan": _cmd_plan,
             "info": _cmd_info,
             "lookup": _cmd_lookup,
+            "export": _cmd_export,
             "surface": _cmd_surface,
             "plot": _cmd_plot,
             "compare": _cmd_compare,

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .binning import KLEMS_BASES
 from .effects import Optics
 from .errors import GonioError
 from .estimate import GROUPS
@@ -34,6 +35,8 @@ def _cells(section) -> int:
     if section["scheme"] == "directions":
         return len(section["directions"])
     res = section["resolution"]
+    if section["scheme"] == "klems":
+        return sum(KLEMS_BASES[res][1])
     return int(res) ** 2 if section["scheme"] == "shirley-chiu" else int(np.prod(res))
 
 

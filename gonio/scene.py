@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from .binning import Partition, make_partition
+from .binning import KLEMS_BASES, Partition, make_partition
 from .effects import MATERIALS
 from .errors import GonioError
 from .heightfield import BOUNDARIES, Heightfield
@@ -141,7 +141,14 @@ def _channels(v):
 
 _positive = _float(0.0, lo_open=True)
 _positive_or_pair = _one_or_pair(_positive, "a positive number")
-_resolution = _one_or_pair(_int(1, 1 << 16), "a positive integer")
+_cells_per_side = _one_or_pair(_int(1, 1 << 16), "a positive integer")
+
+
+def _resolution(v):
+    """N, [n_theta, n_phi], or a Klems basis' name (checked against the scheme later)."""
+    return v if isinstance(v, str) else _cells_per_side(v)
+
+
 _grid = _one_or_pair(_int(2, 1 << 16), "an integer >= 2")
 _degrees = _float(-360.0, 360.0)
 _facet_angle = _one_or_pair(_float(0.0, 90.0, hi_open=True), "degrees in [0, 90)")
@@ -205,19 +212,17 @@ _SURFACE = {
 _MEASURED_GENERATORS = ("image", "file")
 FINITE_MARGIN = 0.25  # default share of each side of a finite patch kept free of launched rays
 _PLANNED = {
-    "incident.scheme": ("klems",),
-    "receiver.scheme": ("klems",),
     "effects": (),
 }
 _SECTIONS = {
     "incident": {
-        "scheme": (_choice("shirley-chiu", "uniform", "directions"), "shirley-chiu"),
+        "scheme": (_choice("shirley-chiu", "uniform", "klems", "directions"), "shirley-chiu"),
         "resolution": (_resolution, None),
         "directions": (_direction_list, None),
         "theta": (_theta_range, None),
     },
     "receiver": {
-        "scheme": (_choice("shirley-chiu", "uniform"), "shirley-chiu"),
+        "scheme": (_choice("shirley-chiu", "uniform", "klems"), "shirley-chiu"),
         "resolution": (_resolution, None),
     },
     "simulation": {
@@ -439,7 +444,13 @@ def _check_partition(name: str, section: dict) -> None:
     if "directions" in section:
         raise GonioError(f"scene key {name}.directions applies only with scheme = 'directions'")
     section.setdefault("resolution", _DEFAULT_RESOLUTION[name] if scheme == "shirley-chiu" else None)
+    if scheme == "klems" and section["resolution"] is None:
+        section["resolution"] = "full"
     res = section["resolution"]
+    if scheme == "klems" and res not in KLEMS_BASES:
+        raise GonioError(
+            f"scene key {name}.resolution = {res!r}: klems needs one of {', '.join(map(repr, KLEMS_BASES))}"
+        )
     if scheme == "shirley-chiu" and not isinstance(res, int):
         raise GonioError(f"scene key {name}.resolution = {res!r}: shirley-chiu needs one integer N (N x N cells)")
     if scheme == "uniform" and not isinstance(res, list):

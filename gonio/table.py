@@ -372,5 +372,8 @@ def _read_partition(group: h5py.Group) -> Partition:
     scheme = scheme.decode() if isinstance(scheme, bytes) else str(scheme)
     if scheme == "directions":
         return Directions(group["theta_center"][()], group["phi_center"][()])
+    if scheme == "klems":
+        resolution = group.attrs["resolution"]
+        return make_partition(scheme, resolution.decode() if isinstance(resolution, bytes) else str(resolution))
     resolution = [int(v) for v in np.atleast_1d(group.attrs["resolution"])]
     return make_partition(scheme, resolution[0] if scheme == "shirley-chiu" else resolution)

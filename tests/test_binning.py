@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from gonio.binning import Directions, ShirleyChiu, Uniform, disk_to_square, make_partition, square_to_disk
+from gonio.binning import Directions, Klems, ShirleyChiu, Uniform, make_partition
+from gonio.concentric import disk_to_square, square_to_disk
 from gonio.errors import GonioError
 
 from .conftest import concentric
@@ -17,6 +18,9 @@ PARTITIONS = [
     Uniform(9, 12),
     Uniform(1, 1),
     Uniform(4, 7),
+    Klems("full"),
+    Klems("half"),
+    Klems("quarter"),
 ]
 
 
@@ -80,6 +84,44 @@ def test_uniform_measures_closed_form():
         assert p.projected_solid_angle[cell] == pytest.approx(proj, rel=1e-10)
 
 
+# The LBNL/Klems bases as WINDOW's XML lists them: ring centres (deg), theta bounds, azimuths per ring.
+KLEMS_PUBLISHED = {
+    "full": (
+        [0, 10, 20, 30, 40, 50, 60, 70, 82.5],
+        [0, 5, 15, 25, 35, 45, 55, 65, 75, 90],
+        [1, 8, 16, 20, 24, 24, 24, 16, 12],
+    ),
+    "half": ([0, 13, 26, 39.5, 54, 69, 83.25], [0, 6.5, 19.5, 32.5, 46.5, 61.5, 76.5, 90], [1, 8, 12, 16, 20, 12, 4]),
+    "quarter": ([0, 18, 36.5, 56, 78], [0, 9, 27, 46, 66, 90], [1, 8, 12, 12, 8]),
+}
+
+
+@pytest.mark.parametrize("basis", ["full", "half", "quarter"])
+def test_klems_bases_are_the_published_ones(basis):
+    """Cell count, ring bounds, centres, and azimuths centred on k 360 / n with the first across phi = 0."""
+    centres, bounds, n_phi = KLEMS_PUBLISHED[basis]
+    k = Klems(basis)
+    assert k.n == {"full": 145, "half": 73, "quarter": 41}[basis] == sum(n_phi)
+    assert k.name == f"LBNL/Klems {basis.capitalize()}"
+    ring = np.repeat(np.arange(len(n_phi)), n_phi)
+    index = np.concatenate([np.arange(n) for n in n_phi])
+    np.testing.assert_allclose(np.degrees(k.theta_center), np.array(centres)[ring], atol=1e-12)
+    np.testing.assert_allclose(np.degrees(k.theta_lo), np.array(bounds)[ring], atol=1e-12)
+    np.testing.assert_allclose(np.degrees(k.theta_hi), np.array(bounds)[ring + 1], atol=1e-12)
+    width = 360.0 / np.array(n_phi)[ring]
+    np.testing.assert_allclose(np.degrees(k.phi_center), np.where(ring == 0, 0.0, index * width), atol=1e-9)
+    # a direction just either side of phi = 0 in the second ring is in its first cell
+    near = np.radians(0.5 * (bounds[1] + bounds[2]))
+    for phi in (1e-6, -1e-6, np.radians(width[1] / 2) - 1e-6, -np.radians(width[1] / 2) + 1e-6):
+        assert k.cell_of(np.array([np.sin(near) * np.cos(phi), np.sin(near) * np.sin(phi), np.cos(near)])) == 1
+    # solid angle and projected solid angle of each cell, from the bounds alone
+    lo, hi = np.radians(np.array(bounds)[ring]), np.radians(np.array(bounds)[ring + 1])
+    np.testing.assert_allclose(k.solid_angle, (np.cos(lo) - np.cos(hi)) * np.radians(width), rtol=1e-12)
+    np.testing.assert_allclose(
+        k.projected_solid_angle, (np.sin(hi) ** 2 - np.sin(lo) ** 2) / 2 * np.radians(width), rtol=1e-12
+    )
+
+
 def test_concentric_map_round_trip(rng):
     a, b = rng.uniform(-1, 1, (2, 100_000))
     xy = square_to_disk(a, b)
@@ -107,7 +149,7 @@ def test_samples_fall_in_their_cell_and_inside_its_bounds(p, rng):
     assert np.all(p.cell_of(p.centers) == np.arange(p.n))
 
 
-@pytest.mark.parametrize("p", [ShirleyChiu(4), Uniform(4, 6)], ids=["shirley-chiu", "uniform"])
+@pytest.mark.parametrize("p", [ShirleyChiu(4), Uniform(4, 6), Klems("full")], ids=["shirley-chiu", "uniform", "klems"])
 def test_isotropic_directions_fill_cells_in_proportion_to_solid_angle(p, rng):
     """Chi-square of counts of uniform directions against the exact solid angles."""
     w = rng.standard_normal((400_000, 3))
@@ -117,7 +159,9 @@ def test_isotropic_directions_fill_cells_in_proportion_to_solid_angle(p, rng):
     assert stats.chisquare(counts, expected).pvalue > 1e-3
 
 
-@pytest.mark.parametrize("p", [ShirleyChiu(3), Uniform(3, 4)], ids=["shirley-chiu", "uniform"])
+@pytest.mark.parametrize(
+    "p", [ShirleyChiu(3), Uniform(3, 4), Klems("quarter")], ids=["shirley-chiu", "uniform", "klems"]
+)
 def test_sampling_density_is_proportional_to_cosine(p, rng):
     """Within a cell, the mean of cos(theta) under p ~ cos is  int cos^2 / int cos  over the cell."""
     for cell in range(p.n):
@@ -160,6 +204,8 @@ def test_directions_partition():
         ("klein", 3, None),
         ("directions", None, [[95, 0]]),
         ("uniform", [0, 4], None),
+        ("klems", "eighth", None),
+        ("klems", 145, None),
     ],
 )
 def test_bad_partitions_are_refused(scheme, resolution, directions):

@@ -43,13 +43,23 @@ def gaussian(resolution=128, alpha=0.5, seed=0, **extra):
 # -- flat mirror ---------------------------------------------------------------
 
 
+def _klems_mirror(k: int, n_phi: list[int]) -> int:
+    """The Klems cell 180 deg round in azimuth: same ring, index + n / 2."""
+    first = np.concatenate([[0], np.cumsum(n_phi)])
+    ring = int(np.searchsorted(first, k, side="right") - 1)
+    n = n_phi[ring]
+    return int(first[ring] + (k - first[ring] + n // 2) % n)
+
+
 @pytest.mark.parametrize(
     ("partition", "mirror"),
     [
         ({"scheme": "shirley-chiu", "resolution": 8}, lambda k: 63 - k),  # (ia, ib) -> (7 - ia, 7 - ib)
         ({"scheme": "uniform", "resolution": [4, 8]}, lambda k: (k // 8) * 8 + (k % 8 + 4) % 8),
+        ({"scheme": "klems", "resolution": "full"}, lambda k: _klems_mirror(k, [1, 8, 16, 20, 24, 24, 24, 16, 12])),
+        ({"scheme": "klems", "resolution": "quarter"}, lambda k: _klems_mirror(k, [1, 8, 12, 12, 8])),
     ],
-    ids=["shirley-chiu", "uniform"],
+    ids=["shirley-chiu", "uniform", "klems-full", "klems-quarter"],
 )
 def test_flat_surface_is_a_mirror(partition, mirror, figure):
     """Every incident cell sends all its power into the mirror cell, with f = 1 / P_j there."""

@@ -129,3 +129,25 @@ def test_rays_per_bin_sum_to_the_reflected_rays(table):
     reached = table.rays_per_bin()
     np.testing.assert_allclose(reached.sum(axis=1), table.energy["reflected"] * table.stats["rays"][:, None], rtol=1e-9)
     np.testing.assert_allclose(reached, np.round(reached), atol=1e-6)  # whole rays with unit weights
+
+
+def test_a_klems_table_keeps_its_basis_through_the_file(tmp_path):
+    """Klems cells on both sides: the basis' name in the file, the same cells back, closure kept."""
+    table = run(
+        {
+            "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 0.125, "alpha": 0.4},
+            "incident": {"scheme": "klems", "resolution": "quarter"},
+            "receiver": {"scheme": "klems", "resolution": "half"},
+            "simulation": {"rays_per_cell": 2000},
+        }
+    )
+    path = table.save(tmp_path / "k.h5")
+    with h5py.File(path) as f:
+        assert f["incident"].attrs["scheme"] == "klems"
+        assert f["incident"].attrs["resolution"] == "quarter"
+        assert f["outgoing"].attrs["resolution"] == "half"
+    back = BRDFTable.load(path)
+    assert (back.incident.n, back.outgoing.n) == (41, 73)
+    assert back.incident.same_as(table.incident) and back.outgoing.same_as(table.outgoing)
+    np.testing.assert_array_equal(back.brdf, table.brdf)
+    assert np.abs(back.energy_closure()).max() < 1e-9

@@ -1,0 +1,42 @@
+"""Export of BRDF tables to the formats renderers and lighting tools read: ``gonio export``.
+
+One module per format; here the choice of format, the checks every format
+shares (a complete table, an output that may be written) and the writing
+under a temporary name, renamed when complete, so that a failed export
+leaves nothing under the name asked for.
+
+- ``klems``: WINDOW/Radiance BSDF XML on a Klems basis (:mod:`gonio.klems_xml`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import GonioError
+from .klems_xml import klems_xml
+
+FORMATS = {"klems": klems_xml}
+
+
+def export(table, path: Path | str, format: str, overwrite: bool = False) -> Path:
+    """Write ``table`` to ``path`` in ``format`` (one of :data:`FORMATS`); the path written."""
+    if format not in FORMATS:
+        raise GonioError(f"export format {format!r}: must be one of {', '.join(map(repr, FORMATS))}")
+    if not table.complete:
+        raise GonioError("the table is incomplete (an interrupted run): resume it before exporting")
+    path = Path(path)
+    if path.is_dir():
+        raise GonioError(f"output {str(path)!r} is a directory; give a file name")
+    if path.exists() and not overwrite:
+        raise GonioError(f"output {str(path)!r} exists; pass --overwrite to replace it")
+    text = FORMATS[format](table, name=path.stem)
+    tmp = path.with_name(path.name + ".partial")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as err:
+        raise GonioError(f"cannot write {str(path)!r}: {err.strerror or err}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

@@ -1,0 +1,133 @@
+"""BRDF tables as WINDOW/Radiance BSDF XML on a Klems basis (the LBNL WindowsBSDF layout).
+
+The file holds one ``WavelengthDataBlock`` per matrix: ``Reflection Front``,
+rows the outgoing and columns the incident Klems cells
+(``IncidentDataStructure = Columns``), in 1/sr. Radiance reads it with its
+BSDF library (``bsdf_m.c``), WINDOW and the three- and five-phase methods
+as any genBSDF output.
+
+Conventions, as Radiance's library reads such a file:
+
+- WINDOW's incident basis lists directions of incidence: incident cell k
+  is the outgoing cell k turned 180 deg in azimuth (``fi_getvec`` of
+  ``bsdf_m.c``). gonio's ``wi`` points toward the light, so the column of
+  gonio's incident cell at (theta, phi) is the Klems cell at
+  (theta, phi + 180 deg).
+- The front of a WINDOW file is Radiance's -z side: a gonio direction
+  (x, y, z) is Radiance's (x, y, -z) (``pyradiance.bsdf.query`` at
+  ``180 deg - theta``).
+- Radiance's XML is luminous (``Visible``, the CIE Y detector) or CIE
+  X, Y, Z. A grey table is written as Y. An ``rgb`` table (CIE 1931 RGB
+  primaries) is written as its luminous channel
+  ``Y = 0.17697 R + 0.81240 G + 0.01063 B`` (CIE 1931), which the file
+  says in a comment; spectral tables are refused for now.
+
+References
+----------
+- LBNL WINDOW BSDF XML schema, ``BSDF-v1.4.xsd`` (windows.lbl.gov).
+- Klems, J. H. (1994). A new method for predicting the solar heat gain of
+  complex fenestration systems. ASHRAE Transactions 100(1).
+"""
+
+from __future__ import annotations
+
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+from .binning import Klems
+from .errors import GonioError
+
+CIE_Y_OF_RGB = np.array([0.17697, 0.81240, 0.01063])  # luminance of the CIE 1931 RGB primaries, summing to 1
+
+
+def window_columns(incident: Klems) -> np.ndarray:
+    """Per gonio incident cell, its column in WINDOW's incident basis: the cell 180 deg round. ``(n,) int``"""
+    turned = incident.centers * np.array([-1.0, -1.0, 1.0])
+    return incident.cell_of(turned)
+
+
+def luminous(table) -> tuple[np.ndarray, str]:
+    """The table's ``(n_in, n_out)`` values for a luminous XML block, and what they are."""
+    labels = [str(c) for c in table.channels]
+    if labels == ["1"]:
+        return table.brdf[..., 0], "the table's one channel"
+    if labels == ["R", "G", "B"]:
+        return (
+            table.brdf @ CIE_Y_OF_RGB,
+            "luminous Y = 0.17697 R + 0.81240 G + 0.01063 B of the table's CIE RGB channels",
+        )
+    raise GonioError(
+        f"klems export takes a grey or rgb table; this one has spectral channels {', '.join(labels)} nm "
+        "(simulate with effects.channels = 'rgb', or one channel)"
+    )
+
+
+def klems_xml(table, name: str = "gonio") -> str:
+    """The XML text of ``table`` (Klems cells on both sides, complete)."""
+    incident, outgoing = table.incident, table.outgoing
+    if not (isinstance(incident, Klems) and isinstance(outgoing, Klems)):
+        raise GonioError(
+            f"klems export needs a table on Klems cells on both sides; this one is {incident.scheme} x "
+            f"{outgoing.scheme} (simulate with [incident] and [receiver] scheme = 'klems')"
+        )
+    if incident.basis != outgoing.basis:
+        raise GonioError(
+            f"klems export needs one basis on both sides; this table has {incident.name} x {outgoing.name}"
+        )
+    values, what = luminous(table)
+    matrix = np.zeros((outgoing.n, incident.n))  # rows outgoing, columns incident
+    matrix[:, window_columns(incident)] = values.T
+    rows = "\n".join(" ".join(f"{v:.7g}" for v in row) for row in matrix)
+    basis = incident.name
+    blocks = "\n".join(
+        f"\t\t\t<AngleBasisBlock><Theta>{np.degrees(t):g}</Theta><nPhis>{n}</nPhis>"
+        f"<ThetaBounds><LowerTheta>{np.degrees(lo):g}</LowerTheta><UpperTheta>{np.degrees(hi):g}</UpperTheta>"
+        "</ThetaBounds></AngleBasisBlock>"
+        for t, n, lo, hi in _rings(incident)
+    )
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<WindowElement xmlns="http://windows.lbl.gov" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:schemaLocation="http://windows.lbl.gov/BSDF-v1.4.xsd">
+<!-- written by gonio {escape(table.version)} from a simulated BRDF table; values: {escape(what)}, 1/sr -->
+<WindowElementType>System</WindowElementType>
+<FileType>BSDF</FileType>
+<Optical>
+<Layer>
+\t<Material>
+\t\t<Name>{escape(name)}</Name>
+\t\t<Manufacturer>gonio</Manufacturer>
+\t\t<Thickness unit="meter">0</Thickness>
+\t\t<DeviceType>Other</DeviceType>
+\t</Material>
+\t<DataDefinition>
+\t\t<IncidentDataStructure>Columns</IncidentDataStructure>
+\t\t<AngleBasis>
+\t\t\t<AngleBasisName>{basis}</AngleBasisName>
+{blocks}
+\t\t</AngleBasis>
+\t</DataDefinition>
+\t<WavelengthData>
+\t\t<LayerNumber>System</LayerNumber>
+\t\t<Wavelength unit="Integral">Visible</Wavelength>
+\t\t<SourceSpectrum>CIE Illuminant D65 1nm.ssp</SourceSpectrum>
+\t\t<DetectorSpectrum>ASTM E308 1931 Y.dsp</DetectorSpectrum>
+\t\t<WavelengthDataBlock>
+\t\t\t<WavelengthDataDirection>Reflection Front</WavelengthDataDirection>
+\t\t\t<ColumnAngleBasis>{basis}</ColumnAngleBasis>
+\t\t\t<RowAngleBasis>{basis}</RowAngleBasis>
+\t\t\t<ScatteringDataType>BRDF</ScatteringDataType>
+\t\t\t<ScatteringData>
+{rows}
+\t\t\t</ScatteringData>
+\t\t</WavelengthDataBlock>
+\t</WavelengthData>
+</Layer>
+</Optical>
+</WindowElement>
+"""
+
+
+def _rings(k: Klems):
+    """Per ring of the basis: centre theta, azimuths, theta bounds (radians)."""
+    first = np.concatenate([[0], np.cumsum(k._n_phi)[:-1]])
+    return [(k.theta_center[f], n, k.theta_lo[f], k.theta_hi[f]) for f, n in zip(first, k._n_phi, strict=True)]
