@@ -148,6 +148,7 @@ def test_a_klems_table_keeps_its_basis_through_the_file(tmp_path):
         assert f["outgoing"].attrs["resolution"] == "half"
     back = BRDFTable.load(path)
     assert (back.incident.n, back.outgoing.n) == (41, 73)
-    assert back.incident.same_as(table.incident) and back.outgoing.same_as(table.outgoing)
+    assert back.incident.same_as(table.incident)
+    assert back.outgoing.same_as(table.outgoing)
     np.testing.assert_array_equal(back.brdf, table.brdf)
     assert np.abs(back.energy_closure()).max() < 1e-9
