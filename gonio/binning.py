@@ -22,14 +22,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .concentric import (
-    _QUARTER_PI,
-    _corner_integral,
-    _shirley_chiu_cells,
-    _wedge_angles,
-    square_to_disk,
-    square_to_hemisphere,
-)
+from .concentric import square_point, square_to_disk, square_to_hemisphere, wedge_angles
 from .errors import GonioError
 from .vec import angles, spherical
 
@@ -62,6 +55,16 @@ def lift(disk_xy: np.ndarray) -> np.ndarray:
     x, y = disk_xy[..., 0], disk_xy[..., 1]
     z = np.sqrt(np.maximum(0.0, 1.0 - x * x - y * y))
     return np.stack([x, y, z], axis=-1)
+
+
+def _corner_integral(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``int_0^u int_0^v ds dt / sqrt(1 - max(s, t)^2)`` for 0 <= u, v <= 1.
+
+    The square [0, m]^2 (m = min) contributes ``int_0^m 2 s ds / sqrt(1-s^2)``
+    and the strip beyond it ``m (asin M - asin m)``.
+    """
+    m, big = np.minimum(u, v), np.maximum(u, v)
+    return 2 * (1 - np.sqrt(1 - m**2)) + m * (np.arcsin(big) - np.arcsin(m))
 
 
 class Partition:
@@ -223,7 +226,7 @@ class ShirleyChiu(Partition):
             return np.sign(u) * np.sign(v) * _corner_integral(np.abs(u), np.abs(v))
 
         rect = signed_corner(a1, b1) - signed_corner(a0, b1) - signed_corner(a1, b0) + signed_corner(a0, b0)
-        self.solid_angle = _QUARTER_PI * rect
+        self.solid_angle = (np.pi / 4) * rect
         self.projected_solid_angle = np.full(self.N**2, np.pi / self.N**2)
 
         # Cells off the diagonals lie in one wedge of the concentric map.
@@ -236,7 +239,7 @@ class ShirleyChiu(Partition):
     def cell_of(self, w):
         w = np.asarray(w, dtype=float)
         cells = np.empty(w.shape[:-1], np.int64)
-        _shirley_chiu_cells(*_wedge_angles(w.reshape(-1, 3), True), self.N, cells.reshape(-1))
+        _shirley_chiu_cells(*wedge_angles(w.reshape(-1, 3), True), self.N, cells.reshape(-1))
         return cells if cells.ndim else cells[()]
 
     def at(self, cell, uv, wedge=None):
@@ -294,6 +297,13 @@ class _Rings(Partition):
         self.phi_center = np.mod((ip + offset + 0.5) * d_phi, 2 * np.pi)
         self.solid_angle = (np.cos(self.theta_lo) - np.cos(self.theta_hi)) * d_phi
         self.projected_solid_angle = 0.5 * (np.sin(self.theta_hi) ** 2 - np.sin(self.theta_lo) ** 2) * d_phi
+
+    def rings(self) -> list[tuple[float, int, float, float]]:
+        """Per ring from the pole: its representative theta, azimuths, and theta bounds (radians)."""
+        return [
+            (self.theta_center[f], int(n), self.theta_lo[f], self.theta_hi[f])
+            for f, n in zip(self._first, self._n_phi, strict=True)
+        ]
 
     def cell_of(self, w):
         theta, phi = angles(w)
@@ -364,9 +374,6 @@ class Klems(_Rings):
     scheme = "klems"
 
     def __init__(self, basis: str = "full"):
-        if isinstance(basis, (list, tuple)) and len(basis) == 1:
-            basis = basis[0]
-        basis = basis.decode() if isinstance(basis, bytes) else basis
         if basis not in KLEMS_BASES:
             raise GonioError(f"klems resolution = {basis!r}: must be one of {', '.join(map(repr, KLEMS_BASES))}")
         self.basis = basis
@@ -421,6 +428,15 @@ class Directions(Partition):
 
     def sample(self, cell, n, rng):
         return np.repeat(self.centers[cell][None, :], n, axis=0)
+
+
+@numba.njit(nogil=True, cache=True)
+def _shirley_chiu_cells(signed_r, angle, wide, N, cells):
+    """Cell ``ib N + ia`` of each point of the square (a, b), given by its wedge (:func:`wedge_angles`)."""
+    for i in range(len(wide)):
+        a, b = square_point(signed_r[i], angle[i], wide[i])
+        # a, b are in [-1, 1] so only the upper edge needs clamping.
+        cells[i] = min(int((b + 1) * (0.5 * N)), N - 1) * N + min(int((a + 1) * (0.5 * N)), N - 1)
 
 
 SCHEMES = {"shirley-chiu": ShirleyChiu, "uniform": Uniform, "klems": Klems, "directions": Directions}

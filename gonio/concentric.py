@@ -65,11 +65,11 @@ def disk_to_square(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray
     x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
     xy = np.stack([x.ravel(), y.ravel(), np.ones(x.size)], -1)
     ab = np.empty((x.size, 2))
-    _to_square(*_wedge_angles(xy, False), ab)
+    _to_square(*wedge_angles(xy, False), ab)
     return ab[:, 0].reshape(x.shape), ab[:, 1].reshape(x.shape)
 
 
-def _wedge_angles(w: np.ndarray, normalise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wedge_angles(w: np.ndarray, normalise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where directions ``w`` (n, 3) (or disk points (x, y, 1)) fall in the wedges of the concentric map.
 
     Returns the signed radius (+-r on the wedge's axis), the angle to that
@@ -104,30 +104,11 @@ def _wedge_ratios(w, normalise, signed_r, ratio, wide):
 @numba.njit(nogil=True, cache=True)
 def _to_square(signed_r, angle, wide, ab):
     for i in range(len(wide)):
-        ab[i, 0], ab[i, 1] = _square_point(signed_r[i], angle[i], wide[i])
+        ab[i, 0], ab[i, 1] = square_point(signed_r[i], angle[i], wide[i])
 
 
 @numba.njit(nogil=True, cache=True)
-def _square_point(signed_r, angle, wide):
+def square_point(signed_r, angle, wide):
     """(a, b): the wedge's axis coordinate is +-r, the other +-r times the angle to that axis."""
     along = signed_r * angle
     return (signed_r, along) if wide else (along, signed_r)
-
-
-def _corner_integral(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``int_0^u int_0^v ds dt / sqrt(1 - max(s, t)^2)`` for 0 <= u, v <= 1.
-
-    The square [0, m]^2 (m = min) contributes ``int_0^m 2 s ds / sqrt(1-s^2)``
-    and the strip beyond it ``m (asin M - asin m)``.
-    """
-    m, big = np.minimum(u, v), np.maximum(u, v)
-    return 2 * (1 - np.sqrt(1 - m**2)) + m * (np.arcsin(big) - np.arcsin(m))
-
-
-@numba.njit(nogil=True, cache=True)
-def _shirley_chiu_cells(signed_r, angle, wide, N, cells):
-    """Cell ``ib N + ia`` of each point of the square (a, b), given by its wedge (:func:`_wedge_angles`)."""
-    for i in range(len(wide)):
-        a, b = _square_point(signed_r[i], angle[i], wide[i])
-        # a, b are in [-1, 1] so only the upper edge needs clamping.
-        cells[i] = min(int((b + 1) * (0.5 * N)), N - 1) * N + min(int((a + 1) * (0.5 * N)), N - 1)

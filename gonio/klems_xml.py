@@ -84,7 +84,7 @@ def klems_xml(table, name: str = "gonio") -> str:
         f"\t\t\t<AngleBasisBlock><Theta>{np.degrees(t):g}</Theta><nPhis>{n}</nPhis>"
         f"<ThetaBounds><LowerTheta>{np.degrees(lo):g}</LowerTheta><UpperTheta>{np.degrees(hi):g}</UpperTheta>"
         "</ThetaBounds></AngleBasisBlock>"
-        for t, n, lo, hi in _rings(incident)
+        for t, n, lo, hi in incident.rings()
     )
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <WindowElement xmlns="http://windows.lbl.gov" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:schemaLocation="http://windows.lbl.gov/BSDF-v1.4.xsd">
@@ -125,9 +125,3 @@ def klems_xml(table, name: str = "gonio") -> str:
 </Optical>
 </WindowElement>
 """
-
-
-def _rings(k: Klems):
-    """Per ring of the basis: centre theta, azimuths, theta bounds (radians)."""
-    first = np.concatenate([[0], np.cumsum(k._n_phi)[:-1]])
-    return [(k.theta_center[f], n, k.theta_lo[f], k.theta_hi[f]) for f, n in zip(first, k._n_phi, strict=True)]

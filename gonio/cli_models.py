@@ -1,0 +1,144 @@
+"""Command line, the commands that set a table against analytic models: ``gonio plot | compare | fit``.
+
+Their options are built in :func:`gonio.cli.build_parser`; no physics here
+(:mod:`gonio.compare`, :mod:`gonio.fitting`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import compare as cmp
+from .errors import GonioError
+from .summary import ERROR_NAMES, json_text, print_comparison, show_params
+from .table import BRDFTable
+
+
+def _model_params(args) -> dict:
+    """Model parameters given on the command line, angles converted to radians."""
+    params = {k.removeprefix("param_"): v for k, v in vars(args).items() if k.startswith("param_") and v is not None}
+    return {k: (np.radians(v) if k in cmp.ANGLES else v) for k, v in params.items()}
+
+
+def _figure_cell(table: BRDFTable, args) -> int:
+    """The incident cell of the figure: ``--incident``, or the done cell nearest 30 deg."""
+    done = cmp.done_cells(table)
+    if args.incident is not None:
+        return int(table.incident.cell_of(args.incident))
+    return int(done[np.argmin(np.abs(table.incident.theta_center[done] - np.radians(30)))])
+
+
+def _brdf_figure(table: BRDFTable, args, comparison, title: str, channel: int) -> None:
+    """The table's figure (beside a model's, with ``comparison``) at the cell ``args`` names, to ``args.output``."""
+    from .plot import brdf_figure, save  # matplotlib (~1 s to import) only for figures
+
+    save(brdf_figure(table, _figure_cell(table, args), comparison, title=title, channel=channel), args.output)
+
+
+def _channel(table: BRDFTable, text: str) -> int:
+    """The channel named on the command line: an index, a name ("G") or a wavelength ("550")."""
+    labels = [str(c) for c in table.channels]
+    for k, label in enumerate(labels):
+        if text == label or (table.channels.dtype.kind == "f" and _same_number(text, table.channels[k])):
+            return k
+    if text.isdigit() and int(text) < len(labels):
+        return int(text)
+    raise GonioError(f"--channel {text}: the table has channels {', '.join(labels)} (or give an index)")
+
+
+def _same_number(text: str, value: float) -> bool:
+    try:
+        return float(text) == float(value)
+    except ValueError:
+        return False
+
+
+def _theta_max(args):
+    return None if args.theta_max is None else np.radians(args.theta_max)
+
+
+def _compare(table: BRDFTable, model, args, channel: int):
+    """The comparison the options of ``plot`` and ``compare`` ask for."""
+    return cmp.compare(
+        table,
+        model,
+        channel=channel,
+        theta_max=_theta_max(args),
+        threads=args.threads,
+        grid=args.grid,
+        error=args.error,
+    )
+
+
+def plot(args) -> int:
+    table = BRDFTable.load(args.table)
+    channel = _channel(table, args.channel)
+    comparison = None
+    if args.model is not None:
+        comparison = _compare(table, cmp.build(args.model, _model_params(args)), args, channel)
+    elif _model_params(args):
+        raise GonioError("model parameters need --model")
+    _brdf_figure(table, args, comparison, str(args.table), channel)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def compare(args) -> int:
+    if args.model is None:
+        raise GonioError("compare needs --model")
+    table = BRDFTable.load(args.table)
+    params = cmp.resolve(args.model, _model_params(args))
+    model = cmp.build(args.model, params)
+    began = time.perf_counter()
+    channel = _channel(table, args.channel)
+    c = _compare(table, model, args, channel)
+    seconds = time.perf_counter() - began
+    if args.output:
+        _brdf_figure(table, args, c, f"{args.table} vs {args.model}", channel)
+    if args.json:
+        print(json_text(c.to_dict() | {"seconds": seconds}))
+        return 0
+    print(f"{args.model}: {show_params(params)}")
+    print_comparison(c, table, seconds)
+    return 0
+
+
+def fit(args) -> int:
+    table = BRDFTable.load(args.table)
+    family = cmp.ANISOTROPIC.get(args.model, args.model) if args.anisotropic else args.model
+    if args.anisotropic and family == args.model:
+        raise GonioError(f"--anisotropic applies to {', '.join(cmp.ANISOTROPIC)}, not to {args.model}")
+    given = _model_params(args)
+    values = cmp.resolve(family, given)
+    unknown = [name for name in args.fix if name not in values]
+    if unknown:
+        raise GonioError(f"--fix {unknown[0]}: {family} takes {', '.join(values)}")
+    fixed = {name: values[name] for name in args.fix}
+    channel = _channel(table, args.channel)
+    start = {k: v for k, v in given.items() if k not in fixed}
+    result = cmp.fit(
+        table,
+        family,
+        start=start,
+        fixed=fixed,
+        weight=args.weight,
+        theta_max=_theta_max(args),
+        threads=args.threads,
+        grid=args.grid,
+        channel=channel,
+        error=args.error,
+    )
+    if args.output:
+        _brdf_figure(table, args, result.comparison, f"{args.table}: fitted {family}", channel)
+    if args.json:
+        print(json_text(result.to_dict()))
+        return 0
+    print(f"{family}: {show_params(result.params, result.stderr)}")
+    print(
+        f"(+- statistical, from the table's {ERROR_NAMES[result.comparison.error]}; {result.nfev} evaluations, "
+        f"{result.seconds:.1f} s, {result.message})"
+    )
+    print_comparison(result.comparison, table, result.seconds)
+    return 0
