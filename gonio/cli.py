@@ -176,7 +176,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("export", help="write a BRDF table in a format renderers and lighting tools read")
     p.add_argument("table", help="HDF5 table written by gonio")
-    p.add_argument("--format", required=True, choices=sorted(FORMATS), help="klems: WINDOW/Radiance BSDF XML")
+    p.add_argument(
+        "--format",
+        required=True,
+        choices=sorted(FORMATS),
+        help="klems: WINDOW/Radiance BSDF XML; merl: MERL binary (isotropic)",
+    )
     p.add_argument("-o", "--output", required=True, help="file to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
 
@@ -458,8 +463,10 @@ def _cmd_lookup(args) -> int:
 
 def _cmd_export(args) -> int:
     table = BRDFTable.load(args.table)
-    path = export(table, args.output, args.format, overwrite=args.overwrite)
-    print(f"wrote {path} ({args.format}: {table.incident.n} x {table.outgoing.n} cells)")
+    done = export(table, args.output, args.format, overwrite=args.overwrite)
+    print(f"wrote {done.path} ({done.format}, from {table.incident.n} x {table.outgoing.n} cells)")
+    for note in done.notes:
+        print(f"  {note}")
     return 0
 
 

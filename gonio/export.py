@@ -5,22 +5,34 @@ shares (a complete table, an output that may be written) and the writing
 under a temporary name, renamed when complete, so that a failed export
 leaves nothing under the name asked for.
 
-- ``klems``: WINDOW/Radiance BSDF XML on a Klems basis (:mod:`gonio.klems_xml`).
+- ``klems``: WINDOW/Radiance BSDF XML on a Klems basis (:mod:`gonio.klems_xml`);
+- ``merl``: the MERL binary format of isotropic BRDFs (:mod:`gonio.merl`).
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import GonioError
 from .klems_xml import klems_xml
+from .merl import merl_bytes
 
-FORMATS = {"klems": klems_xml}
+FORMATS = {"klems": klems_xml, "merl": merl_bytes}  # writer: table, name -> (text or bytes, notes)
 
 
-def export(table, path: Path | str, format: str, overwrite: bool = False) -> Path:
-    """Write ``table`` to ``path`` in ``format`` (one of :data:`FORMATS`); the path written."""
+@dataclass(frozen=True)
+class Exported:
+    """What :func:`export` wrote: the file, its format, and notes on what was done to the table."""
+
+    path: Path
+    format: str
+    notes: tuple[str, ...]
+
+
+def export(table, path: Path | str, format: str, overwrite: bool = False) -> Exported:
+    """Write ``table`` to ``path`` in ``format`` (one of :data:`FORMATS`)."""
     if format not in FORMATS:
         raise GonioError(f"export format {format!r}: must be one of {', '.join(map(repr, FORMATS))}")
     if not table.complete:
@@ -30,13 +42,14 @@ def export(table, path: Path | str, format: str, overwrite: bool = False) -> Pat
         raise GonioError(f"output {str(path)!r} is a directory; give a file name")
     if path.exists() and not overwrite:
         raise GonioError(f"output {str(path)!r} exists; pass --overwrite to replace it")
-    text = FORMATS[format](table, name=path.stem)
+    payload, notes = FORMATS[format](table, name=path.stem)
+    data = payload.encode("utf-8") if isinstance(payload, str) else payload
     tmp = path.with_name(path.name + ".partial")
     try:
-        tmp.write_text(text, encoding="utf-8")
+        tmp.write_bytes(data)
         os.replace(tmp, path)
     except OSError as err:
         raise GonioError(f"cannot write {str(path)!r}: {err.strerror or err}") from None
     finally:
         tmp.unlink(missing_ok=True)
-    return path
+    return Exported(path, format, tuple(notes))

@@ -63,8 +63,8 @@ def luminous(table) -> tuple[np.ndarray, str]:
     )
 
 
-def klems_xml(table, name: str = "gonio") -> str:
-    """The XML text of ``table`` (Klems cells on both sides, complete)."""
+def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
+    """The XML text of ``table`` (Klems cells on both sides), and a note on what its values are."""
     incident, outgoing = table.incident, table.outgoing
     if not (isinstance(incident, Klems) and isinstance(outgoing, Klems)):
         raise GonioError(
@@ -86,7 +86,7 @@ def klems_xml(table, name: str = "gonio") -> str:
         "</ThetaBounds></AngleBasisBlock>"
         for t, n, lo, hi in incident.rings()
     )
-    return f"""<?xml version="1.0" encoding="UTF-8"?>
+    text = f"""<?xml version="1.0" encoding="UTF-8"?>
 <WindowElement xmlns="http://windows.lbl.gov" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:schemaLocation="http://windows.lbl.gov/BSDF-v1.4.xsd">
 <!-- written by gonio {escape(table.version)} from a simulated BRDF table; values: {escape(what)}, 1/sr -->
 <WindowElementType>System</WindowElementType>
@@ -125,3 +125,4 @@ def klems_xml(table, name: str = "gonio") -> str:
 </Optical>
 </WindowElement>
 """
+    return text, [f"values: {what}, on {basis}"]

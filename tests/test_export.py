@@ -1,16 +1,18 @@
 """Export to the formats renderers and lighting tools read, judged by their own readers."""
 
 import dataclasses
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from gonio import GonioError, export
+from gonio import GonioError, Heightfield, export
 from gonio.cli import main
 
 from .conftest import run
 
-bsdf = pytest.importorskip("pyradiance.bsdf")
+pytest.importorskip("pyradiance.bsdf")
 
 ROUGH = {"generator": "gaussian", "resolution": 64, "correlation_length": 0.125, "alpha": 0.3, "seed": 3}
 
@@ -27,33 +29,54 @@ def klems_table():
     )
 
 
-def _query(sd, wi_deg, wo_deg):
-    """Radiance's value (CIE Y) at gonio's (theta, phi) pairs: its library reads a WINDOW front at -z."""
-    (ti, pi), (to, po) = wi_deg, wo_deg
-    return bsdf.query(sd, 180.0 - ti, pi, 180.0 - to, po)[1]
+RADIANCE = """
+import sys, numpy as np, pyradiance.bsdf as B
+sd = B.load_file(sys.argv[1])
+pairs, incident = np.load(sys.argv[2])["pairs"], np.load(sys.argv[2])["incident"]
+values = [B.query(sd, 180 - ti, pi, 180 - to, po)[1] for ti, pi, to, po in pairs]
+albedo = [B.direct_hemi(sd, 180 - t, p, B.SAMPLE_R | B.SAMPLE_SP) for t, p in incident]
+np.savez(sys.argv[3], values=values, albedo=albedo)
+"""
+
+
+def radiance(xml, pairs, incident=()):
+    """Radiance's BSDF library on ``xml``, in a process of its own (pyradiance frees its data on its own terms).
+
+    ``pairs (m, 4)``: gonio's (theta_i, phi_i, theta_o, phi_o) in degrees -> CIE Y values; ``incident (k, 2)``
+    -> directional albedos. Radiance reads a WINDOW file's front at -z: theta goes to 180 deg - theta.
+    """
+    given, answer = xml.with_suffix(".in.npz"), xml.with_suffix(".out.npz")
+    np.savez(given, pairs=np.reshape(pairs, (-1, 4)), incident=np.reshape(incident, (-1, 2)))
+    subprocess.run([sys.executable, "-c", RADIANCE, str(xml), str(given), str(answer)], check=True)
+    out = np.load(answer)
+    given.unlink()
+    answer.unlink()
+    return out["values"], out["albedo"]
 
 
 def test_radiance_reads_the_klems_xml_back_at_every_pair(klems_table, tmp_path, figure):
     """All 145 x 145 pairs at the cell centres: Radiance's value is the table's, to 1e-3."""
-    path = export(klems_table, tmp_path / "t.xml", "klems")
-    sd = bsdf.load_file(str(path))
+    path = export(klems_table, tmp_path / "t.xml", "klems").path
     k = klems_table.incident
     theta, phi = np.degrees(k.theta_center), np.degrees(k.phi_center)
-    values = np.array([[_query(sd, (theta[i], phi[i]), (theta[o], phi[o])) for o in range(k.n)] for i in range(k.n)])
+    i, o = np.meshgrid(np.arange(k.n), np.arange(k.n), indexing="ij")
+    cells = [0, 5, 40, 100, 140]
+    values, radiance_albedo = radiance(
+        path, np.stack([theta[i], phi[i], theta[o], phi[o]], -1), np.stack([theta[cells], phi[cells]], -1)
+    )
+    values = values.reshape(k.n, k.n)
     table = klems_table.brdf[..., 0]
     assert np.count_nonzero(table) > 0.5 * table.size  # a rough surface reaches most pairs
     worst = np.max(np.abs(values - table) / np.maximum(np.abs(table), 1e-12 * np.abs(table).max()))
-    # directional albedo, Radiance's own integral over its cells
-    cells = [0, 5, 40, 100, 140]
-    radiance = [bsdf.direct_hemi(sd, 180.0 - theta[i], phi[i], bsdf.SAMPLE_R | bsdf.SAMPLE_SP) for i in cells]
+    # directional albedo: Radiance's own integral over its cells
     albedo = klems_table.albedo()[cells, 0]
     figure(
         "Radiance reads the Klems XML",
         f"worst relative difference over 145 x 145 pairs {worst:.1e}; directional albedo Radiance / table at theta "
-        + ", ".join(f"{theta[i]:g}: {r:.5f} / {a:.5f}" for i, r, a in zip(cells, radiance, albedo, strict=True)),
+        + ", ".join(f"{theta[i]:g}: {r:.5f} / {a:.5f}" for i, r, a in zip(cells, radiance_albedo, albedo, strict=True)),
     )
     assert worst <= 1e-3
-    np.testing.assert_allclose(radiance, albedo, rtol=1e-3)
+    np.testing.assert_allclose(radiance_albedo, albedo, rtol=1e-3)
 
 
 def test_a_flat_mirror_reaches_radiance_as_its_mirror_cells(tmp_path):
@@ -66,14 +89,17 @@ def test_a_flat_mirror_reaches_radiance_as_its_mirror_cells(tmp_path):
             "simulation": {"rays_per_cell": 500},
         }
     )
-    sd = bsdf.load_file(str(export(t, tmp_path / "m.xml", "klems")))
+    path = export(t, tmp_path / "m.xml", "klems").path
     k = t.incident
     theta, phi = np.degrees(k.theta_center), np.degrees(k.phi_center)
-    for i in (0, 3, 12, 30, 40):
-        mirror = (theta[i], (phi[i] + 180.0) % 360.0)
-        P = k.projected_solid_angle[int(k.cell_of(k.centers[i] * [-1, -1, 1]))]
-        assert _query(sd, (theta[i], phi[i]), mirror) == pytest.approx(1 / P, rel=1e-3)
-        assert _query(sd, (theta[i], phi[i]), (theta[i], phi[i])) == (0.0 if i else pytest.approx(1 / P, rel=1e-3))
+    cells = np.array([0, 3, 12, 30, 40])
+    mirror = np.stack([theta[cells], phi[cells], theta[cells], (phi[cells] + 180.0) % 360.0], -1)
+    same = np.stack([theta[cells], phi[cells], theta[cells], phi[cells]], -1)
+    values, _ = radiance(path, np.concatenate([mirror, same]))
+    P = k.projected_solid_angle[k.cell_of(k.centers[cells] * [-1, -1, 1])]
+    np.testing.assert_allclose(values[: len(cells)], 1 / P, rtol=1e-3)
+    np.testing.assert_allclose(values[len(cells) + 1 :], 0.0)  # the cap is its own mirror cell
+    assert values[len(cells)] == pytest.approx(1 / P[0], rel=1e-3)
 
 
 def test_tables_klems_xml_cannot_hold_are_refused_and_nothing_is_written(klems_table, tmp_path):
@@ -106,3 +132,99 @@ def test_export_on_the_command_line(klems_table, tmp_path, capsys):
     assert out.read_bytes() == first
     assert sorted(p.name for p in tmp_path.iterdir()) == ["k.h5", "k.xml"]
     assert main(["export", str(table), "--format", "klems", "-o", str(out), "--overwrite"]) == 0
+
+
+# -- MERL ------------------------------------------------------------------------------------------
+
+MERL_SCALES = (1 / 1500, 1.15 / 1500, 1.66 / 1500)  # R, G, B, from the format's reference reader
+
+
+def read_merl(path):
+    """The MERL file as ``(3, 90, 90, 180)`` BRDF values: header of three int32, then R, G, B as float64."""
+    raw = np.fromfile(path, dtype="<i4", count=3)
+    assert tuple(raw) == (90, 90, 180)
+    data = np.fromfile(path, dtype="<f8", offset=12)
+    assert data.size == 3 * 90 * 90 * 180
+    return data.reshape(3, 90, 90, 180) * np.array(MERL_SCALES)[:, None, None, None]
+
+
+def merl_lookup(values, wi, wo):
+    """f(wi, wo) per channel from MERL's half/difference angles (Rusinkiewicz 1998), written from the layout."""
+    h = wi + wo
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    theta_h, phi_h = np.arccos(np.clip(h[..., 2], -1, 1)), np.arctan2(h[..., 1], h[..., 0])
+    c, s = np.cos(-phi_h), np.sin(-phi_h)  # wi turned by -phi_h about z, then by -theta_h about y
+    x, y, z = c * wi[..., 0] - s * wi[..., 1], s * wi[..., 0] + c * wi[..., 1], wi[..., 2]
+    c, s = np.cos(-theta_h), np.sin(-theta_h)
+    x, z = c * x + s * z, -s * x + c * z
+    theta_d, phi_d = np.arccos(np.clip(z, -1, 1)), np.arctan2(y, x)
+    phi_d = np.where(phi_d < 0, phi_d + np.pi, phi_d)
+    ih = np.clip((np.sqrt(theta_h / (np.pi / 2)) * 90).astype(int), 0, 89)
+    idd = np.clip((theta_d / (np.pi / 2) * 90).astype(int), 0, 89)
+    ip = np.clip((phi_d / np.pi * 180).astype(int), 0, 179)
+    return np.moveaxis(values[:, ih, idd, ip], 0, -1)
+
+
+def merl_albedo(values, theta_i, n=240):
+    """int f cos dwo = pi <f> over (sin^2 theta_o, phi_o) uniform, midpoint nodes."""
+    u = (np.arange(n) + 0.5) / n
+    phi = (np.arange(2 * n) + 0.5) / (2 * n) * 2 * np.pi
+    sin_o = np.sqrt(u)[:, None]
+    wo = np.stack(np.broadcast_arrays(sin_o * np.cos(phi), sin_o * np.sin(phi), np.sqrt(1 - u)[:, None]), -1)
+    wi = np.broadcast_to([np.sin(theta_i), 0.0, np.cos(theta_i)], wo.shape)
+    return np.pi * merl_lookup(values, wi, wo).reshape(-1, 3).mean(axis=0)
+
+
+def test_merl_through_its_own_reader_keeps_the_albedo(tmp_path, figure):
+    """An isotropic table (rings of 10 deg): the albedo the MERL file integrates to at 15-55 deg, within 3%."""
+    table = run(
+        {
+            "surface": ROUGH | {"resolution": 128},
+            "incident": {"scheme": "uniform", "resolution": [9, 1]},
+            "receiver": {"scheme": "uniform", "resolution": [16, 32]},
+            "simulation": {"rays_per_cell": 40_000},
+            "effects": {"symmetry": "isotropic"},
+        }
+    )
+    done = export(table, tmp_path / "t.binary", "merl")
+    values = read_merl(done.path)
+    rows = []
+    for theta in (15, 25, 35, 45, 55):
+        cell = int(table.incident.cell_of(np.array([np.sin(np.radians(theta)), 0, np.cos(np.radians(theta))])))
+        merl, own = merl_albedo(values, np.radians(theta)), table.albedo()[cell, 0]
+        rows.append((theta, merl[1], own))
+        np.testing.assert_allclose(merl, own, rtol=0.03)
+    figure("MERL albedo", ", ".join(f"{t} deg: {a:.4f} / table {b:.4f}" for t, a, b in rows))
+
+
+def test_merl_takes_an_isotropic_full_table_averaged_and_refuses_brushed_grooves(tmp_path):
+    iso = run({"surface": ROUGH, "incident": {"resolution": 4}, "receiver": {"resolution": 8}})
+    done = export(iso, tmp_path / "iso.binary", "merl")
+    assert any("averaged over 32 azimuths" in note for note in done.notes)
+    brushed = run(
+        {
+            "surface": {"generator": "brushed", "resolution": 128, "alpha": 0.4},
+            "incident": {"resolution": 4},
+            "receiver": {"resolution": 8},
+            "simulation": {"rays_per_cell": 20_000},
+        }
+    )
+    with pytest.raises(GonioError, match=r"merl holds isotropic BRDFs; this table's surface \(brushed"):
+        export(brushed, tmp_path / "b.binary", "merl")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["iso.binary"]
+
+
+def test_merl_refuses_a_measured_surface_whose_table_is_not_isotropic(tmp_path):
+    """A height file holds no declared process: the table turned 90 deg must agree with itself, and grooves do not."""
+    np.save(tmp_path / "h.npy", Heightfield.brushed(resolution=128, alpha=0.4, seed=2).height)
+    table = run(
+        {
+            "surface": {"generator": "file", "path": str(tmp_path / "h.npy")},
+            "incident": {"resolution": 4},
+            "receiver": {"resolution": 8},
+            "simulation": {"rays_per_cell": 20_000},
+        }
+    )
+    with pytest.raises(GonioError, match=r"this table is anisotropic: turned 90 deg it differs by chi2/dof \d+"):
+        export(table, tmp_path / "b.binary", "merl")
+    assert not (tmp_path / "b.binary").exists()
