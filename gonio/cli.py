@@ -217,6 +217,13 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         p.add_argument("-o", "--output", type=_figure_file, help="figure file (.png, .pdf, .svg)")
         p.add_argument("--json", action="store_true", help="machine-readable output")
+        if name == "compare":
+            p.add_argument(
+                "--table",
+                dest="other",
+                metavar="OTHER",
+                help="another table instead of a model: gonio's .h5, Klems XML (.xml) or MERL (.binary)",
+            )
         if name == "fit":
             p.add_argument("--anisotropic", action="store_true", help="fit the anisotropic form (beckmann, ggx, ward)")
             p.add_argument(

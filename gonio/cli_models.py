@@ -86,8 +86,10 @@ def plot(args) -> int:
 
 
 def compare(args) -> int:
+    if args.other is not None:
+        return _compare_tables(args)
     if args.model is None:
-        raise GonioError("compare needs --model")
+        raise GonioError("compare needs --model (or --table)")
     table = BRDFTable.load(args.table)
     params = cmp.resolve(args.model, _model_params(args))
     model = cmp.build(args.model, params)
@@ -141,4 +143,33 @@ def fit(args) -> int:
         f"{result.seconds:.1f} s, {result.message})"
     )
     print_comparison(result.comparison, table, result.seconds)
+    return 0
+
+
+def _compare_tables(args) -> int:
+    """``compare A.h5 --table B``: B on A's cells, the same metrics as a model's, both tables' errors where known."""
+    if args.model is not None or _model_params(args):
+        raise GonioError("compare takes --model or --table, not both")
+    table = BRDFTable.load(args.table)
+    channel = _channel(table, args.channel)
+    other = cmp.other_table(args.other, table)
+    values, errors, what = cmp.other_channel(other, table, channel)
+    began = time.perf_counter()
+    c = cmp.compare(
+        table,
+        str(args.other),
+        values=values,
+        other_errors=errors,
+        channel=channel,
+        theta_max=_theta_max(args),
+        error=args.error,
+    )
+    seconds = time.perf_counter() - began
+    if args.output:
+        _brdf_figure(table, args, c, f"{args.table} vs {args.other}", channel)
+    if args.json:
+        print(json_text(c.to_dict() | {"seconds": seconds, "other": what}))
+        return 0
+    print(f"{args.other}: {what}")
+    print_comparison(c, table, seconds)
     return 0

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -154,6 +155,7 @@ def compare(
     fitted: int = 0,
     grid: int | None = None,
     error: str | None = None,
+    other_errors: np.ndarray | None = None,
 ) -> Comparison:
     """Project ``model`` onto the table's cells (or take ``values``, already projected) and measure the difference.
 
@@ -165,11 +167,15 @@ def compare(
     is converged per cell (:func:`gonio.projection.project_converged`).
     ``error``: "surface" or "mc" (module docstring); by default the
     surface error where the table has it (:meth:`BRDFTable.default_error`).
+    ``other_errors (n_in, n_out)``: the standard errors of ``values`` where
+    they are another table's (nan where not known), added in quadrature.
     """
     if not 0 <= channel < len(table.channels):
         raise GonioError(f"channel {channel}: the table has channels 0 to {len(table.channels) - 1}")
     error = table.default_error() if error is None else error
     s = table.errors(error)[..., channel]  # refuses an error the table does not have
+    if other_errors is not None:
+        s = np.hypot(s, np.nan_to_num(other_errors))
     relative = table.symmetry == "isotropic"
     mask = _bin_mask(table, theta_max)  # refuses a table with no finished cell before projecting
     quadrature = {}
@@ -237,6 +243,50 @@ def compare(
         **quadrature,
     }
     return result
+
+
+def other_table(path, like: BRDFTable) -> BRDFTable:
+    """Another table to set against ``like``, on its cells: gonio's (.h5), Klems XML (.xml) or MERL (.binary).
+
+    A MERL file is averaged over ``like``'s cells; the others must have them.
+    """
+    suffix = Path(path).suffix.lower()
+    if suffix == ".xml":
+        other = BRDFTable.from_klems_xml(path)
+    elif suffix in (".binary", ".merl"):
+        return BRDFTable.from_merl(path, like.incident, like.outgoing, like.symmetry)
+    elif suffix in (".h5", ".hdf5"):
+        other = BRDFTable.load(path)
+    else:
+        raise GonioError(f"--table {path}: a .h5 table, a Klems .xml or a MERL .binary file")
+    if not (other.incident.same_as(like.incident) and other.outgoing.same_as(like.outgoing)):
+        raise GonioError(
+            f"--table {path} is on {other.incident.scheme} {other.incident.resolution} x {other.outgoing.scheme} "
+            f"{other.outgoing.resolution} cells; the table is on {like.incident.scheme} {like.incident.resolution} x "
+            f"{like.outgoing.scheme} {like.outgoing.resolution}: they must be the same"
+        )
+    if other.symmetry != like.symmetry:
+        raise GonioError(f"--table {path} has symmetry {other.symmetry!r}, the table {like.symmetry!r}")
+    return other
+
+
+def other_channel(other: BRDFTable, like: BRDFTable, channel: int) -> tuple[np.ndarray, np.ndarray, str]:
+    """``other``'s values and errors to set against channel ``channel`` of ``like``, and which they are.
+
+    The channel of the same name; for a grey table against an RGB one, the
+    luminous Y of its R, G, B (CIE 1931); for an RGB one against a grey, its one channel.
+    """
+    mine, theirs = [str(c) for c in like.channels], [str(c) for c in other.channels]
+    errors = other.errors(other.default_error())
+    if mine[channel] in theirs:
+        k = theirs.index(mine[channel])
+        return other.brdf[..., k], errors[..., k], f"its channel {theirs[k]}"
+    if theirs == ["1"]:
+        return other.brdf[..., 0], errors[..., 0], "its one channel"
+    if theirs == ["R", "G", "B"] and mine == ["1"]:
+        weights = np.array([0.17697, 0.81240, 0.01063])
+        return other.brdf @ weights, np.sqrt(errors**2 @ weights**2), "its luminous Y (CIE 1931) of R, G, B"
+    raise GonioError(f"--table has channels {', '.join(theirs)}; the table's channel {mine[channel]} is not among them")
 
 
 def describe(model) -> dict:

@@ -126,3 +126,68 @@ def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
 </WindowElement>
 """
     return text, [f"values: {what}, on {basis}"]
+
+
+BASIS_KEYS = {"LBNL/Klems Full": "full", "LBNL/Klems Half": "half", "LBNL/Klems Quarter": "quarter"}
+
+
+def read_klems_xml(path) -> tuple[Klems, np.ndarray, list[str]]:
+    """The front reflection of a WINDOW/Radiance BSDF XML file (genBSDF's, gonio's, WINDOW's), on gonio's cells.
+
+    ``-> basis, f (n, n) in 1/sr indexed [incident, outgoing] as a gonio table, notes``. The luminous block is
+    read (``Visible``, detector CIE Y or none). Anything else is refused with one line: not XML, no
+    Klems basis, a tensor tree, no front reflection, too few or too many values.
+    """
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as err:
+        raise GonioError(f"{str(path)!r} is not a BSDF XML file: {err}") from None
+    except OSError as err:
+        raise GonioError(f"cannot read {str(path)!r}: {err.strerror or err}") from None
+
+    def text(node, tag: str) -> str:
+        found = node.find(f".//{{*}}{tag}")
+        if found is None:
+            found = node.find(f".//{tag}")
+        return "" if found is None or found.text is None else found.text.strip()
+
+    structure = text(root, "IncidentDataStructure")
+    if structure not in ("Columns", "Rows"):
+        raise GonioError(
+            f"{str(path)!r}: IncidentDataStructure {structure or 'missing'!r}; gonio reads Klems matrices "
+            "(Columns or Rows), not tensor trees"
+        )
+    name = text(root, "AngleBasisName")
+    if name not in BASIS_KEYS:
+        raise GonioError(f"{str(path)!r}: angle basis {name or 'missing'!r}; gonio reads {', '.join(BASIS_KEYS)}")
+    basis = Klems(BASIS_KEYS[name])
+    chosen = None
+    for data in root.iter():
+        if not data.tag.endswith("WavelengthData"):
+            continue
+        if text(data, "Wavelength") != "Visible" or "1931 X" in text(data, "DetectorSpectrum"):
+            continue
+        if "1931 Z" in text(data, "DetectorSpectrum"):
+            continue
+        for block in data:
+            if (
+                block.tag.endswith("WavelengthDataBlock")
+                and text(block, "WavelengthDataDirection") == "Reflection Front"
+            ):
+                chosen = block
+    if chosen is None:
+        raise GonioError(f"{str(path)!r} has no luminous (Visible) 'Reflection Front' block")
+    for axis in ("ColumnAngleBasis", "RowAngleBasis"):
+        if text(chosen, axis) != name:
+            raise GonioError(f"{str(path)!r}: {axis} {text(chosen, axis)!r}; gonio reads {name} on both axes")
+    try:
+        values = np.array(text(chosen, "ScatteringData").replace(",", " ").split(), float)
+    except ValueError:
+        raise GonioError(f"{str(path)!r}: ScatteringData holds something other than numbers") from None
+    n = basis.n
+    if values.size != n * n:
+        raise GonioError(f"{str(path)!r}: ScatteringData holds {values.size} values; {name} needs {n} x {n} = {n * n}")
+    matrix = values.reshape(n, n) if structure == "Columns" else values.reshape(n, n).T  # [outgoing, column]
+    return basis, matrix[:, window_columns(basis)].T, [f"read from {path} ({name}, front reflection, luminous)"]

@@ -37,6 +37,8 @@ References
 from __future__ import annotations
 
 import tomllib
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -167,3 +169,44 @@ def _why_isotropic(table) -> str:
 
 def _turns() -> np.ndarray:
     return np.arange(TURNS) * (2 * np.pi / TURNS)
+
+
+@dataclass(frozen=True)
+class MERL:
+    """A MERL file's BRDF: ``values (3, 90, 90, 180)`` in 1/sr (negative: no data), looked up as its reader does."""
+
+    values: np.ndarray
+
+    @classmethod
+    def read(cls, path) -> MERL:
+        """Refuses with one line a file that is not MERL's: a wrong header, or too few or too many values."""
+        try:
+            data = Path(path).read_bytes()
+        except OSError as err:
+            raise GonioError(f"cannot read {str(path)!r}: {err.strerror or err}") from None
+        n = int(np.prod(SAMPLES))
+        header = tuple(np.frombuffer(data[:12], "<i4")) if len(data) >= 12 else ()
+        if header != SAMPLES:
+            raise GonioError(f"{str(path)!r} is not a MERL file: its header is {header}, not {SAMPLES}")
+        if len(data) != 12 + 3 * n * 8:
+            raise GonioError(f"{str(path)!r}: {len(data) - 12} bytes of samples; MERL holds 3 x {n} float64")
+        stored = np.frombuffer(data[12:], "<f8").reshape(3, *SAMPLES)
+        return cls(np.where(stored < 0, -1.0, stored * SCALES[:, None, None, None]))
+
+    def eval(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """f_r in 1/sr of the sample holding (wi, wo), per R, G, B; 0 below the horizon or without data. ``(..., 3)``"""
+        wi, wo = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+        h = wi + wo
+        h = h / np.linalg.norm(h, axis=-1, keepdims=True)
+        theta_h, phi_h = np.arccos(np.clip(h[..., 2], -1, 1)), np.arctan2(h[..., 1], h[..., 0])
+        d = rotate_z(wi, -phi_h)
+        c, s = np.cos(theta_h), np.sin(theta_h)  # then R_y(-theta_h)
+        x, z = c * d[..., 0] - s * d[..., 2], s * d[..., 0] + c * d[..., 2]
+        theta_d, phi_d = np.arccos(np.clip(z, -1, 1)), np.mod(np.arctan2(d[..., 1], x), np.pi)
+        n_h, n_d, n_p = SAMPLES
+        ih = np.clip((np.sqrt(theta_h / (np.pi / 2)) * n_h).astype(int), 0, n_h - 1)
+        id_ = np.clip((theta_d / (np.pi / 2) * n_d).astype(int), 0, n_d - 1)
+        ip = np.clip((phi_d / np.pi * n_p).astype(int), 0, n_p - 1)
+        f = np.moveaxis(self.values[:, ih, id_, ip], 0, -1)
+        up = (wi[..., 2] > 0) & (wo[..., 2] > 0)
+        return np.where(up[..., None], np.maximum(f, 0.0), 0.0)

@@ -188,6 +188,73 @@ class BRDFTable:
             btdf_stderr_surface=per_bin() if transmission else None,
         )
 
+    # -- tables of other tools --------------------------------------------------
+
+    @classmethod
+    def from_klems_xml(cls, path: Path | str) -> BRDFTable:
+        """The front reflection of a WINDOW/Radiance BSDF XML file on a Klems basis (genBSDF's, WINDOW's, gonio's).
+
+        Luminous values, no error bars (nan), on the file's Klems cells both sides
+        (:func:`gonio.klems_xml.read_klems_xml`).
+        """
+        from .klems_xml import read_klems_xml
+
+        basis, f, notes = read_klems_xml(path)
+        return cls._foreign(f[..., None], np.array(["1"]), basis, basis, "none", notes)
+
+    @classmethod
+    def from_merl(
+        cls, path: Path | str, incident: Partition | None = None, outgoing: Partition | None = None, symmetry=None
+    ) -> BRDFTable:
+        """A MERL file's BRDF averaged over cells: R, G, B, no error bars (nan).
+
+        By default rings of incidence 5 deg wide and a 5 x 5 deg receiver in
+        azimuth from the incidence (``symmetry = "isotropic"``); or the cells
+        of a table to set it against (``symmetry = "none"`` for full cells).
+        Each cell average is the mean of MERL's samples at the
+        :func:`gonio.projection.project` nodes (a grid as fine as a 48 x 48
+        Shirley-Chiu partition's, finer than MERL's own samples off the peak).
+        """
+        from .binning import Uniform
+        from .merl import MERL
+        from .projection import project
+
+        merl = MERL.read(path)
+        symmetry = ("isotropic" if incident is None else "none") if symmetry is None else symmetry
+        incident = Uniform(18, 1) if incident is None else incident
+        outgoing = Uniform(18, 72) if outgoing is None else outgoing
+        relative = symmetry == "isotropic"
+        brdf = np.stack(
+            [
+                project(lambda wi, wo, c=c: merl.eval(wi, wo)[..., c], incident, outgoing, relative=relative)
+                for c in range(3)
+            ],
+            -1,
+        )
+        notes = [f"read from {path} (MERL, averaged over cells)"]
+        return cls._foreign(brdf, np.array(["R", "G", "B"]), incident, outgoing, symmetry, notes)
+
+    @classmethod
+    def _foreign(cls, brdf, channels, incident, outgoing, symmetry, notes) -> BRDFTable:
+        """A table of values from another tool: no error bars (nan), every cell done, energy as reflected alone."""
+        n_in, C = incident.n, len(channels)
+        albedo = np.einsum("ijc,j->ic", brdf, outgoing.projected_solid_angle)
+        energy = {term: np.zeros((n_in, C)) for term in ENERGY_TERMS}
+        energy["reflected"], energy["absorbed"] = albedo, 1.0 - albedo  # absorbed: what is not reflected
+        energy["by_bounce"] = albedo[:, None, :]
+        stats = {name: np.zeros(n_in) for name in STATS} | {"done": np.ones(n_in, bool)}
+        return cls(
+            brdf=brdf,
+            stderr=np.full_like(brdf, np.nan),
+            channels=channels,
+            incident=incident,
+            outgoing=outgoing,
+            energy=energy,
+            stats=stats,
+            symmetry=symmetry,
+            warnings=[*notes, "no error bars: a table from another tool"],
+        )
+
     # -- derived quantities ---------------------------------------------------
 
     def albedo(self) -> np.ndarray:

@@ -1,12 +1,14 @@
 """Export to the formats renderers and lighting tools read, judged by their own readers."""
 
 import dataclasses
+import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
+import gonio
 from gonio import GonioError, Heightfield, export
 from gonio.cli import main
 
@@ -228,3 +230,78 @@ def test_merl_refuses_a_measured_surface_whose_table_is_not_isotropic(tmp_path):
     with pytest.raises(GonioError, match=r"this table is anisotropic: turned 90 deg it differs by chi2/dof \d+"):
         export(table, tmp_path / "b.binary", "merl")
     assert not (tmp_path / "b.binary").exists()
+
+
+# -- reading them back -----------------------------------------------------------------------------
+
+
+def test_a_klems_xml_reads_back_as_the_table_and_compares_as_one(klems_table, tmp_path, capsys):
+    path = export(klems_table, tmp_path / "t.xml", "klems").path
+    back = gonio.BRDFTable.from_klems_xml(path)
+    assert back.incident.same_as(klems_table.incident)
+    np.testing.assert_allclose(back.brdf, klems_table.brdf, rtol=1e-6)
+    assert np.all(np.isnan(back.stderr))
+    table = klems_table.save(tmp_path / "t.h5")
+    assert main(["compare", str(table), "--table", str(path), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["relative_l2"] < 1e-6
+    assert result["chi2_per_dof"] < 1e-6
+
+
+def test_merl_reads_back_onto_the_cells_it_came_from(tmp_path, figure):
+    """Written and read back onto the isotropic table's own cells: the albedo within 3%.
+
+    The lobe is sampled twice by nearest cell (table -> MERL's samples -> cells), which blurs it: reported.
+    """
+    table = run(
+        {
+            "surface": ROUGH | {"resolution": 128},
+            "incident": {"scheme": "uniform", "resolution": [9, 1]},
+            "receiver": {"scheme": "uniform", "resolution": [16, 32]},
+            "simulation": {"rays_per_cell": 20_000},
+            "effects": {"symmetry": "isotropic"},
+        }
+    )
+    path = export(table, tmp_path / "t.binary", "merl").path
+    back = gonio.BRDFTable.from_merl(path, table.incident, table.outgoing, "isotropic")
+    rings = slice(1, 6)  # 10-60 deg
+    np.testing.assert_allclose(back.albedo()[rings, 1], table.albedo()[rings, 0], rtol=0.03)
+    P = table.outgoing.projected_solid_angle
+    lobe = np.sqrt(((back.brdf[rings, :, 1] - table.brdf[rings, :, 0]) ** 2) @ P / (table.brdf[rings, :, 0] ** 2 @ P))
+    figure("MERL round trip", "relative L2 of the lobe at 15-55 deg: " + ", ".join(f"{x:.3f}" for x in lobe))
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"not xml at all <", "is not a BSDF XML file"),
+        (b"<WindowElement><IncidentDataStructure>TensorTree3</IncidentDataStructure></WindowElement>", "tensor trees"),
+        (b"<WindowElement><IncidentDataStructure>Columns</IncidentDataStructure></WindowElement>", "angle basis"),
+    ],
+)
+def test_foreign_xml_is_refused_in_one_line(tmp_path, klems_table, capsys, content, message):
+    table = klems_table.save(tmp_path / "t.h5")
+    (tmp_path / "b.xml").write_bytes(content)
+    assert main(["compare", str(table), "--table", str(tmp_path / "b.xml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert len(err.splitlines()) == 1
+
+
+def test_truncated_xml_and_merl_files_are_refused_in_one_line(tmp_path, klems_table, capsys):
+    table = klems_table.save(tmp_path / "t.h5")
+    text = export(klems_table, tmp_path / "t.xml", "klems").path.read_text()
+    cut = text[: text.index("</ScatteringData>") - 2000] + text[text.index("</ScatteringData>") :]
+    (tmp_path / "cut.xml").write_text(cut)
+    merl = export(klems_table, tmp_path / "t.binary", "merl").path.read_bytes()
+    (tmp_path / "cut.binary").write_bytes(merl[:-8])
+    (tmp_path / "head.binary").write_bytes(np.array([90, 90, 360], "<i4").tobytes() + merl[12:])
+    for name, message in (
+        ("cut.xml", "values; LBNL/Klems Full needs 145 x 145"),
+        ("cut.binary", "MERL holds 3 x 1458000 float64"),
+        ("head.binary", "is not a MERL file"),
+    ):
+        assert main(["compare", str(table), "--table", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err, err
+        assert len(err.splitlines()) == 1
