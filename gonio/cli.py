@@ -172,6 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("table", help="HDF5 table written by gonio")
     p.add_argument("--wi", type=_direction, required=True, metavar="THETA,PHI", help="toward the light, degrees")
     p.add_argument("--wo", type=_direction, required=True, metavar="THETA,PHI", help="toward the viewer, degrees")
+    p.add_argument(
+        "--interpolation",
+        choices=("nearest", "linear"),
+        default="nearest",
+        help="nearest: the cells' value; linear: continuous, keeping each cell's average (errors: the cells')",
+    )
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
     p = sub.add_parser("export", help="write a BRDF table in a format renderers and lighting tools read")
@@ -441,7 +447,7 @@ def _cmd_info(args) -> int:
 
 def _cmd_lookup(args) -> int:
     table = BRDFTable.load(args.table)
-    f, s = table.eval(args.wi, args.wo), table.stderr_at(args.wi, args.wo)
+    f, s = table.eval(args.wi, args.wo, args.interpolation), table.stderr_at(args.wi, args.wo)
     surface = table.stderr_at(args.wi, args.wo, "surface") if table.has_surface_error else np.full_like(s, np.nan)
     i, j = int(table.incident.cell_of(args.wi)), int(table.outgoing.cell_of(args.wo))
     if args.json:
@@ -450,6 +456,7 @@ def _cmd_lookup(args) -> int:
                 {
                     "incident_cell": i,
                     "outgoing_cell": j,
+                    "interpolation": args.interpolation,
                     "channels": [str(c) for c in table.channels],
                     "brdf": f.tolist(),
                     "stderr": s.tolist(),

@@ -332,13 +332,16 @@ class BRDFTable:
             **{k: test[k] for k in ("chi2", "dof", "p_value", "max_abs_z")},
         )
 
-    def eval(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-        """f_r(wi, wo) in 1/sr by nearest cell: the value of the cells that hold wi and wo.
+    def eval(self, wi: np.ndarray, wo: np.ndarray, interpolation: str = "nearest") -> np.ndarray:
+        """f_r(wi, wo) in 1/sr: the value of the cells that hold wi and wo, or interpolated between them.
 
-        No interpolation: the answer is piecewise constant over the cells (the
+        ``interpolation="nearest"``: piecewise constant over the cells (the
         nearest tabulated direction for a ``directions`` incident side).
-        Directions below the horizon (z < 0) give 0; zero-length or
-        non-finite directions, and incident cells not simulated, give nan.
+        ``"linear"``: continuous in both directions, never negative, and the
+        mean over every pair of cells is the table's value there
+        (:mod:`gonio.interpolation`). Directions below the horizon (z < 0)
+        give 0; zero-length or non-finite directions, and incident cells not
+        simulated, give nan.
 
         Parameters
         ----------
@@ -349,13 +352,15 @@ class BRDFTable:
         -------
         (..., n_channels) float
         """
-        return self._lookup(self.brdf, wi, wo)
+        if interpolation not in ("nearest", "linear"):
+            raise GonioError(f"interpolation = {interpolation!r}: must be 'nearest' or 'linear'")
+        return self._lookup(self.brdf, wi, wo, interpolation)
 
     def stderr_at(self, wi: np.ndarray, wo: np.ndarray, error: str = "mc") -> np.ndarray:
         """The standard error of :meth:`eval` at the same directions, of one kind (:meth:`errors`)."""
         return self._lookup(self.errors(error), wi, wo)
 
-    def _lookup(self, values: np.ndarray, wi, wo) -> np.ndarray:
+    def _lookup(self, values: np.ndarray, wi, wo, interpolation: str = "nearest") -> np.ndarray:
         wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
         valid = np.all(np.isfinite(wi) & np.isfinite(wo), axis=-1)
         valid &= np.any(wi != 0, axis=-1) & np.any(wo != 0, axis=-1)
@@ -368,6 +373,14 @@ class BRDFTable:
         j = self.outgoing.cell_of(np.where(valid[..., None], wo, up))
         above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
         valid &= self.stats["done"][i] | ~above
+        if interpolation == "linear":
+            from .interpolation import linear
+
+            use = valid & above
+            done = np.where(self.stats["done"][:, None, None], values, np.nan)  # cells not simulated: nan
+            inside = np.zeros(wi.shape[:-1] + values.shape[-1:])
+            inside[use] = linear(done, self.incident, self.outgoing, wi[use], wo[use])
+            return np.where(valid[..., None], inside, np.nan)
         return np.where(valid[..., None], np.where(above[..., None], values[i, j], 0.0), np.nan)
 
     # -- files ------------------------------------------------------------------

@@ -29,6 +29,7 @@ def table_for(name: str, raw: dict, fresh: bool = False) -> tuple[gonio.BRDFTabl
 
 def publish(name: str, rows: list[dict], summary: list[str]) -> None:
     """Write ``rows`` to ``outputs/studies/<name>.csv`` and the Markdown ``summary`` lines to ``<name>.md``."""
+    OUT.mkdir(parents=True, exist_ok=True)
     with open(OUT / f"{name}.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
