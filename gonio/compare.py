@@ -38,6 +38,7 @@ import numpy as np
 
 from .binning import Directions
 from .errors import GonioError
+from .klems_xml import CIE_XYZ_OF_RGB
 from .projection import GRID, project, project_converged
 from .projection import nodes as nodes  # re-exported: compare is where users met the projection
 from .projection import nodes_per_side as nodes_per_side
@@ -284,7 +285,7 @@ def other_channel(other: BRDFTable, like: BRDFTable, channel: int) -> tuple[np.n
     if theirs == ["1"]:
         return other.brdf[..., 0], errors[..., 0], "its one channel"
     if theirs == ["R", "G", "B"] and mine == ["1"]:
-        weights = np.array([0.17697, 0.81240, 0.01063])
+        weights = CIE_XYZ_OF_RGB[1]
         return other.brdf @ weights, np.sqrt(errors**2 @ weights**2), "its luminous Y (CIE 1931) of R, G, B"
     raise GonioError(f"--table has channels {', '.join(theirs)}; the table's channel {mine[channel]} is not among them")
 

@@ -16,11 +16,12 @@ Conventions, as Radiance's library reads such a file:
 - The front of a WINDOW file is Radiance's -z side: a gonio direction
   (x, y, z) is Radiance's (x, y, -z) (``pyradiance.bsdf.query`` at
   ``180 deg - theta``).
-- Radiance's XML is luminous (``Visible``, the CIE Y detector) or CIE
-  X, Y, Z. A grey table is written as Y. An ``rgb`` table (CIE 1931 RGB
-  primaries) is written as its luminous channel
-  ``Y = 0.17697 R + 0.81240 G + 0.01063 B`` (CIE 1931), which the file
-  says in a comment; spectral tables are refused for now.
+- Radiance's XML holds luminous values (``Visible``, the CIE Y detector)
+  and, for colour, CIE X and Z beside them (``CIE-X``, ``CIE-Z``), as
+  wrapBSDF writes them. A grey table is written as Y alone; an ``rgb``
+  table (the CIE 1931 RGB primaries) as X, Y, Z by the CIE 1931 matrix
+  (rows summing to 1, so grey stays grey). Spectral tables are refused for
+  now.
 
 References
 ----------
@@ -38,7 +39,10 @@ import numpy as np
 from .binning import Klems
 from .errors import GonioError
 
-CIE_Y_OF_RGB = np.array([0.17697, 0.81240, 0.01063])  # luminance of the CIE 1931 RGB primaries, summing to 1
+CIE_XYZ_OF_RGB = np.array(  # CIE 1931: X, Y, Z of the RGB primaries (700, 546.1, 435.8 nm), rows summing to 1
+    [[0.49000, 0.31000, 0.20000], [0.17697, 0.81240, 0.01063], [0.00000, 0.01000, 0.99000]]
+)
+DETECTORS = {"CIE-X": "ASTM E308 1931 X.dsp", "Visible": "ASTM E308 1931 Y.dsp", "CIE-Z": "ASTM E308 1931 Z.dsp"}
 
 
 def window_columns(incident: Klems) -> np.ndarray:
@@ -47,16 +51,15 @@ def window_columns(incident: Klems) -> np.ndarray:
     return incident.cell_of(turned)
 
 
-def luminous(table) -> tuple[np.ndarray, str]:
-    """The table's ``(n_in, n_out)`` values for a luminous XML block, and what they are."""
+def tristimulus(table) -> tuple[dict[str, np.ndarray], str]:
+    """The table's ``(n_in, n_out)`` values per XML block (``Visible``, and ``CIE-X``, ``CIE-Z`` for colour)."""
     labels = [str(c) for c in table.channels]
     if labels == ["1"]:
-        return table.brdf[..., 0], "the table's one channel"
+        return {"Visible": table.brdf[..., 0]}, "the table's one channel, as Y"
     if labels == ["R", "G", "B"]:
-        return (
-            table.brdf @ CIE_Y_OF_RGB,
-            "luminous Y = 0.17697 R + 0.81240 G + 0.01063 B of the table's CIE RGB channels",
-        )
+        xyz = table.brdf @ CIE_XYZ_OF_RGB.T
+        blocks = {"CIE-X": xyz[..., 0], "Visible": xyz[..., 1], "CIE-Z": xyz[..., 2]}
+        return blocks, "CIE X, Y, Z of the table's CIE 1931 RGB channels"
     raise GonioError(
         f"klems export takes a grey or rgb table; this one has spectral channels {', '.join(labels)} nm "
         "(simulate with effects.channels = 'rgb', or one channel)"
@@ -75,11 +78,10 @@ def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
         raise GonioError(
             f"klems export needs one basis on both sides; this table has {incident.name} x {outgoing.name}"
         )
-    values, what = luminous(table)
-    matrix = np.zeros((outgoing.n, incident.n))  # rows outgoing, columns incident
-    matrix[:, window_columns(incident)] = values.T
-    rows = "\n".join(" ".join(f"{v:.7g}" for v in row) for row in matrix)
+    channels, what = tristimulus(table)
     basis = incident.name
+    columns = window_columns(incident)
+    data = "\n".join(_wavelength_data(name, values, columns, basis) for name, values in channels.items())
     blocks = "\n".join(
         f"\t\t\t<AngleBasisBlock><Theta>{np.degrees(t):g}</Theta><nPhis>{n}</nPhis>"
         f"<ThetaBounds><LowerTheta>{np.degrees(lo):g}</LowerTheta><UpperTheta>{np.degrees(hi):g}</UpperTheta>"
@@ -106,11 +108,24 @@ def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
 {blocks}
 \t\t</AngleBasis>
 \t</DataDefinition>
-\t<WavelengthData>
+{data}
+</Layer>
+</Optical>
+</WindowElement>
+"""
+    return text, [f"values: {what}, on {basis}"]
+
+
+def _wavelength_data(name: str, values: np.ndarray, columns: np.ndarray, basis: str) -> str:
+    """One ``WavelengthData`` element: the front reflection of one tristimulus value, ``values [in, out]``."""
+    matrix = np.zeros((values.shape[1], values.shape[0]))  # rows outgoing, columns incident
+    matrix[:, columns] = values.T
+    rows = "\n".join(" ".join(f"{v:.7g}" for v in row) for row in matrix)
+    return f"""\t<WavelengthData>
 \t\t<LayerNumber>System</LayerNumber>
-\t\t<Wavelength unit="Integral">Visible</Wavelength>
+\t\t<Wavelength unit="Integral">{name}</Wavelength>
 \t\t<SourceSpectrum>CIE Illuminant D65 1nm.ssp</SourceSpectrum>
-\t\t<DetectorSpectrum>ASTM E308 1931 Y.dsp</DetectorSpectrum>
+\t\t<DetectorSpectrum>{DETECTORS[name]}</DetectorSpectrum>
 \t\t<WavelengthDataBlock>
 \t\t\t<WavelengthDataDirection>Reflection Front</WavelengthDataDirection>
 \t\t\t<ColumnAngleBasis>{basis}</ColumnAngleBasis>
@@ -120,12 +135,7 @@ def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
 {rows}
 \t\t\t</ScatteringData>
 \t\t</WavelengthDataBlock>
-\t</WavelengthData>
-</Layer>
-</Optical>
-</WindowElement>
-"""
-    return text, [f"values: {what}, on {basis}"]
+\t</WavelengthData>"""
 
 
 BASIS_KEYS = {"LBNL/Klems Full": "full", "LBNL/Klems Half": "half", "LBNL/Klems Quarter": "quarter"}

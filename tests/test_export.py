@@ -35,7 +35,7 @@ RADIANCE = """
 import sys, numpy as np, pyradiance.bsdf as B
 sd = B.load_file(sys.argv[1])
 pairs, incident = np.load(sys.argv[2])["pairs"], np.load(sys.argv[2])["incident"]
-values = [B.query(sd, 180 - ti, pi, 180 - to, po)[1] for ti, pi, to, po in pairs]
+values = [B.query(sd, 180 - ti, pi, 180 - to, po) for ti, pi, to, po in pairs]
 albedo = [B.direct_hemi(sd, 180 - t, p, B.SAMPLE_R | B.SAMPLE_SP) for t, p in incident]
 np.savez(sys.argv[3], values=values, albedo=albedo)
 """
@@ -44,7 +44,7 @@ np.savez(sys.argv[3], values=values, albedo=albedo)
 def radiance(xml, pairs, incident=()):
     """Radiance's BSDF library on ``xml``, in a process of its own (pyradiance frees its data on its own terms).
 
-    ``pairs (m, 4)``: gonio's (theta_i, phi_i, theta_o, phi_o) in degrees -> CIE Y values; ``incident (k, 2)``
+    ``pairs (m, 4)``: gonio's (theta_i, phi_i, theta_o, phi_o) in degrees -> CIE X, Y, Z ``(m, 3)``; ``incident (k, 2)``
     -> directional albedos. Radiance reads a WINDOW file's front at -z: theta goes to 180 deg - theta.
     """
     given, answer = xml.with_suffix(".in.npz"), xml.with_suffix(".out.npz")
@@ -66,7 +66,7 @@ def test_radiance_reads_the_klems_xml_back_at_every_pair(klems_table, tmp_path, 
     values, radiance_albedo = radiance(
         path, np.stack([theta[i], phi[i], theta[o], phi[o]], -1), np.stack([theta[cells], phi[cells]], -1)
     )
-    values = values.reshape(k.n, k.n)
+    values = values[:, 1].reshape(k.n, k.n)
     table = klems_table.brdf[..., 0]
     assert np.count_nonzero(table) > 0.5 * table.size  # a rough surface reaches most pairs
     worst = np.max(np.abs(values - table) / np.maximum(np.abs(table), 1e-12 * np.abs(table).max()))
@@ -97,11 +97,42 @@ def test_a_flat_mirror_reaches_radiance_as_its_mirror_cells(tmp_path):
     cells = np.array([0, 3, 12, 30, 40])
     mirror = np.stack([theta[cells], phi[cells], theta[cells], (phi[cells] + 180.0) % 360.0], -1)
     same = np.stack([theta[cells], phi[cells], theta[cells], phi[cells]], -1)
-    values, _ = radiance(path, np.concatenate([mirror, same]))
+    values = radiance(path, np.concatenate([mirror, same]))[0][:, 1]
     P = k.projected_solid_angle[k.cell_of(k.centers[cells] * [-1, -1, 1])]
     np.testing.assert_allclose(values[: len(cells)], 1 / P, rtol=1e-3)
     np.testing.assert_allclose(values[len(cells) + 1 :], 0.0)  # the cap is its own mirror cell
     assert values[len(cells)] == pytest.approx(1 / P[0], rel=1e-3)
+
+
+def test_an_rgb_table_reaches_radiance_as_cie_xyz(tmp_path):
+    """Gold mirror facets (CIE RGB channels): Radiance's X, Y, Z are the CIE 1931 matrix of R, G, B.
+
+    Y to 1e-3; the chromaticity to 0.005, as Radiance keeps colour: a spectrum fitted to it (C_COLOR).
+    """
+    table = run(
+        {
+            "surface": ROUGH,
+            "incident": {"scheme": "klems", "resolution": "full"},
+            "receiver": {"scheme": "klems", "resolution": "full"},
+            "simulation": {"rays_per_cell": 2000},
+            "effects": {"fresnel": "conductor", "material": "Au", "channels": "rgb"},
+        }
+    )
+    k = table.incident
+    theta, phi = np.degrees(k.theta_center), np.degrees(k.phi_center)
+    pairs = [
+        (i, o) for i in (0, 20, 60, 120) for o in range(k.n) if table.brdf[i, o, 1] > 0.05 * table.brdf[i, :, 1].max()
+    ]
+    i, o = np.array(pairs).T
+    xyz, _ = radiance(
+        export(table, tmp_path / "gold.xml", "klems").path, np.stack([theta[i], phi[i], theta[o], phi[o]], -1)
+    )
+    cie = np.array([[0.49, 0.31, 0.20], [0.17697, 0.81240, 0.01063], [0.0, 0.01, 0.99]])  # CIE 1931 RGB -> XYZ
+    expected = table.brdf[i, o] @ cie.T
+    np.testing.assert_allclose(xyz[:, 1], expected[:, 1], rtol=1e-3)
+    chromaticity = xyz[:, :2] / xyz.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(chromaticity, expected[:, :2] / expected.sum(axis=1, keepdims=True), atol=5e-3)
+    assert expected[:, 2].mean() < 0.7 * expected[:, 0].mean()  # gold: little blue
 
 
 def test_tables_klems_xml_cannot_hold_are_refused_and_nothing_is_written(klems_table, tmp_path):
