@@ -136,6 +136,7 @@ def main() -> None:
                         "relative_l2": round(c.overall["relative_l2"], 4),
                         "gonio_noise_l2": round(c.overall["noise_l2"], 4),
                         "genbsdf_noise_l2": round(_noise(table, runs, rays), 4),
+                        "both_noise_l2": round(float(np.hypot(c.overall["noise_l2"], _noise(table, runs, rays))), 4),
                         "albedo_82_gonio": round(float(table.albedo()[grazing, 0].mean()), 4),
                         "albedo_82_genbsdf": round(float(first.albedo()[grazing, 0].mean()), 4),
                         "seconds_gonio": round(t_gonio, 2),
@@ -151,13 +152,13 @@ def main() -> None:
         "cells both sides, equal rays per incident cell, the same cores. genBSDF's table read back from its",
         "XML by gonio (front reflection; its mesh mirrored behind z = 0). Relative L2 over theta_i <= 60 deg.",
         "",
-        "| surface | rays/cell | rel. L2 | gonio noise | genBSDF noise | albedo 82.5 gonio / genBSDF "
+        "| surface | rays/cell | rel. L2 | gonio noise | genBSDF noise | noise of both | albedo 82.5 gonio / genBSDF "
         "| gonio s | genBSDF s | genBSDF / gonio time |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
         *(
             f"| {r['surface']} | {r['rays_per_cell']:,} | {r['relative_l2']} | {r['gonio_noise_l2']} | "
-            f"{r['genbsdf_noise_l2']} | {r['albedo_82_gonio']} / {r['albedo_82_genbsdf']} | {r['seconds_gonio']} | "
-            f"{r['seconds_genbsdf']} | {r['speed_ratio']} |"
+            f"{r['genbsdf_noise_l2']} | {r['both_noise_l2']} | {r['albedo_82_gonio']} / {r['albedo_82_genbsdf']} | "
+            f"{r['seconds_gonio']} | {r['seconds_genbsdf']} | {r['speed_ratio']} |"
             for r in rows
         ),
         "",
