@@ -230,7 +230,7 @@ def test_merl_through_its_own_reader_keeps_the_albedo(tmp_path, figure):
     figure("MERL albedo", ", ".join(f"{t} deg: {a:.4f} / table {b:.4f}" for t, a, b in rows))
 
 
-def test_merl_takes_an_isotropic_full_table_averaged_and_refuses_brushed_grooves(tmp_path):
+def test_merl_takes_an_isotropic_full_table_averaged_and_refuses_brushed_grooves(tmp_path, capsys):
     iso = run({"surface": ROUGH, "incident": {"resolution": 4}, "receiver": {"resolution": 8}})
     done = export(iso, tmp_path / "iso.binary", "merl")
     assert any("averaged over 32 azimuths" in note for note in done.notes)
@@ -244,7 +244,12 @@ def test_merl_takes_an_isotropic_full_table_averaged_and_refuses_brushed_grooves
     )
     with pytest.raises(GonioError, match=r"merl holds isotropic BRDFs; this table's surface \(brushed"):
         export(brushed, tmp_path / "b.binary", "merl")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["iso.binary"]
+    saved = brushed.save(tmp_path / "b.h5")
+    assert main(["export", str(saved), "--format", "merl", "-o", str(tmp_path / "b.binary")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "anisotropic" in err
+    assert len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.h5", "iso.binary"]
 
 
 def test_merl_refuses_a_measured_surface_whose_table_is_not_isotropic(tmp_path):
