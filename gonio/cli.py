@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--format",
         required=True,
         choices=sorted(FORMATS),
-        help="klems: WINDOW/Radiance BSDF XML; merl: MERL binary (isotropic)",
+        help="klems: WINDOW/Radiance BSDF XML; merl: MERL binary (isotropic); rgl: RGL .bsdf (Mitsuba 3)",
     )
     p.add_argument("-o", "--output", required=True, help="file to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")

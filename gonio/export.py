@@ -6,7 +6,8 @@ under a temporary name, renamed when complete, so that a failed export
 leaves nothing under the name asked for.
 
 - ``klems``: WINDOW/Radiance BSDF XML on a Klems basis (:mod:`gonio.klems_xml`);
-- ``merl``: the MERL binary format of isotropic BRDFs (:mod:`gonio.merl`).
+- ``merl``: the MERL binary format of isotropic BRDFs (:mod:`gonio.merl`);
+- ``rgl``: the RGL material format, Mitsuba 3's ``measured`` (:mod:`gonio.rgl`).
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from pathlib import Path
 from .errors import GonioError
 from .klems_xml import klems_xml
 from .merl import merl_bytes
+from .rgl import rgl_bytes
 
-FORMATS = {"klems": klems_xml, "merl": merl_bytes}  # writer: table, name -> (text or bytes, notes)
+FORMATS = {"klems": klems_xml, "merl": merl_bytes, "rgl": rgl_bytes}  # writer: table, name -> (text or bytes, notes)
 
 
 @dataclass(frozen=True)

@@ -5,40 +5,37 @@ incident and the outgoing cells) is a grid in coordinates in which
 projected solid angle is uniform: the concentric square (a, b) of
 Shirley-Chiu cells, and (sin^2 theta, phi) of rings (uniform and Klems
 cells). Along one such coordinate the cumulative of the cell averages is
-interpolated by the monotone cubic of Fritsch and Carlson (1980) (PCHIP),
-and its derivative is the value: in a cell of average ``f``, at ``t`` in
-[0, 1] across it,
+interpolated by a cubic (Hermite) and its derivative is the value: in a
+cell of average ``f``, at ``t`` in [0, 1] across it,
 
     g(t) = 6 t (1 - t) f + (1 - t)(1 - 3 t) d_0 + t (3 t - 2) d_1,
 
 ``d_0``, ``d_1`` the slopes of the cumulative at the cell's edges: the
-weighted harmonic mean of the averages on either side (0 where one of them
-is 0), and ``f`` itself at the horizon. So ``g`` is continuous across edges
-(neighbouring cells share the slope), averages to ``f`` over the cell (the
-last two terms average to 0), and is never negative (the slopes stay in
-the region where the cubic cumulative is monotone). Two coordinates are
-done in two stages, along the inner one within each of the three rows about
-the direction, then along the outer one across them; a table one side at a
-time. Every stage keeps averages, so the mean of the result over a pair of
-cells is the table's value there.
+width-weighted mean of the averages on either side, but at most three
+times the smaller (:func:`edge_slope`), and ``f`` itself at the horizon.
+So ``g`` is continuous across edges (neighbouring cells share the slope),
+averages to ``f`` over the cell (the last two terms average to 0), and is
+never negative (the limit keeps the cumulative monotone, Fritsch and
+Carlson 1980). Two coordinates are done in two stages, along the inner one
+within each of the three rows about the direction, then along the outer
+one across them; a table one side at a time. Every stage keeps averages,
+so the mean of the result over a pair of cells is the table's value there.
 
-The slopes depend on the values, so the interpolation is not linear in
-them: the albedo of interpolated values at a direction is not the
-interpolation of the cells' albedos, and between cells it may exceed both
-by a few per cent (2% at 15 deg in ``tests/test_export.py``'s isotropic
-table); integrated over whole cells it is the table's. A rule linear in the
-values, continuous and keeping averages must go negative beside sharp
-lobes (a sixth of a bright neighbour beside an empty cell); a renderer
-cannot use negative values, so this one is monotone.
+Where neighbouring cells are within a factor 5 of each other the limit is
+idle and the rule is linear in the values: the albedo at a direction is
+then the same interpolation of the cells' albedos. Beside sharp lobes the
+limit acts (without it a lobe one cell wide leaves a negative dip of a sixth
+of its value beside it), and the albedo at a direction may stray from its
+cells' by a percent or two (1.7% at the pole of the default table, whose
+incident cells are wider than its lobe); over whole cells it is the table's.
 
 Rings: the inner coordinate is phi (periodic), the outer sin^2 theta. At
 the pole the slope is one number for the whole first ring, so that the
 value there does not depend on phi: the ring's mean; but never more than
-three times the value at hand (the monotone region), so that a ring of
-uniform wedges may be discontinuous at the pole point itself where a wedge
-is much darker than the ring. A Klems cap is one cell, and its value at the
-pole is its own. Collimated incidence (``directions``)
-has no extent: the nearest direction.
+three times the value at hand, so that a ring of uniform wedges may be
+discontinuous at the pole point itself where a wedge is much darker than
+the ring. A Klems cap is one cell, and its value at the pole is its own.
+Collimated incidence (``directions``) has no extent: the nearest direction.
 
 References
 ----------
@@ -58,12 +55,13 @@ CHUNK = 1 << 15  # directions interpolated at once (81 cell values each)
 
 
 def edge_slope(f0, f1, h0, h1):
-    """Slope of the cumulative at the edge between cells of averages ``f0, f1`` and widths ``h0, h1`` (PCHIP)."""
-    w0, w1 = 2 * h1 + h0, h1 + 2 * h0
-    positive = (f0 > 0) & (f1 > 0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        harmonic = (w0 + w1) / (w0 / np.where(positive, f0, 1.0) + w1 / np.where(positive, f1, 1.0))
-    return np.where(positive, harmonic, 0.0)
+    """Slope of the cumulative at the edge between cells of averages ``f0, f1`` and widths ``h0, h1``.
+
+    Their width-weighted mean (the slope of the chord through the cells'
+    midpoints), limited to three times the smaller, where the cubic
+    cumulative stays monotone (Fritsch and Carlson 1980).
+    """
+    return np.minimum((h1 * f0 + h0 * f1) / (h0 + h1), 3 * np.minimum(f0, f1))
 
 
 def histopolant(f, d0, d1, t):
