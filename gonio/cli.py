@@ -35,7 +35,7 @@ from .scene import Scene
 from .simulate import BATCH, calibrate
 from .summary import json_text, print_run, print_surface, table_info
 from .surface import analyse
-from .table import BRDFTable, cells_done, gonio_version
+from .table import INTERPOLATIONS, BRDFTable, cells_done, gonio_version
 from .vec import spherical
 
 DEFAULT_OUTPUT = Path("outputs/default.h5")
@@ -174,9 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wo", type=_direction, required=True, metavar="THETA,PHI", help="toward the viewer, degrees")
     p.add_argument(
         "--interpolation",
-        choices=("nearest", "linear"),
+        choices=INTERPOLATIONS,
         default="nearest",
-        help="nearest: the cells' value; linear: continuous, keeping each cell's average (errors: the cells')",
+        help="nearest: the cells' value; linear: continuous, keeping each cell's average; linear-outgoing: "
+        "continuous in wo, the incident cell's albedo (errors: the cells')",
     )
     p.add_argument("--json", action="store_true", help="machine-readable output")
 

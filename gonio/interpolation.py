@@ -143,16 +143,20 @@ class Stencil:
         return _stage(inner, self.t_outer, self.h_outer, exists[..., 1], pole)
 
 
-def linear(brdf: np.ndarray, incident, outgoing, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """``brdf (n_in, n_out, C)`` interpolated at directions ``wi, wo (m, 3)`` (above the horizon). ``-> (m, C)``"""
+def linear(brdf: np.ndarray, incident, outgoing, wi: np.ndarray, wo: np.ndarray, both: bool = True) -> np.ndarray:
+    """``brdf (n_in, n_out, C)`` interpolated at directions ``wi, wo (m, 3)`` (above the horizon). ``-> (m, C)``
+
+    ``both=False``: over the outgoing side only, the incident cell's row as it
+    is (so that the albedo at every incident direction is its cell's).
+    """
     out = np.empty((len(wi), brdf.shape[-1]))
     for start in range(0, len(wi), CHUNK):
         at = slice(start, start + CHUNK)
-        out[at] = _linear(brdf, incident, outgoing, wi[at], wo[at])
+        out[at] = _linear(brdf, incident, outgoing, wi[at], wo[at], both)
     return out
 
 
-def _linear(brdf, incident, outgoing, wi, wo):
+def _linear(brdf, incident, outgoing, wi, wo, both):
     table = np.moveaxis(brdf, -1, 0)  # (C, n_in, n_out)
     so = Stencil(outgoing, wo)
 
@@ -164,7 +168,7 @@ def _linear(brdf, incident, outgoing, wi, wo):
         first = table[:, np.maximum(rows, 0)][..., so.first_ring] if so.rings else None
         return _Broadcast(so, extra).value(values, first)
 
-    if not isinstance(incident, (ShirleyChiu, _Rings)):  # collimated: the nearest direction
+    if not (both and isinstance(incident, (ShirleyChiu, _Rings))):  # collimated: the nearest direction
         return over_outgoing(incident.cell_of(wi)).T
     si = Stencil(incident, wi)
     first = over_outgoing(np.broadcast_to(si.first_ring, (len(wi), len(si.first_ring)))) if si.rings else None

@@ -28,8 +28,10 @@ gonio's D is the table's own: the Beckmann distribution with the slope
 covariance of the lobe nearest normal incidence (:func:`gonio.compare.lobe_moments`,
 Heitz 2014 §2.3), mixed with 5% of a uniform one so that the grid reaches
 every direction (multiple scattering, grazing angles). The values are the
-table's :meth:`~gonio.table.BRDFTable.eval` with ``interpolation="linear"``,
-which Mitsuba's bilinear lookups then follow closely.
+table's :meth:`~gonio.table.BRDFTable.eval` with
+``interpolation="linear-outgoing"``: each incident node takes its cell's row,
+whose albedo it keeps, interpolated over the outgoing directions; Mitsuba
+blends the nodes' slices between them.
 
 References
 ----------
@@ -205,7 +207,7 @@ def rgl_fields(table, name: str = "gonio") -> tuple[dict, list[str]]:
             m = spherical(_theta(ux), _phi(uy) + offset)
             cos_h = m @ wi
             wo = 2 * cos_h[:, None] * m - wi
-            f = table.eval(np.broadcast_to(wi, wo.shape), wo, "linear")
+            f = table.eval(np.broadcast_to(wi, wo.shape), wo, "linear-outgoing")
             f = np.where(np.isfinite(f), f, 0.0) * np.maximum(wo[:, 2], 0)[:, None]
             values[a, b] = (f @ mix.T).T.reshape(n_out, GRID, GRID)
             density = bilinear(vndf[a, b], ux, uy) / np.mean(_trapezoid_cells(vndf[a, b]))

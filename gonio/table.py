@@ -29,6 +29,7 @@ FORMAT = "gonio.brdf"
 FORMAT_VERSION = 1
 ENERGY_TERMS = ("reflected", "absorbed", "trapped", "unresolved")
 STATS = ("rays", "segments", "seconds")
+INTERPOLATIONS = ("nearest", "linear", "linear-outgoing")  # of BRDFTable.eval
 
 
 def gonio_version() -> str:
@@ -339,7 +340,9 @@ class BRDFTable:
         nearest tabulated direction for a ``directions`` incident side).
         ``"linear"``: continuous in both directions, never negative, and the
         mean over every pair of cells is the table's value there
-        (:mod:`gonio.interpolation`). Directions below the horizon (z < 0)
+        (:mod:`gonio.interpolation`). ``"linear-outgoing"``: the same over
+        the outgoing directions, the incident cell's own row: continuous in
+        wo, and the albedo at every wi is its cell's. Directions below the horizon (z < 0)
         give 0; zero-length or non-finite directions, and incident cells not
         simulated, give nan.
 
@@ -352,8 +355,10 @@ class BRDFTable:
         -------
         (..., n_channels) float
         """
-        if interpolation not in ("nearest", "linear"):
-            raise GonioError(f"interpolation = {interpolation!r}: must be 'nearest' or 'linear'")
+        if interpolation not in INTERPOLATIONS:
+            raise GonioError(
+                f"interpolation = {interpolation!r}: must be one of {', '.join(map(repr, INTERPOLATIONS))}"
+            )
         return self._lookup(self.brdf, wi, wo, interpolation)
 
     def stderr_at(self, wi: np.ndarray, wo: np.ndarray, error: str = "mc") -> np.ndarray:
@@ -373,13 +378,13 @@ class BRDFTable:
         j = self.outgoing.cell_of(np.where(valid[..., None], wo, up))
         above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
         valid &= self.stats["done"][i] | ~above
-        if interpolation == "linear":
+        if interpolation != "nearest":
             from .interpolation import linear
 
             use = valid & above
             done = np.where(self.stats["done"][:, None, None], values, np.nan)  # cells not simulated: nan
             inside = np.zeros(wi.shape[:-1] + values.shape[-1:])
-            inside[use] = linear(done, self.incident, self.outgoing, wi[use], wo[use])
+            inside[use] = linear(done, self.incident, self.outgoing, wi[use], wo[use], interpolation == "linear")
             return np.where(valid[..., None], inside, np.nan)
         return np.where(valid[..., None], np.where(above[..., None], values[i, j], 0.0), np.nan)
 

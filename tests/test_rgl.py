@@ -13,11 +13,11 @@ ROUGH = {"generator": "gaussian", "resolution": 128, "correlation_length": 1 / 1
 
 
 def table_albedo(table, wi, n=160):
-    """The table's directional albedo under its linear lookup (what the file holds): pi <f> over (sin^2, phi)."""
+    """The table's directional albedo at wi, by its lookup: pi <f> over (sin^2, phi); its cell's albedo."""
     u, phi = (np.arange(n) + 0.5) / n, (np.arange(2 * n) + 0.5) / (2 * n) * 2 * np.pi
     s = np.sqrt(u)[:, None]
     wo = np.stack(np.broadcast_arrays(s * np.cos(phi), s * np.sin(phi), np.sqrt(1 - u)[:, None]), -1).reshape(-1, 3)
-    return np.pi * table.eval(np.broadcast_to(wi, wo.shape), wo, "linear")[:, 0].mean()
+    return np.pi * table.eval(np.broadcast_to(wi, wo.shape), wo, "linear-outgoing")[:, 0].mean()
 
 
 def judge(table, path, rng, samples=20_000):
@@ -36,11 +36,13 @@ def judge(table, path, rng, samples=20_000):
         wo = rng.standard_normal((4000, 3))
         wo[:, 2] = np.abs(wo[:, 2])
         wo /= np.linalg.norm(wo, axis=1, keepdims=True)
-        f = table.eval(np.broadcast_to(wi, wo.shape), wo, "linear")[:, 0]
+        f = table.eval(np.broadcast_to(wi, wo.shape), wo, "linear-outgoing")[:, 0]
         lobe = (f > 0.2 * f.max()) & (wo[:, 2] > np.cos(np.radians(85)))  # f cos vanishes at the horizon
         mitsuba = np.array([bsdf.eval(context, si, mi.Vector3f(*w))[1] / w[2] for w in wo[lobe]])
         l2 = np.sqrt(np.sum((mitsuba - f[lobe]) ** 2) / np.sum(f[lobe] ** 2))
-        rows.append((theta, np.mean(weights), np.std(weights) / np.sqrt(samples), table_albedo(table, wi), l2))
+        own = table.albedo()[int(table.incident.cell_of(wi)), 0]
+        np.testing.assert_allclose(table_albedo(table, wi), own, rtol=2e-3)  # the lookup keeps the cell's albedo
+        rows.append((theta, np.mean(weights), np.std(weights) / np.sqrt(samples), own, l2))
     return rows
 
 
