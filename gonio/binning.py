@@ -275,7 +275,7 @@ class ShirleyChiu(Partition):
         return rows
 
 
-class _Rings(Partition):
+class Rings(Partition):
     """Cells in rings of theta, each ring cut into equal azimuths; cells counted ring by ring from the pole.
 
     ``theta_edges (rings + 1,)`` radians, ``n_phi (rings,)``; the first cell
@@ -285,13 +285,15 @@ class _Rings(Partition):
     """
 
     def _rings(self, theta_edges, n_phi, offset: float, theta_center):
-        self._edges, self._n_phi, self._offset = np.asarray(theta_edges, float), np.asarray(n_phi), offset
-        self._ring = np.repeat(np.arange(len(n_phi)), n_phi)
-        self._first = np.concatenate([[0], np.cumsum(n_phi)[:-1]])
-        ip = np.arange(self._ring.size) - self._first[self._ring]
-        d_phi = 2 * np.pi / self._n_phi[self._ring]
-        self.theta_lo, self.theta_hi = self._edges[self._ring], self._edges[self._ring + 1]
-        self.theta_center = np.asarray(theta_center, float)[self._ring]
+        self.ring_edges = np.asarray(theta_edges, float)  # (rings + 1,) radians
+        self.ring_cells = np.asarray(n_phi)  # (rings,) azimuths per ring
+        self.phi_offset = offset  # the first cell of a ring starts at phi_offset * d_phi
+        self.ring = np.repeat(np.arange(len(n_phi)), n_phi)  # (n,) ring of each cell
+        self.ring_first = np.concatenate([[0], np.cumsum(n_phi)[:-1]])  # (rings,) first cell of each ring
+        ip = np.arange(self.ring.size) - self.ring_first[self.ring]
+        d_phi = 2 * np.pi / self.ring_cells[self.ring]
+        self.theta_lo, self.theta_hi = self.ring_edges[self.ring], self.ring_edges[self.ring + 1]
+        self.theta_center = np.asarray(theta_center, float)[self.ring]
         self.phi_lo = np.mod((ip + offset) * d_phi, 2 * np.pi)
         self.phi_hi = self.phi_lo + d_phi
         self.phi_center = np.mod((ip + offset + 0.5) * d_phi, 2 * np.pi)
@@ -302,15 +304,15 @@ class _Rings(Partition):
         """Per ring from the pole: its representative theta, azimuths, and theta bounds (radians)."""
         return [
             (self.theta_center[f], int(n), self.theta_lo[f], self.theta_hi[f])
-            for f, n in zip(self._first, self._n_phi, strict=True)
+            for f, n in zip(self.ring_first, self.ring_cells, strict=True)
         ]
 
     def cell_of(self, w):
         theta, phi = angles(w)
-        ring = np.clip(np.searchsorted(self._edges, theta, side="right") - 1, 0, len(self._n_phi) - 1)
-        n = self._n_phi[ring]
-        ip = np.mod(np.floor(phi * (n / (2 * np.pi)) - self._offset).astype(np.int64), n)
-        return self._first[ring] + ip
+        ring = np.clip(np.searchsorted(self.ring_edges, theta, side="right") - 1, 0, len(self.ring_cells) - 1)
+        n = self.ring_cells[ring]
+        ip = np.mod(np.floor(phi * (n / (2 * np.pi)) - self.phi_offset).astype(np.int64), n)
+        return self.ring_first[ring] + ip
 
     def at(self, cell, uv, wedge=None):
         s2_lo, s2_hi = np.sin(self.theta_lo[cell]) ** 2, np.sin(self.theta_hi[cell]) ** 2
@@ -323,11 +325,11 @@ class _Rings(Partition):
 
     def singular_edges(self, cells):
         """The first ring holds the pole (u = 0), the last reaches the horizon (u = 1); phi is smooth."""
-        ring = self._ring[np.atleast_1d(cells)]
-        return np.stack([_ends(ring, len(self._n_phi)), np.full(len(ring), -1)], -1)
+        ring = self.ring[np.atleast_1d(cells)]
+        return np.stack([_ends(ring, len(self.ring_cells)), np.full(len(ring), -1)], -1)
 
 
-class Uniform(_Rings):
+class Uniform(Rings):
     """``n_theta x n_phi`` cells of equal angular size; cell ``k = it * n_phi + ip``."""
 
     scheme = "uniform"
@@ -361,7 +363,7 @@ KLEMS_BASES = {  # LBNL/Klems angle bases: lower theta edge (deg) and azimuths o
 }
 
 
-class Klems(_Rings):
+class Klems(Rings):
     """The LBNL/Klems angle bases of WINDOW and Radiance: 145 (full), 73 (half) or 41 (quarter) cells.
 
     A polar cap, then rings whose azimuths are centred on ``phi = k 360 / n``

@@ -45,9 +45,11 @@ References
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
-from .binning import ShirleyChiu, _Rings
+from .binning import Rings, ShirleyChiu
 from .concentric import disk_to_square
 from .vec import angles
 
@@ -95,7 +97,7 @@ class Stencil:
     def __init__(self, partition, w: np.ndarray):
         if isinstance(partition, ShirleyChiu):
             self._square(partition.N, *disk_to_square(w[..., 0], w[..., 1]))
-        elif isinstance(partition, _Rings):
+        elif isinstance(partition, Rings):
             self._rings(partition, w)
         else:
             raise TypeError(f"no interpolation on {partition.scheme} cells")
@@ -111,36 +113,54 @@ class Stencil:
         self.h_inner, self.h_outer = np.ones(self.cells.shape), np.ones(rows.shape)
         self.rings, self.first_ring = False, None
 
-    def _rings(self, p: _Rings, w: np.ndarray):
+    def _rings(self, p: Rings, w: np.ndarray):
         theta, phi = angles(w)
-        n_rings, s_edges = len(p._n_phi), np.sin(p._edges) ** 2
-        ring = np.clip(np.searchsorted(p._edges, theta, side="right") - 1, 0, n_rings - 1)
+        n_rings, s_edges = len(p.ring_cells), np.sin(p.ring_edges) ** 2
+        ring = np.clip(np.searchsorted(p.ring_edges, theta, side="right") - 1, 0, n_rings - 1)
         width = s_edges[ring + 1] - s_edges[ring]
         self.t_outer = np.clip((np.sin(theta) ** 2 - s_edges[ring]) / width, 0.0, 1.0)
         rows = ring[..., None] + np.arange(-1, 2)
         valid = (rows >= 0) & (rows < n_rings)
         r = np.clip(rows, 0, n_rings - 1)
-        n = p._n_phi[r]
-        x = phi[..., None] * (n / (2 * np.pi)) - p._offset  # in cells of each row, from the start of its first
+        n = p.ring_cells[r]
+        x = phi[..., None] * (n / (2 * np.pi)) - p.phi_offset  # in cells of each row, from the start of its first
         k = np.floor(x).astype(int)
         self.t_inner = x - k
         around = np.mod(k[..., None] + np.arange(-1, 2), n[..., None])
-        self.cells = np.where(valid[..., None], p._first[r][..., None] + around, -1)
+        self.cells = np.where(valid[..., None], p.ring_first[r][..., None] + around, -1)
         self.h_inner = np.broadcast_to((2 * np.pi / n)[..., None], self.cells.shape)
         self.h_outer = np.where(valid, s_edges[r + 1] - s_edges[r], 1.0)
-        self.rings, self.first_ring = True, np.arange(p._n_phi[0])
+        self.rings, self.first_ring = True, np.arange(p.ring_cells[0])
 
     def value(self, values: np.ndarray, first_ring: np.ndarray | None = None) -> np.ndarray:
         """The value from ``values (C, ..., 3, 3)``, the averages at :attr:`cells`.
 
         ``first_ring (C, ..., n_0)``: for rings, the averages of the first ring's cells (the slope at the pole).
         """
-        exists = self.cells >= 0
-        inner = _stage(values, self.t_inner, self.h_inner, exists)
-        pole = None
-        if self.rings:
-            pole = first_ring.mean(axis=-1)
-        return _stage(inner, self.t_outer, self.h_outer, exists[..., 1], pole)
+        return _value(self, values, first_ring)
+
+    def widened(self, extra: int) -> SimpleNamespace:
+        """The stencil's fields with ``extra`` axes after the first, to meet values of more cells at once."""
+
+        def widen(a, trailing):
+            a = np.asarray(a)
+            return a.reshape(a.shape[:1] + (1,) * extra + a.shape[1 : 1 + trailing])
+
+        return SimpleNamespace(
+            cells=widen(self.cells, 2),
+            t_inner=widen(self.t_inner, 1),
+            t_outer=widen(self.t_outer, 0),
+            h_inner=widen(self.h_inner, 2),
+            h_outer=widen(self.h_outer, 1),
+            rings=self.rings,
+        )
+
+
+def _value(stencil, values, first_ring):
+    exists = stencil.cells >= 0
+    inner = _stage(values, stencil.t_inner, stencil.h_inner, exists)
+    pole = first_ring.mean(axis=-1) if stencil.rings else None
+    return _stage(inner, stencil.t_outer, stencil.h_outer, exists[..., 1], pole)
 
 
 def linear(brdf: np.ndarray, incident, outgoing, wi: np.ndarray, wo: np.ndarray, both: bool = True) -> np.ndarray:
@@ -166,24 +186,10 @@ def _linear(brdf, incident, outgoing, wi, wo, both):
         co = np.maximum(so.cells, 0).reshape(so.cells.shape[:1] + (1,) * extra + (3, 3))
         values = table[:, np.maximum(rows, 0)[..., None, None], co]
         first = table[:, np.maximum(rows, 0)][..., so.first_ring] if so.rings else None
-        return _Broadcast(so, extra).value(values, first)
+        return _value(so.widened(extra), values, first)
 
-    if not (both and isinstance(incident, (ShirleyChiu, _Rings))):  # collimated: the nearest direction
+    if not (both and isinstance(incident, (ShirleyChiu, Rings))):  # collimated: the nearest direction
         return over_outgoing(incident.cell_of(wi)).T
     si = Stencil(incident, wi)
     first = over_outgoing(np.broadcast_to(si.first_ring, (len(wi), len(si.first_ring)))) if si.rings else None
     return si.value(over_outgoing(si.cells.reshape(len(wi), 3, 3)), first).T
-
-
-class _Broadcast:
-    """A stencil's fields with ``extra`` axes inserted after the first, to meet values of more cells."""
-
-    def __init__(self, stencil: Stencil, extra: int):
-        def widen(a, trailing):
-            return a.reshape(a.shape[:1] + (1,) * extra + a.shape[1 : 1 + trailing])
-
-        self.cells = widen(stencil.cells, 2)
-        self.t_inner, self.t_outer = widen(stencil.t_inner, 1), widen(stencil.t_outer, 0)
-        self.h_inner, self.h_outer = widen(np.asarray(stencil.h_inner), 2), widen(stencil.h_outer, 1)
-        self.rings = stencil.rings
-        self.value = lambda values, first_ring=None: Stencil.value(self, values, first_ring)

@@ -65,7 +65,7 @@ def tensor_file(fields: dict) -> bytes:
     arrays = {}
     for name, value in fields.items():
         value = np.frombuffer(value.encode(), np.uint8) if isinstance(value, str) else np.ascontiguousarray(value)
-        arrays[name] = value.astype(value.dtype.newbyteorder("<"))
+        arrays[name] = value.astype(value.dtype.newbyteorder("<"))  # the native dtype on little-endian hosts
     head = b"tensor_file\0" + struct.pack("<BBI", 1, 0, len(arrays))
     position = len(head) + sum(2 + len(k.encode()) + 11 + 8 * v.ndim for k, v in arrays.items())
     offsets = {}
@@ -76,7 +76,7 @@ def tensor_file(fields: dict) -> bytes:
     out = bytearray(head)
     for name, value in arrays.items():
         out += struct.pack("<H", len(name.encode())) + name.encode()
-        out += struct.pack("<HBQ", value.ndim, _DTYPES[np.dtype(value.dtype.str.replace("<", "="))], offsets[name])
+        out += struct.pack("<HBQ", value.ndim, _DTYPES[value.dtype], offsets[name])
         out += struct.pack(f"<{value.ndim}Q", *value.shape)
     for name, value in arrays.items():
         out += b"\0" * (offsets[name] - len(out)) + value.tobytes()
