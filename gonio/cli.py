@@ -14,7 +14,9 @@ import copy
 import itertools
 import os
 import re
+import signal
 import sys
+import threading
 import time
 import tomllib
 import warnings
@@ -25,7 +27,7 @@ import numpy as np
 from . import cli_models as models_commands
 from . import compare as cmp
 from .checkpoint import partial_path
-from .errors import GonioError, GonioWarning
+from .errors import GonioError, GonioWarning, Interrupted
 from .export import FORMATS, export
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, Heightfield
 from .mesh import build_tile
@@ -111,7 +113,7 @@ def _run_arguments(p: argparse.ArgumentParser, outputs: str, interrupted: str) -
     p.add_argument("--seed", type=_non_negative_int, help="random seed of the rays (overrides the scene)")
     p.add_argument("--overwrite", action="store_true", help=f"replace {outputs}")
     p.add_argument("--resume", action="store_true", help=f"continue {interrupted}")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary: warnings and errors alone")
     p.add_argument("--scheduler", help=SCHEDULER_HELP)
 
 
@@ -332,11 +334,12 @@ def _cmd_simulate(args) -> int:
             overwrite=args.overwrite,
             scheduler=args.scheduler,
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         _interrupted([output])
-        return 130
+        return _exit_code(err)
     seconds = time.perf_counter() - start
-    print_run(table, scene, output, seconds, _executor(args.scheduler, scene), kept)
+    if not args.quiet:  # quiet: warnings and errors alone
+        print_run(table, scene, output, seconds, _executor(args.scheduler, scene), kept)
     return 0
 
 
@@ -414,10 +417,12 @@ def _cmd_sweep(args) -> int:
             args.overwrite,
             args.scheduler,
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         _interrupted(outputs)
-        return 130
+        return _exit_code(err)
     seconds = time.perf_counter() - start
+    if args.quiet:  # warnings and errors alone
+        return 0
     tables = [finished[k] if k in finished else traced[todo.index(k)] for k in range(len(scenes))]
     kept = f" ({len(finished)} finished before)" if finished else ""
     print(f"sweep of {len(tables)} scenes{kept} on {_executor(args.scheduler, scenes[0])}: {seconds:.2f} s")
@@ -451,6 +456,14 @@ def _cmd_lookup(args) -> int:
     f, s = table.eval(args.wi, args.wo, args.interpolation), table.stderr_at(args.wi, args.wo)
     surface = table.stderr_at(args.wi, args.wo, "surface") if table.has_surface_error else np.full_like(s, np.nan)
     i, j = int(table.incident.cell_of(args.wi)), int(table.outgoing.cell_of(args.wo))
+    if not table.stats["done"][i]:
+        done = int(table.stats["done"].sum())
+        why = "an interrupted run: resume it" if not table.complete else "outside the run's [incident] theta"
+        raise GonioError(
+            f"incident cell {i} (theta {np.degrees(table.incident.theta_center[i]):.1f}, phi "
+            f"{np.degrees(table.incident.phi_center[i]):.1f} deg) is not in the table, which holds {done} of "
+            f"{table.incident.n} incident cells ({why})"
+        )
     if args.json:
         print(
             json_text(
@@ -485,7 +498,27 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _exit_code(err: KeyboardInterrupt) -> int:
+    """128 + the signal that stopped the run: 130 for Ctrl-C, 143 for SIGTERM."""
+    return err.exit_code if isinstance(err, Interrupted) else 130
+
+
+def _terminate(signum, frame):
+    raise Interrupted(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The command line: exit codes 0, 1 (internal error), 2 (bad input), 128 + signal (interrupted)."""
+    if threading.current_thread() is not threading.main_thread():
+        return _main(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)  # like Ctrl-C (a run sets its own handler while it traces)
+    try:
+        return _main(argv)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         commands = {
@@ -507,9 +540,9 @@ def main(argv: list[str] | None = None) -> int:
     except GonioError as err:
         print(f"gonio: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         print("gonio: interrupted", file=sys.stderr)
-        return 130
+        return _exit_code(err)
     except MemoryError as err:  # what the estimate before allocating did not foresee (a huge image, say)
         print(f"gonio: error: out of memory ({err or 'allocation failed'}); try a smaller scene", file=sys.stderr)
         return 2

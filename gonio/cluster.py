@@ -114,7 +114,9 @@ def on_dask(runs, jobs, client, stop: threading.Event):
         finished = as_completed(futures, loop=client.loop)
         while not finished.is_empty():
             if stop.is_set():
-                raise KeyboardInterrupt
+                from .run import interruption
+
+                raise interruption(stop)
             if not finished.has_ready():
                 time.sleep(POLL)
                 continue

@@ -10,6 +10,18 @@ class GonioError(ValueError):
     """
 
 
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by a signal: Ctrl-C (SIGINT) or a scheduler's SIGTERM. The exit code is 128 + the signal."""
+
+    def __init__(self, signum: int = 2):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
 class GonioWarning(UserWarning):
     """Something the user should know, though the run can go on (the CLI prints it as one line)."""
 

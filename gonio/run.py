@@ -24,7 +24,9 @@ the order in which units finish.
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import math
+import os
 import signal
 import threading
 import warnings
@@ -38,7 +40,7 @@ from tqdm import tqdm
 
 from .checkpoint import TableWriter, partial_path
 from .effects import Optics
-from .errors import GonioError, GonioWarning
+from .errors import GonioError, GonioWarning, Interrupted
 from .estimate import Estimates, Moments
 from .mesh import build_tile
 from .plan import check_memory, make_plan, resolve_threads
@@ -325,7 +327,7 @@ def simulate_many(
                     runs[r].finish()
                 bar.update()
                 if stop.is_set():
-                    raise KeyboardInterrupt
+                    raise interruption(stop)
     finally:
         for run in runs:
             run.close()
@@ -334,14 +336,18 @@ def simulate_many(
     return [run.table for run in runs]
 
 
+STOPPING = (signal.SIGINT, signal.SIGTERM)  # Ctrl-C, and what batch schedulers send before SIGKILL
+
+
 @contextmanager
 def _sigint_sets(stop: threading.Event):
-    """While running, Ctrl-C sets ``stop`` rather than raising wherever the main thread is.
+    """While running, Ctrl-C (or SIGTERM) sets ``stop`` rather than raising wherever the main thread is.
 
     A KeyboardInterrupt raised inside a weakref or GC callback is printed and
     lost, and the run would go on; instead the cells in flight end at their
-    next batch and the run raises KeyboardInterrupt where it stores results.
-    A second Ctrl-C raises at once.
+    next batch and the run raises :class:`Interrupted` where it stores
+    results, naming the signal (:func:`interruption`). A second signal
+    raises at once.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -349,14 +355,21 @@ def _sigint_sets(stop: threading.Event):
 
     def handler(signum, frame):
         if stop.is_set():
-            raise KeyboardInterrupt
+            raise Interrupted(signum)
+        stop.signum = signum
         stop.set()
 
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {s: signal.signal(s, handler) for s in STOPPING}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, old in previous.items():
+            signal.signal(s, old)
+
+
+def interruption(stop: threading.Event) -> Interrupted:
+    """The exception a run stopped by ``stop`` ends with: the signal that set it (SIGINT if none did)."""
+    return Interrupted(getattr(stop, "signum", signal.SIGINT))
 
 
 def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, stop: threading.Event):
@@ -391,7 +404,7 @@ def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, 
                 try:
                     result = future.result()
                 except Cancelled:
-                    raise KeyboardInterrupt from None
+                    raise interruption(stop) from None
                 yield r, result
                 key = (r, job.realisation)
                 pending[key] -= 1
@@ -413,6 +426,17 @@ def written_for(table: BRDFTable, scene: Scene) -> bool:
 def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> None:
     """Refuse, before anything is traced or written, what would lose or mix up results."""
     tmp = partial_path(output)
+    for path in (output, tmp):
+        if path.is_dir():
+            raise GonioError(f"output {str(path)!r} is a directory; give a file name (--overwrite never replaces one)")
+    _check_directory(output)
+    for name, source in _inputs(scene):
+        if source in (output.resolve(), tmp.resolve()):
+            raise GonioError(f"output {str(output)!r} is the run's {name} {str(source)!r}; choose another name")
+    if _held(tmp):
+        raise GonioError(
+            f"{str(tmp)!r} is being written by another running gonio; wait for it or choose another output"
+        )
     if output.exists() and not overwrite:
         raise GonioError(f"output {str(output)!r} exists; pass --overwrite to replace it")
     if resume:
@@ -424,6 +448,42 @@ def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> 
         raise GonioError(
             f"{str(tmp)!r} holds an interrupted run; pass --resume to continue it or --overwrite to start again"
         )
+
+
+def _check_directory(output: Path) -> None:
+    """The output's directory exists and is writable, or can be created: its first existing ancestor can."""
+    existing = output.parent
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise GonioError(f"cannot write {str(output)!r}: {str(existing)!r} is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise GonioError(f"cannot write in {str(existing)!r} (permission denied); choose another output")
+
+
+def _inputs(scene: Scene) -> list[tuple[str, Path]]:
+    """The files a run reads: its scene and its surface's file, resolved."""
+    files = []
+    if not scene.source.startswith("<"):
+        files.append(("scene file", Path(scene.source).resolve()))
+    if scene.surface.get("path"):
+        files.append(("surface file", Path(scene.surface["path"]).resolve()))
+    return files
+
+
+def _held(path: Path) -> bool:
+    """Whether another process has ``path`` open to write (HDF5 takes an exclusive lock on it, flock)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
 
 
 def _open_writer(output: Path, table: BRDFTable, resume: bool, template: Moments | None) -> TableWriter:

@@ -83,7 +83,7 @@ def test_kill_9_then_resume_gives_the_uninterrupted_table(tmp_path, figure):
     assert not partial.complete
 
     done = subprocess.run(
-        [sys.executable, "-m", "gonio", "simulate", "s.toml", "-o", "t.h5", "--quiet", "--resume", "--threads", "2"],
+        [sys.executable, "-m", "gonio", "simulate", "s.toml", "-o", "t.h5", "--resume", "--threads", "2"],
         cwd=tmp_path,
         capture_output=True,
         text=True,

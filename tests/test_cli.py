@@ -24,7 +24,7 @@ def small_scene(scene_path, rays=2000, **surface):
 
 
 def test_default_scene_writes_outputs_default(in_tmp, capsys):
-    assert main(["simulate", "--rays", "500", "--quiet"]) == 0
+    assert main(["simulate", "--rays", "500"]) == 0
     out = capsys.readouterr().out
     assert (in_tmp / "outputs" / "default.h5").exists()
     assert "albedo" in out

@@ -79,7 +79,7 @@ def test_sweep_on_a_local_cluster_writes_one_table_per_point(in_tmp, capsys):
         "[incident]\nresolution = 2\n[receiver]\nresolution = 6\n[simulation]\nrays_per_cell = 4000\n"
     )
     (in_tmp / "out").mkdir()
-    args = ["sweep", "s.toml", "--vary", "surface.alpha=0.1,0.6", "-o", "out", "--quiet"]
+    args = ["sweep", "s.toml", "--vary", "surface.alpha=0.1,0.6", "-o", "out"]  # not quiet: the summary is read
     assert main([*args, "--scheduler", "local:2"]) == 0
     out = capsys.readouterr().out
     paths = [in_tmp / "out" / f"s_surface.alpha={a}.h5" for a in ("0.1", "0.6")]
@@ -149,7 +149,7 @@ def test_an_interrupted_sweep_keeps_finished_tables_and_resumes(in_tmp, capsys, 
     )
     (in_tmp / "full").mkdir()
     (in_tmp / "cut").mkdir()
-    vary = ["--vary", "surface.alpha=0.2,0.5", "--quiet"]
+    vary = ["--vary", "surface.alpha=0.2,0.5"]  # not quiet: the summary is read
     assert main(["sweep", "s.toml", "-o", "full", *vary]) == 0
     real_store, stored = sim._store, []
 

@@ -1,0 +1,121 @@
+"""Faults from outside gonio: paths that cannot be written, signals, incomplete tables, and what quiet means."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+import gonio.run
+from gonio import BRDFTable, Heightfield
+from gonio.cli import main
+
+from .conftest import one_line_error
+from .test_cli import small_scene
+
+
+@pytest.fixture
+def no_tracing(monkeypatch):
+    """Fails a test that builds a tracer: refusals come before any tracing."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("traced before refusing")
+
+    monkeypatch.setattr(gonio.run, "Tracer", refuse)
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_tracing(in_tmp, capsys, no_tracing):
+    scene = small_scene(in_tmp / "s.toml")
+    np.save(in_tmp / "h.npy", Heightfield.gaussian(resolution=32, correlation_length=0.25, alpha=0.4).height)
+    (in_tmp / "h.toml").write_text('[surface]\ngenerator = "file"\npath = "h.npy"\n')
+    (in_tmp / "out").mkdir()
+    (in_tmp / "afile").write_text("")
+    cases = [
+        (["simulate", str(scene), "-o", "out", "--overwrite"], "is a directory; give a file name"),
+        (["simulate", str(scene), "-o", "afile/t.h5"], "'afile' is a file"),
+        (["simulate", str(scene), "-o", "s.toml", "--overwrite"], "is the run's scene file"),
+        (["simulate", "h.toml", "-o", "h.npy", "--overwrite"], "is the run's surface file"),
+    ]
+    for argv, message in cases:
+        err = one_line_error(capsys, main([*argv, "--quiet"]))
+        assert message in err, err
+    assert sorted(p.name for p in in_tmp.iterdir()) == ["afile", "h.npy", "h.toml", "out", "s.toml"]
+    assert list((in_tmp / "out").iterdir()) == []
+
+
+def test_sigterm_stops_like_ctrl_c_and_a_running_output_is_not_taken(in_tmp, capsys):
+    """A real SIGTERM to a running gonio: exit 143, the finished cells kept, how to resume said; meanwhile a
+    second gonio asked for the same output is told that another one is writing it."""
+    scene = small_scene(in_tmp / "s.toml", rays=400_000)
+    partial = in_tmp / "t.h5.partial"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "gonio", "simulate", "s.toml", "-o", "t.h5", "--quiet", "--threads", "1"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (partial.exists() and gonio.run._held(partial)):
+        time.sleep(0.05)
+    err = one_line_error(capsys, main(["simulate", str(scene), "-o", "t.h5", "--overwrite", "--quiet"]))
+    assert "is being written by another running gonio" in err
+    while time.monotonic() < deadline and _done(partial) == 0:  # a cell finished: there is something to keep
+        time.sleep(0.05)
+    run.send_signal(signal.SIGTERM)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 143
+    assert "Traceback" not in err
+    said = [line for line in err.strip().splitlines() if not line.startswith("gonio: warning:")]
+    assert len(said) == 1
+    assert "finished incident cells kept in t.h5.partial (rerun with --resume)" in said[0]
+    kept = BRDFTable.load(partial)
+    assert not kept.complete
+    assert 0 < kept.stats["done"].sum() < 9
+    assert not (in_tmp / "t.h5").exists()
+
+
+def _done(partial) -> int:
+    """Cells a running gonio has finished in its partial file (read past the writer's lock)."""
+    try:
+        with h5py.File(partial, "r", locking=False) as f:
+            return int(f["stats/done"][()].sum())
+    except OSError:  # caught mid-write: look again
+        return 0
+
+
+def test_lookup_in_a_cell_an_interrupted_run_has_not_reached_says_so(in_tmp, capsys, monkeypatch):
+    scene = small_scene(in_tmp / "s.toml")
+    real_store, stored = gonio.run._store, []
+
+    def store_then_interrupt(table, cell, estimates, moments):
+        real_store(table, cell, estimates, moments)
+        stored.append(cell)
+        if len(stored) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(gonio.run, "_store", store_then_interrupt)
+    assert main(["simulate", str(scene), "-o", "p.h5", "--quiet", "--threads", "1"]) == 130
+    capsys.readouterr()
+    table = BRDFTable.load(in_tmp / "p.h5.partial")
+    missing = int(np.flatnonzero(~table.stats["done"])[0])
+    theta, phi = np.degrees(table.incident.theta_center[missing]), np.degrees(table.incident.phi_center[missing])
+    argv = ["lookup", str(in_tmp / "p.h5.partial"), "--wi", f"{theta},{phi}", "--wo", "30,180"]
+    err = one_line_error(capsys, main(argv))
+    assert f"incident cell {missing}" in err
+    assert f"holds {int(table.stats['done'].sum())} of 9 incident cells (an interrupted run: resume it)" in err
+    wi = table.incident.centers[missing]
+    assert np.isnan(table.eval(wi, np.array([0.0, 0.0, 1.0]))).all()  # the API keeps its documented nan
+
+
+def test_quiet_prints_nothing_but_warnings_and_errors(in_tmp, capsys):
+    scene = small_scene(in_tmp / "s.toml")
+    assert main(["simulate", str(scene), "-o", "t.h5", "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert all(line.startswith("gonio: warning:") for line in err.splitlines())
+    assert main(["simulate", str(scene), "-o", "u.h5"]) == 0
+    out, _ = capsys.readouterr()
+    assert "accuracy: largest relative standard error" in out
+    assert not any(line.startswith("error") for line in out.splitlines())  # only errors say error
