@@ -14,14 +14,18 @@ and an atomic rename.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import resource
+import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
 
+from .errors import StorageError
 from .table import FORMAT, FORMAT_VERSION
 
 if TYPE_CHECKING:
@@ -75,41 +79,20 @@ class TableWriter:
             self.moments = moments
             return
         self.tmp.parent.mkdir(parents=True, exist_ok=True)
-        self.file = f = h5py.File(self.tmp, "w")
-        f.attrs.update(
-            format=FORMAT,
-            format_version=FORMAT_VERSION,
-            gonio_version=table.version,
-            created=table.created,
-            units="1/sr",
-            scene=table.scene,
-            complete=False,
-        )
-        if table.plan:
-            f.attrs["plan"] = table.plan
-        f.attrs["symmetry"] = table.symmetry
-        f.attrs["warnings"] = json.dumps(table.warnings)
-        f.attrs["surface_error"] = json.dumps(table.surface_error)
-        # Every dataset contiguous and written in full now: later writes change no metadata.
-        for name, values in _per_cell(table).items():
-            f.create_dataset(name, data=np.zeros_like(values))
-        channels = table.channels
-        f["channels"] = channels.astype(h5py.string_dtype()) if channels.dtype.kind in "UO" else channels
-        for name, part in (("incident", table.incident), ("outgoing", table.outgoing)):
-            g = f.create_group(name)
-            g.attrs["scheme"] = part.scheme
-            named = isinstance(part.resolution[0], str)  # a Klems basis
-            g.attrs["resolution"] = part.resolution[0] if named else np.asarray(part.resolution, dtype=np.int64)
-            for key, values in part.arrays().items():
-                g[key] = values
-        for name, values in table.stats.items():
-            f.create_dataset(f"stats/{name}", data=np.zeros_like(values))
-        if moments is not None:
-            n_in = table.incident.n
-            f.create_dataset("accumulated/sums", data=np.zeros((2, n_in, moments.vector().size)))
-            f.create_dataset("accumulated/folded", data=np.zeros(n_in, np.int64))
+        per_cell = _per_cell(table)
+        with h5py.File(f"{self.tmp}.sizing", "w", driver="core", backing_store=False) as trial:
+            _layout(trial, table, per_cell, moments)  # the same file in memory: its exact size
+            size = trial.id.get_filesize()
+        room(self.tmp, size, "nothing was written")
         self.moments = moments  # the shapes of a cell's sums
-        f.flush()
+        try:
+            self.file = h5py.File(self.tmp, "w")
+            _layout(self.file, table, per_cell, moments)
+            self.file.flush()
+        except OSError as err:
+            self.close()
+            self.tmp.unlink(missing_ok=True)
+            raise StorageError(f"cannot write {str(self.tmp)!r}: {cause(err)}; nothing was kept") from None
 
     def done(self) -> np.ndarray:
         """``/stats/done`` of the file being written."""
@@ -128,6 +111,15 @@ class TableWriter:
 
     def write_cell(self, table: BRDFTable, i: int) -> None:
         """Store incident cell ``i`` of ``table``, flush it, then mark it done (a kill between leaves it not done)."""
+        try:
+            self._write_cell(table, i)
+        except OSError as err:
+            raise StorageError(
+                f"cannot write {str(self.tmp)!r}: {cause(err)}; cell {i} is not marked done, the cells before it are "
+                "kept: make room and rerun with --resume"
+            ) from None
+
+    def _write_cell(self, table: BRDFTable, i: int) -> None:
         f = self.file
         for name, values in _per_cell(table).items():
             axis = 1 if name.startswith("surface_batches/") else 0
@@ -162,25 +154,103 @@ class TableWriter:
         return self.moments.from_vector(f["accumulated/sums"][slot, i])
 
     def finish(self, complete: bool = True) -> None:
-        """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file."""
+        """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file.
+
+        The copy is at most the partial file's size; without room for it the
+        copy is not begun (HDF5 may crash closing a file whose writes failed),
+        and the partial file stays, whole, for ``--resume``.
+        """
         self.file.close()
         staging = self.path.with_name(self.path.name + ".staging")
-        with h5py.File(self.tmp, "r") as src, h5py.File(staging, "w") as dst:
-            _compact(src, dst)
-            dst.attrs["complete"] = bool(complete)
-        os.replace(staging, self.path)
+        kept = f"every cell is kept in {str(self.tmp)!r}: make room and rerun with --resume"
+        room(staging, self.tmp.stat().st_size, kept)
+        try:
+            with h5py.File(self.tmp, "r") as src, h5py.File(staging, "w") as dst:
+                _compact(src, dst)
+                dst.attrs["complete"] = bool(complete)
+            os.replace(staging, self.path)
+        except OSError as err:
+            staging.unlink(missing_ok=True)
+            raise StorageError(f"cannot write {str(staging)!r}: {cause(err)}; {kept}") from None
         os.remove(self.tmp)
 
     def close(self) -> None:
         """Close the file if still open; an unfinished file stays as ``NAME.partial``."""
-        if self.file.id.valid:
-            self.file.close()
+        file = getattr(self, "file", None)
+        if file is not None and file.id.valid:
+            with contextlib.suppress(OSError, RuntimeError):  # the writes before failed: nothing more to save
+                file.close()
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _layout(f: h5py.File, table: BRDFTable, per_cell: dict, moments) -> None:
+    """The partial file's attributes and datasets, every one written in full (later writes change no metadata)."""
+    f.attrs.update(
+        format=FORMAT,
+        format_version=FORMAT_VERSION,
+        gonio_version=table.version,
+        created=table.created,
+        units="1/sr",
+        scene=table.scene,
+        complete=False,
+    )
+    if table.plan:
+        f.attrs["plan"] = table.plan
+    f.attrs["symmetry"] = table.symmetry
+    f.attrs["warnings"] = json.dumps(table.warnings)
+    f.attrs["surface_error"] = json.dumps(table.surface_error)
+    # Every dataset contiguous and written in full now: later writes change no metadata.
+    for name, values in per_cell.items():
+        f.create_dataset(name, data=np.zeros_like(values))
+    channels = table.channels
+    f["channels"] = channels.astype(h5py.string_dtype()) if channels.dtype.kind in "UO" else channels
+    for name, part in (("incident", table.incident), ("outgoing", table.outgoing)):
+        g = f.create_group(name)
+        g.attrs["scheme"] = part.scheme
+        named = isinstance(part.resolution[0], str)  # a Klems basis
+        g.attrs["resolution"] = part.resolution[0] if named else np.asarray(part.resolution, dtype=np.int64)
+        for key, values in part.arrays().items():
+            g[key] = values
+    for name, values in table.stats.items():
+        f.create_dataset(f"stats/{name}", data=np.zeros_like(values))
+    if moments is not None:
+        n_in = table.incident.n
+        f.create_dataset("accumulated/sums", data=np.zeros((2, n_in, moments.vector().size)))
+        f.create_dataset("accumulated/folded", data=np.zeros(n_in, np.int64))
+
+
+def room(path: Path, nbytes: int, kept: str) -> None:
+    """Refuse to begin a file of about ``nbytes`` where the file system or the process limit has no room for it."""
+    need = int(nbytes * 1.02) + (1 << 13)  # and HDF5's metadata
+    free = shutil.disk_usage(path.parent).free
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    if need > free:
+        raise StorageError(
+            f"cannot write {str(path)!r}: it needs up to {_mib(need)}, {_mib(free)} are free there; {kept}"
+        )
+    if limit != resource.RLIM_INFINITY and need > limit:
+        raise StorageError(
+            f"cannot write {str(path)!r}: it needs up to {_mib(need)}, files may hold {_mib(limit)}; {kept}"
+        )
+
+
+def cause(err: OSError) -> str:
+    """What an OSError says, without HDF5's record of the call: "No space left on device (errno 28)"."""
+    errno = err.errno if err.errno is not None else getattr(err, "args", [None])[0]
+    text = str(err)
+    for known in ("No space left on device", "File too large", "Disk quota exceeded", "Input/output error"):
+        if known in text:
+            return f"{known.lower()} (errno {errno})" if isinstance(errno, int) else known.lower()
+    return (err.strerror or text.splitlines()[0]).strip()
+
+
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.2f} MiB"
 
 
 def _put(dataset: h5py.Dataset, axes, index, values) -> None:

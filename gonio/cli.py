@@ -27,7 +27,7 @@ import numpy as np
 from . import cli_models as models_commands
 from . import compare as cmp
 from .checkpoint import partial_path
-from .errors import GonioError, GonioWarning, Interrupted
+from .errors import GonioError, GonioWarning, Interrupted, StorageError
 from .export import FORMATS, export
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, Heightfield
 from .mesh import build_tile
@@ -508,14 +508,29 @@ def _terminate(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The command line: exit codes 0, 1 (internal error), 2 (bad input), 128 + signal (interrupted)."""
+    """The command line: exit codes 0, 1 (internal error), 2 (bad input), 3 (a file could not be stored: no
+    space, quota, file too large, I/O error), 128 + signal (interrupted)."""
     if threading.current_thread() is not threading.main_thread():
         return _main(argv)
     previous = signal.signal(signal.SIGTERM, _terminate)  # like Ctrl-C (a run sets its own handler while it traces)
+    hook, sys.unraisablehook = sys.unraisablehook, _quiet_h5py(sys.unraisablehook)
     try:
         return _main(argv)
     finally:
         signal.signal(signal.SIGTERM, previous)
+        sys.unraisablehook = hook
+
+
+def _quiet_h5py(hook):
+    """An unraisable-exception hook that drops h5py's complaints on freeing objects of a file whose writes
+    failed (said already, as one line), and passes on anything else."""
+
+    def quiet(unraisable):
+        if "h5py" in repr(unraisable.object) or "h5py" in str(getattr(unraisable, "err_msg", "")):
+            return
+        hook(unraisable)
+
+    return quiet
 
 
 def _main(argv: list[str] | None) -> int:
@@ -540,6 +555,9 @@ def _main(argv: list[str] | None) -> int:
     except GonioError as err:
         print(f"gonio: error: {err}", file=sys.stderr)
         return 2
+    except StorageError as err:
+        print(f"gonio: error: {err}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt as err:
         print("gonio: interrupted", file=sys.stderr)
         return _exit_code(err)

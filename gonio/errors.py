@@ -10,6 +10,14 @@ class GonioError(ValueError):
     """
 
 
+class StorageError(Exception):
+    """The machine around gonio failed to store a file: no space, quota, file too large, I/O error.
+
+    The command line prints the message (the file, the cause, what became of
+    the run's checkpoint) as one line and exits with code 3.
+    """
+
+
 class Interrupted(KeyboardInterrupt):
     """A run stopped by a signal: Ctrl-C (SIGINT) or a scheduler's SIGTERM. The exit code is 128 + the signal."""
 

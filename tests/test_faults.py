@@ -1,5 +1,6 @@
 """Faults from outside gonio: paths that cannot be written, signals, incomplete tables, and what quiet means."""
 
+import resource
 import signal
 import subprocess
 import sys
@@ -119,3 +120,70 @@ def test_quiet_prints_nothing_but_warnings_and_errors(in_tmp, capsys):
     out, _ = capsys.readouterr()
     assert "accuracy: largest relative standard error" in out
     assert not any(line.startswith("error") for line in out.splitlines())  # only errors say error
+
+
+# -- the file system fails mid-run ---------------------------------------------------------------
+
+
+def _gonio(args, cwd, limit_bytes=None):
+    """gonio in a process of its own; with ``limit_bytes``, under RLIMIT_FSIZE (SIGXFSZ ignored: writes fail EFBIG)."""
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return subprocess.run(
+        [sys.executable, "-m", "gonio", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        preexec_fn=limit if limit_bytes else None,
+        timeout=120,
+    )
+
+
+def _said(err: str) -> list[str]:
+    return [line for line in err.strip().splitlines() if not line.startswith("gonio: warning:")]
+
+
+def test_a_file_size_limit_ends_the_run_in_one_line_with_nothing_half_written(tmp_path):
+    """A real EFBIG: the default table's partial file is larger than the process may write."""
+    done = _gonio(["simulate", "-o", "t.h5", "--rays", "200", "--quiet"], tmp_path, limit_bytes=1_000_000)
+    assert done.returncode == 3, done.stderr
+    said = _said(done.stderr)
+    assert len(said) == 1, done.stderr
+    assert "cannot write 't.h5.partial'" in said[0]
+    assert "files may hold 0.95 MiB; nothing was written" in said[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A tmpfs of 80 KiB (room for a small run's partial file, not for its final copy too), where allowed."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=80k", "tmpfs", str(mount)], capture_output=True).returncode:
+        pytest.skip("this machine does not let tests mount a tmpfs")
+    yield mount
+    subprocess.run(["umount", str(mount)], check=True)
+
+
+def test_a_full_disk_keeps_the_checkpoint_and_resume_finishes_it(small_disk, tmp_path):
+    """No space for the final copy: exit 3, one line, every cell kept; with room made, --resume completes it,
+    and the table is the one an undisturbed run writes."""
+    small_scene(small_disk / "s.toml")
+    done = _gonio(["simulate", "s.toml", "-o", "t.h5", "--quiet"], small_disk)
+    assert done.returncode == 3, done.stderr
+    said = _said(done.stderr)
+    assert len(said) == 1, done.stderr
+    assert "No space" not in said[0] or "errno" in said[0]
+    assert "every cell is kept in 't.h5.partial': make room and rerun with --resume" in said[0]
+    assert sorted(p.name for p in small_disk.iterdir()) == ["s.toml", "t.h5.partial"]
+    subprocess.run(["mount", "-o", "remount,size=400k", str(small_disk)], check=True)
+    assert _gonio(["simulate", "s.toml", "-o", "t.h5", "--quiet", "--resume"], small_disk).returncode == 0
+    small_scene(tmp_path / "s.toml")
+    assert _gonio(["simulate", "s.toml", "-o", "u.h5", "--quiet"], tmp_path).returncode == 0
+    resumed, undisturbed = BRDFTable.load(small_disk / "t.h5"), BRDFTable.load(tmp_path / "u.h5")
+    assert resumed.complete
+    np.testing.assert_array_equal(resumed.brdf, undisturbed.brdf)
+    np.testing.assert_array_equal(resumed.stderr, undisturbed.stderr)
