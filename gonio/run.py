@@ -28,6 +28,7 @@ import fcntl
 import math
 import os
 import signal
+import tempfile
 import threading
 import warnings
 from collections import Counter
@@ -457,8 +458,12 @@ def _check_directory(output: Path) -> None:
         existing = existing.parent
     if not existing.is_dir():
         raise GonioError(f"cannot write {str(output)!r}: {str(existing)!r} is a file, not a directory")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise GonioError(f"cannot write in {str(existing)!r} (permission denied); choose another output")
+    try:
+        with tempfile.TemporaryFile(dir=existing):  # a real try: permissions, read-only mounts, /proc
+            pass
+    except OSError as err:
+        reason = (err.strerror or str(err)).lower()
+        raise GonioError(f"cannot write in {str(existing)!r} ({reason}); choose another output") from None
 
 
 def _inputs(scene: Scene) -> list[tuple[str, Path]]:
