@@ -21,14 +21,16 @@ import re
 import threading
 import time
 import uuid
+import warnings
 from collections import OrderedDict
 
-from .errors import GonioError
+from .errors import GonioError, GonioWarning, StorageError
 from .mesh import build_tile
 from .scene import Scene
 from .tracer import Tracer
 
 POLL = 0.05  # seconds between looks at finished tasks and at Ctrl-C
+NO_WORKERS = 30.0  # seconds with no worker after which a run stops (its finished cells kept)
 KEEP = 2  # Embree scenes a worker keeps (a sweep moves through its points in order)
 _tracers: OrderedDict[str, Tracer] = OrderedDict()
 _lock = threading.Lock()
@@ -98,7 +100,7 @@ def on_dask(runs, jobs, client, stop: threading.Event):
     """
     from dask.distributed import as_completed
 
-    scenes = [client.scatter(run.scene.to_toml(), broadcast=True) for run in runs]
+    scenes = [run.scene.to_toml() for run in runs]  # a few KiB, in each task: a scattered copy dies with its worker
     token = uuid.uuid4().hex[:12]  # keys unique to this run on a shared scheduler
     futures = {
         client.submit(
@@ -110,6 +112,7 @@ def on_dask(runs, jobs, client, stop: threading.Event):
         ): r
         for k, (r, job) in enumerate(jobs)
     }
+    alone_since = None  # when the cluster was last seen without a worker
     try:
         finished = as_completed(futures, loop=client.loop)
         while not finished.is_empty():
@@ -119,9 +122,49 @@ def on_dask(runs, jobs, client, stop: threading.Event):
                 raise interruption(stop)
             if not finished.has_ready():
                 time.sleep(POLL)
+                alone_since = _check_workers(client, alone_since)
                 continue
             for future in finished.next_batch(block=False):
                 yield futures[future], future.result()
+        rescheduled = _rescheduled(client, [future.key for future in futures])
+        if rescheduled:
+            warnings.warn(
+                f"Dask lost a worker: {rescheduled} cell(s) were traced again on the others (the table is the same)",
+                ClusterWarning,
+                stacklevel=2,
+            )
     except BaseException:
         client.cancel(list(futures))
         raise
+
+
+class ClusterWarning(GonioWarning):
+    """Something the Dask cluster did that the user should know of (a lost worker, its cells traced again)."""
+
+
+def _check_workers(client, alone_since: float | None) -> float | None:
+    """The time since which the cluster has had no worker (None while it has some); stop after :data:`NO_WORKERS`."""
+    if client.scheduler_info().get("workers"):
+        return None
+    now = time.monotonic()
+    if alone_since is None:
+        return now
+    if now - alone_since > NO_WORKERS:
+        raise StorageError(
+            f"every Dask worker is lost ({NO_WORKERS:.0f} s without one); the finished cells are kept: rerun with "
+            "--resume (and --scheduler) once workers are back"
+        )
+    return alone_since
+
+
+def _rescheduled(client, keys: list[str]) -> int:
+    """How many of the run's tasks Dask started again after losing the worker that ran them."""
+    wanted = set(keys)
+
+    def count(dask_scheduler=None) -> int:
+        return sum(1 for key, ts in dask_scheduler.tasks.items() if key in wanted and ts.suspicious > 0)
+
+    try:
+        return int(client.run_on_scheduler(count))
+    except Exception:
+        return 0

@@ -1,5 +1,6 @@
 """Faults from outside gonio: paths that cannot be written, signals, incomplete tables, and what quiet means."""
 
+import os
 import resource
 import signal
 import subprocess
@@ -187,3 +188,92 @@ def test_a_full_disk_keeps_the_checkpoint_and_resume_finishes_it(small_disk, tmp
     assert resumed.complete
     np.testing.assert_array_equal(resumed.brdf, undisturbed.brdf)
     np.testing.assert_array_equal(resumed.stderr, undisturbed.stderr)
+
+
+# -- lost Dask workers ------------------------------------------------------------------------
+
+
+def _workers(proc) -> list:
+    """The worker processes of the local cluster a gonio process started."""
+    psutil = pytest.importorskip("psutil")
+    return [p for p in psutil.Process(proc.pid).children(recursive=True) if "spawn_main" in " ".join(p.cmdline())]
+
+
+def _dask_run(tmp_path, no_workers: float | None = None):
+    """``gonio simulate --scheduler local:2`` in a process of its own (``NO_WORKERS`` set first if given)."""
+    small_scene(tmp_path / "s.toml", rays=250_000)
+    setup = "" if no_workers is None else f"import gonio.cluster as c; c.NO_WORKERS = {no_workers}; "
+    code = setup + "import sys; from gonio.cli import main; sys.exit(main(sys.argv[1:]))"
+    argv = ["simulate", "s.toml", "-o", "t.h5", "--quiet", "--scheduler", "local:2"]
+    return subprocess.Popen([sys.executable, "-c", code, *argv], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+
+
+def _when_a_cell_is_done(proc, partial, timeout=90):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not (partial.exists() and _done(partial) > 0):
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.05)
+    workers = _workers(proc)
+    assert len(workers) == 2
+    return workers
+
+
+def test_a_lost_dask_worker_costs_its_cells_again_and_the_table_is_the_same(tmp_path, figure):
+    pytest.importorskip("distributed")
+    proc = _dask_run(tmp_path)
+    workers = _when_a_cell_is_done(proc, tmp_path / "t.h5.partial")
+    workers[0].kill()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    lost = [line for line in err.splitlines() if "Dask lost a worker" in line]
+    assert len(lost) == 1
+    assert "cell(s) were traced again on the others" in lost[0]
+    figure("lost Dask worker", lost[0])
+    small_scene(tmp_path / "r.toml", rays=250_000)
+    assert _gonio(["simulate", "r.toml", "-o", "r.h5", "--quiet"], tmp_path).returncode == 0
+    traced, undisturbed = BRDFTable.load(tmp_path / "t.h5"), BRDFTable.load(tmp_path / "r.h5")
+    np.testing.assert_array_equal(traced.brdf, undisturbed.brdf)
+    np.testing.assert_array_equal(traced.stderr, undisturbed.stderr)
+
+
+def test_when_every_dask_worker_is_lost_the_run_stops_resumably_in_one_line(tmp_path):
+    """A scheduler and one worker without a nanny (a local cluster's nannies restart killed workers): the worker
+    killed, gonio waits NO_WORKERS seconds for another, then stops with its finished cells kept."""
+    pytest.importorskip("distributed")
+    port = 8700 + os.getpid() % 200
+    address = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "distributed.cli"]
+    scheduler = subprocess.Popen(
+        [*dask[:2], "distributed.cli.dask_scheduler", "--port", str(port), "--no-dashboard"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    worker = subprocess.Popen(
+        [*dask[:2], "distributed.cli.dask_worker", address, "--no-nanny", "--nthreads", "1", "--no-dashboard"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        small_scene(tmp_path / "s.toml", rays=250_000)
+        code = "import gonio.cluster as c; c.NO_WORKERS = 1.0; import sys; from gonio.cli import main; "
+        code += "sys.exit(main(sys.argv[1:]))"
+        argv = ["simulate", "s.toml", "-o", "t.h5", "--quiet", "--scheduler", address]
+        proc = subprocess.Popen([sys.executable, "-c", code, *argv], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+        partial, deadline = tmp_path / "t.h5.partial", time.monotonic() + 90
+        while time.monotonic() < deadline and not (partial.exists() and _done(partial) > 0):
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.05)
+        worker.kill()
+        _, err = proc.communicate(timeout=120)
+    finally:
+        for helper in (worker, scheduler):
+            helper.kill()
+            helper.wait()
+    assert proc.returncode == 3, err
+    said = _said(err)
+    assert len(said) == 1, err
+    assert "every Dask worker is lost" in said[0]
+    assert "rerun with --resume" in said[0]
+    kept = BRDFTable.load(partial)
+    assert 0 < kept.stats["done"].sum() < 9
+    assert _gonio(["simulate", "s.toml", "-o", "t.h5", "--quiet", "--resume"], tmp_path).returncode == 0
