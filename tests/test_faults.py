@@ -1,5 +1,6 @@
 """Faults from outside gonio: paths that cannot be written, signals, incomplete tables, and what quiet means."""
 
+import json
 import os
 import resource
 import signal
@@ -121,6 +122,11 @@ def test_quiet_prints_nothing_but_warnings_and_errors(in_tmp, capsys):
     out, _ = capsys.readouterr()
     assert "accuracy: largest relative standard error" in out
     assert not any(line.startswith("error") for line in out.splitlines())  # only errors say error
+    assert main(["simulate", str(scene), "-o", "v.h5", "--json", "--quiet"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["output"] == "v.h5"
+    assert summary["complete"]
+    assert summary["cells_done"] == 9
 
 
 # -- the file system fails mid-run ---------------------------------------------------------------
