@@ -125,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="output HDF5 file (default: outputs/<scene name>.h5)")
     _run_arguments(p, "an existing output", "an interrupted run of the same scene")
     p.add_argument("--json", action="store_true", help="the summary as JSON on stdout (what gonio info --json says)")
+    p.add_argument("--report", action="store_true", help="write the table's HTML page beside it (gonio report)")
 
     p = sub.add_parser("sweep", help="one table per value of scene keys, over one executor")
     p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
@@ -194,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
 
     for name, text in (
+        ("report", "one self-contained HTML page of a table: scene, energy, lobes, accuracy, cost (and a model)"),
         ("plot", "figure of one incident cell: hemisphere, slices, lobe, albedo (and a model if given)"),
         ("compare", "an analytic model against a table, projected onto its cells"),
         ("fit", "least-squares fit of a model family to a table"),
@@ -222,6 +224,10 @@ def build_parser() -> argparse.ArgumentParser:
             group.add_argument(f"--{param.replace('_', '-')}", dest=f"param_{param}", type=float, metavar="X")
         if name == "plot":
             p.add_argument("-o", "--output", type=_figure_file, required=True, help="figure file (.png, .pdf, .svg)")
+            continue
+        if name == "report":
+            p.add_argument("-o", "--output", help="HTML file to write (default: beside the table, TABLE.html)")
+            p.add_argument("--overwrite", action="store_true", help="replace an existing output")
             continue
         p.add_argument("-o", "--output", type=_figure_file, help="figure file (.png, .pdf, .svg)")
         p.add_argument("--json", action="store_true", help="machine-readable output")
@@ -403,6 +409,7 @@ def _main(argv: list[str] | None) -> int:
             "export": _cmd_export,
             "surface": _cmd_surface,
             "plot": models_commands.plot,
+            "report": models_commands.report,
             "compare": models_commands.compare,
             "fit": models_commands.fit,
         }

@@ -1,4 +1,4 @@
-"""Command line, the commands that set a table against analytic models: ``gonio plot | compare | fit``.
+"""Command line, the commands that show a table (against a model if asked): ``gonio plot | compare | fit | report``.
 
 Their options are built in :func:`gonio.cli.build_parser`; no physics here
 (:mod:`gonio.compare`, :mod:`gonio.fitting`).
@@ -172,4 +172,26 @@ def _compare_tables(args) -> int:
         return 0
     print(f"{args.other}: {what}")
     print_comparison(c, table, seconds)
+    return 0
+
+
+def report(args) -> int:
+    """``gonio report``: the table's page (:mod:`gonio.report`), with a model's comparison if one is named."""
+    from pathlib import Path
+
+    from .export import write_atomically
+    from .report import report_html
+
+    table = BRDFTable.load(args.table)
+    channel = _channel(table, args.channel)
+    comparison = None
+    if args.model is not None:
+        comparison = _compare(table, cmp.build(args.model, _model_params(args)), args, channel)
+    elif _model_params(args):
+        raise GonioError("model parameters need --model")
+    output = Path(args.output) if args.output else Path(args.table).with_suffix(".html")
+    began = time.perf_counter()
+    page = report_html(table, str(args.table), comparison, channel)
+    write_atomically(output, page.encode("utf-8"), args.overwrite)
+    print(f"wrote {output} ({len(page) / 2**20:.2f} MiB, {time.perf_counter() - began:.1f} s)")
     return 0

@@ -70,6 +70,11 @@ def simulate_command(args) -> int:
         _interrupted([output])
         return exit_code(err)
     seconds = time.perf_counter() - start
+    if args.report:
+        from .export import write_atomically
+        from .report import report_html
+
+        write_atomically(output.with_suffix(".html"), report_html(table, str(output)).encode("utf-8"), True)
     if args.json:
         print(json_text({"output": str(output), "seconds": seconds, **table_info(table)}, indent=2))
     elif not args.quiet:  # quiet: warnings and errors alone

@@ -40,12 +40,24 @@ def export(table, path: Path | str, format: str, overwrite: bool = False) -> Exp
     if not table.complete:
         raise GonioError("the table is incomplete (an interrupted run): resume it before exporting")
     path = Path(path)
+    writable(path, overwrite)
+    payload, notes = FORMATS[format](table, name=path.stem)
+    write_atomically(path, payload.encode("utf-8") if isinstance(payload, str) else payload, overwrite)
+    return Exported(path, format, tuple(notes))
+
+
+def writable(path: Path, overwrite: bool) -> None:
+    """Refuse, before any work, an output that is a directory, or exists without ``overwrite``."""
     if path.is_dir():
         raise GonioError(f"output {str(path)!r} is a directory; give a file name")
     if path.exists() and not overwrite:
         raise GonioError(f"output {str(path)!r} exists; pass --overwrite to replace it")
-    payload, notes = FORMATS[format](table, name=path.stem)
-    data = payload.encode("utf-8") if isinstance(payload, str) else payload
+
+
+def write_atomically(path: Path, data: bytes, overwrite: bool = False) -> None:
+    """``data`` to ``path`` under a temporary name, renamed when whole: a failure leaves nothing under ``path``."""
+    path = Path(path)
+    writable(path, overwrite)
     tmp = path.with_name(path.name + ".partial")
     try:
         tmp.write_bytes(data)
@@ -54,4 +66,3 @@ def export(table, path: Path | str, format: str, overwrite: bool = False) -> Exp
         raise GonioError(f"cannot write {str(path)!r}: {err.strerror or err}") from None
     finally:
         tmp.unlink(missing_ok=True)
-    return Exported(path, format, tuple(notes))

@@ -1,0 +1,200 @@
+"""One page a person reads: a table's scene, energy, lobes, accuracy and cost, as self-contained HTML.
+
+``gonio report TABLE [-o TABLE.html] [--model NAME ...]``. Everything is in
+the one file: the figures are PNG images embedded as data (base64), the
+style sheet is inline, nothing is fetched from anywhere, and the layout
+narrows to a phone's width. The numbers on the page are the table's own:
+the energy books and the accuracy per incident cell, the rays and seconds it
+cost, and what halving its Monte Carlo error would cost (four times the
+rays, so about four times the tracing: the Monte Carlo error falls as one
+over the square root of the rays; the surface error does not, it needs more
+surface).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .table import BRDFTable
+
+STYLE = """
+body { font-family: system-ui, sans-serif; margin: 0 auto; max-width: 70em; padding: 0.5em 1em; color: #222; }
+h1 { font-size: 1.4em; } h2 { font-size: 1.15em; border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+img { max-width: 100%; height: auto; display: block; margin: 0.5em 0; }
+pre { background: #f6f6f6; padding: 0.6em; overflow-x: auto; font-size: 0.85em; }
+table { border-collapse: collapse; font-size: 0.85em; display: block; overflow-x: auto; }
+td, th { border: 1px solid #ddd; padding: 0.2em 0.5em; text-align: right; }
+.warning { color: #a40; } .note { color: #555; }
+"""
+
+
+def figure_data(fig: Figure) -> str:
+    """A figure as a ``data:`` URI (PNG, base64)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=80)
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def chosen_cells(table: BRDFTable, most: int = 6) -> list[int]:
+    """The incident cells drawn: all of a small table's done cells, else those nearest theta 0, 30, 60, 80 deg."""
+    done = np.flatnonzero(table.stats["done"])
+    if len(done) <= most:
+        return [int(i) for i in done]
+    centres = table.incident.centers[done]
+    cells = []
+    for theta in (0.0, 30.0, 60.0, 80.0):
+        t = np.radians(theta)
+        target = np.array([np.sin(t), 0.0, np.cos(t)])
+        cell = int(done[np.argmax(centres @ target)])
+        if cell not in cells:
+            cells.append(cell)
+    return cells
+
+
+def energy_figure(table: BRDFTable, channel: int = 0) -> Figure:
+    """The energy books against theta_i: every term with its error bars, and the albedo by bounce."""
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    done = table.stats["done"].astype(bool)
+    theta = np.degrees(table.incident.theta_center)[done]
+    order = np.argsort(theta)
+    for term, values in table.energy.items():
+        if term == "by_bounce":
+            continue
+        v = values[done, channel][order]
+        error = table.energy_stderr_surface.get(term)
+        e = error[done, channel][order] if error is not None and np.ndim(error) == 2 else None
+        left.errorbar(theta[order], v, yerr=e, fmt=".-", ms=3, label=term)
+    left.set(xlabel="theta_i of the incident cell (deg)", ylabel="share of the incident power", title="energy books")
+    left.legend(fontsize=7)
+    bounces = table.energy["by_bounce"][done][:, :, channel][order]
+    bottom = np.zeros(len(order))
+    for k in range(bounces.shape[1]):
+        right.fill_between(theta[order], bottom, bottom + bounces[:, k], step="mid", alpha=0.7, label=f"bounce {k + 1}")
+        bottom = bottom + bounces[:, k]
+    right.set(xlabel="theta_i (deg)", ylabel="reflected share", title="albedo by bounce")
+    if bounces.shape[1] <= 8:
+        right.legend(fontsize=7)
+    return fig
+
+
+def _rows(header: list[str], rows: list[list]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _plan_lines(table: BRDFTable) -> list[str]:
+    if not table.plan:
+        return ["(no plan recorded: an older table)"]
+    plan = json.loads(table.plan)
+    return [f"{'on ' if s['on'] else 'off'}  {s['name']:20s} {s['detail']}" for s in plan.get("stages", [])]
+
+
+def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0) -> str:
+    """The page of ``table`` (and of its ``comparison`` with a model, if given)."""
+    from .plot import brdf_figure  # matplotlib's pyplot-free figures, only here
+
+    done = table.stats["done"].astype(bool)
+    n_in = table.incident.n
+    parts = [f"<h1>{html.escape(title)}</h1>"]
+    state = "complete" if table.complete else "incomplete (an interrupted run)"
+    parts.append(
+        f"<p>{table.incident.n} x {table.outgoing.n} cells ({table.incident.scheme} {table.incident.resolution} x "
+        f"{table.outgoing.scheme} {table.outgoing.resolution}), channels {', '.join(map(str, table.channels))}; "
+        f"{state}: {int(done.sum())} of {n_in} incident cells. Written by gonio {html.escape(table.version)} on "
+        f"{html.escape(table.created)}.</p>"
+    )
+    if not done.all():
+        missing = ", ".join(str(i) for i in np.flatnonzero(~done))
+        parts.append(f"<p class='warning' id='missing'>Incident cells not in the table: {missing}.</p>")
+    parts.append("<h2>Scene and plan</h2><pre>" + html.escape(table.scene) + "</pre>")
+    parts.append("<pre>" + html.escape("\n".join(_plan_lines(table))) + "</pre>")
+    if table.warnings:
+        items = "".join(f"<li>{html.escape(w)}</li>" for w in table.warnings)
+        parts.append(f"<h2>Warnings</h2><ul class='warning'>{items}</ul>")
+    parts.append("<h2>Energy against incidence</h2>")
+    parts.append(f"<img alt='energy books' src='{figure_data(energy_figure(table, channel))}'>")
+    parts.append("<h2>Lobes</h2>")
+    parts.append(
+        "<p class='note'>The outgoing hemisphere of each incident cell, its relative error (or the model and the "
+        "difference), the in-plane lobe, and in-plane and cross-plane slices with error bars.</p>"
+    )
+    for cell in chosen_cells(table):
+        fig = brdf_figure(table, cell, comparison, channel=channel)
+        parts.append(f"<img alt='incident cell {cell}' src='{figure_data(fig)}'>")
+    if comparison is not None:
+        parts.append(_comparison_section(table, comparison))
+    parts.append(_accuracy_section(table, channel))
+    body = "\n".join(parts)
+    return (
+        "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+        f"<title>{html.escape(title)}</title><style>{STYLE}</style></head>\n<body>\n{body}\n</body></html>\n"
+    )
+
+
+def _comparison_section(table: BRDFTable, c) -> str:
+    o = c.overall
+    meaning = "chi2/dof near 1 means the model is within the table's errors; well above 1, the difference is real" + (
+        " (in units of the surface error: whether the model describes the material)"
+        if c.error == "surface"
+        else " (in units of the Monte Carlo error: whether it describes this very surface)"
+    )
+    rows = [
+        [
+            i,
+            f"{np.degrees(table.incident.theta_center[i]):.1f}",
+            f"{c.relative_l2[i]:.4f}",
+            f"{c.albedo_table[i]:.4f}",
+            f"{c.albedo_model[i]:.4f}",
+        ]
+        for i in np.flatnonzero(c.mask.any(axis=1))
+    ]
+    return (
+        "<h2>Against the model</h2>"
+        f"<p>Relative L2 {o['relative_l2']:.4g} over {o['bins']:,} bins; chi2/dof {o['chi2_per_dof']:.4g}: "
+        f"{html.escape(meaning)}.</p>" + _rows(["cell", "theta_i", "rel. L2", "albedo table", "albedo model"], rows)
+    )
+
+
+def _accuracy_section(table: BRDFTable, channel: int) -> str:
+    done = table.stats["done"].astype(bool)
+    rays, segments, seconds = (table.stats[k][done] for k in ("rays", "segments", "seconds"))
+    rel_mc = table.relative_error()[:, channel]
+    rel_s = (
+        table.relative_error(error="surface")[:, channel] if table.has_surface_error else np.full(len(rel_mc), np.nan)
+    )
+    total = float(seconds.sum())
+    rows = [
+        [
+            i,
+            f"{np.degrees(table.incident.theta_center[i]):.1f}",
+            f"{int(table.stats['rays'][i]):,}",
+            f"{table.stats['seconds'][i]:.2f}",
+            f"{rel_mc[i]:.2%}",
+            "n/a" if np.isnan(rel_s[i]) else f"{rel_s[i]:.2%}",
+        ]
+        for i in np.flatnonzero(done)
+    ]
+    surface = (
+        f" The surface error (the material's) is at most {np.nanmax(rel_s):.2%}; more rays do not lower it, "
+        "more surface does (surface.realisations)."
+        if table.has_surface_error
+        else ""
+    )
+    return (
+        "<h2>Accuracy and cost</h2>"
+        f"<p>{int(rays.sum()):,} primary rays, {int(segments.sum()):,} segments, "
+        f"<span id='seconds'>{total:.2f}</span> s of tracing summed over cells. "
+        "Largest Monte Carlo error over the bright bins: "
+        f"<span id='max-mc'>{np.nanmax(rel_mc[done]):.2%}</span>. Halving it takes four times the rays: about "
+        f"{3 * total:,.0f} s more.{surface}</p>"
+        + _rows(["cell", "theta_i", "rays", "seconds", "rel. err. (MC)", "rel. err. (surface)"], rows)
+    )
