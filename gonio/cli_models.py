@@ -72,7 +72,8 @@ def _compare(table: BRDFTable, model, args, channel: int):
     )
 
 
-def plot(args) -> int:
+def _shown(args):
+    """The table a figure or page shows, its channel, and the comparison with ``--model`` (None without)."""
     table = BRDFTable.load(args.table)
     channel = _channel(table, args.channel)
     comparison = None
@@ -80,6 +81,11 @@ def plot(args) -> int:
         comparison = _compare(table, cmp.build(args.model, _model_params(args)), args, channel)
     elif _model_params(args):
         raise GonioError("model parameters need --model")
+    return table, channel, comparison
+
+
+def plot(args) -> int:
+    table, channel, comparison = _shown(args)
     _brdf_figure(table, args, comparison, str(args.table), channel)
     print(f"wrote {args.output}")
     return 0
@@ -179,18 +185,13 @@ def report(args) -> int:
     """``gonio report``: the table's page (:mod:`gonio.report`), with a model's comparison if one is named."""
     from pathlib import Path
 
-    from .export import write_atomically
+    from .export import writable, write_atomically
     from .report import report_html
 
-    table = BRDFTable.load(args.table)
-    channel = _channel(table, args.channel)
-    comparison = None
-    if args.model is not None:
-        comparison = _compare(table, cmp.build(args.model, _model_params(args)), args, channel)
-    elif _model_params(args):
-        raise GonioError("model parameters need --model")
     output = Path(args.output) if args.output else Path(args.table).with_suffix(".html")
+    writable(output, args.overwrite)  # before any work
     began = time.perf_counter()
+    table, channel, comparison = _shown(args)
     page = report_html(table, str(args.table), comparison, channel)
     write_atomically(output, page.encode("utf-8"), args.overwrite)
     print(f"wrote {output} ({len(page) / 2**20:.2f} MiB, {time.perf_counter() - began:.1f} s)")
