@@ -163,7 +163,10 @@ def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, l
     if lobe:
         ax.plot(np.radians(where), f * cos_o, "k.", ms=4, label="table")
     else:
-        ax.errorbar(where, f, yerr=s, fmt="k.", ms=4, capsize=1.5, lw=0.8, label="table +- stderr")
+        if table.has_surface_error:  # the material's error, wider and behind this surface's
+            wide = table.stderr_surface[cell, cells, channel]
+            ax.errorbar(where, f, yerr=wide, fmt="none", ecolor="0.65", lw=3, label="+- surface error (the material)")
+        ax.errorbar(where, f, yerr=s, fmt="k.", ms=4, capsize=1.5, lw=0.8, label="table +- stderr (Monte Carlo)")
     if model is not None:
         curve = model.eval(wi, wo)
         if lobe:

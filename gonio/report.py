@@ -14,6 +14,7 @@ surface).
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
 import io
 import json
@@ -119,6 +120,7 @@ def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0)
     if table.warnings:
         items = "".join(f"<li>{html.escape(w)}</li>" for w in table.warnings)
         parts.append(f"<h2>Warnings</h2><ul class='warning'>{items}</ul>")
+    parts.append(_surface_section(table))
     parts.append("<h2>Energy against incidence</h2>")
     parts.append(f"<img alt='energy books' src='{figure_data(energy_figure(table, channel))}'>")
     parts.append("<h2>Lobes</h2>")
@@ -197,4 +199,34 @@ def _accuracy_section(table: BRDFTable, channel: int) -> str:
         f"<span id='max-mc'>{np.nanmax(rel_mc[done]):.2%}</span>. Halving it takes four times the rays: about "
         f"{3 * total:,.0f} s more.{surface}</p>"
         + _rows(["cell", "theta_i", "rays", "seconds", "rel. err. (MC)", "rel. err. (surface)"], rows)
+    )
+
+
+SURFACE_RAYS = 5000  # rays per viewing direction for the surface's traced masking G1
+
+
+def _surface_section(table: BRDFTable) -> str:
+    """The surface the table was traced on, rebuilt from its scene: statistics, D and G1 against the models."""
+    from .mesh import build_tile
+    from .plot import surface_figure
+    from .scene import Scene
+    from .summary import print_surface
+    from .surface import analyse
+
+    try:
+        scene = Scene.from_toml_text(table.scene)
+        heightfield = scene.heightfield()
+    except Exception as err:
+        return f"<h2>Surface</h2><p class='note'>The surface cannot be rebuilt here: {html.escape(str(err))}.</p>"
+    tile = build_tile(heightfield)
+    report = analyse(heightfield, rays=SURFACE_RAYS, tile=tile)
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):  # what gonio surface stats prints
+        print_surface(report, f"{scene.surface['generator']} (realisation 0)")
+    fig = surface_figure(heightfield, tile, report, f"{scene.surface['generator']} surface (realisation 0)")
+    return (
+        "<h2>Surface</h2><p class='note'>Measured on the mesh the rays saw (realisation 0); masking traced with "
+        f"{SURFACE_RAYS:,} rays per direction.</p>"
+        + f"<pre>{html.escape(text.getvalue())}</pre>"
+        + f"<img alt='surface' src='{figure_data(fig)}'>"
     )

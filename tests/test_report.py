@@ -87,6 +87,8 @@ def test_the_page_is_whole_loads_nothing_and_says_the_tables_numbers(table, caps
     assert float(page.ids["seconds"]) == pytest.approx(t.stats["seconds"].sum(), abs=0.006)
     assert page.ids["max-mc"] == f"{np.nanmax(t.relative_error()[:, 0]):.2%}"
     assert f"{t.incident.n} x {t.outgoing.n} cells" in text
+    assert "alpha (Beckmann)" in text  # the surface, rebuilt from the scene and measured
+    assert "masking G1" in text
 
 
 def test_with_a_model_the_page_compares(table, tmp_path):
