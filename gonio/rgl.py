@@ -10,9 +10,10 @@ offset and shape, and the C-ordered data.
 
 Fields, as Mitsuba 3's ``measured`` plugin reads them (``measured.cpp``):
 
-- ``theta_i``, ``phi_i``: the incident nodes (radians); ``phi_i = [0]`` for an
-  isotropic table, whose half vectors are then in azimuth from phi_i;
-  otherwise 17 nodes over [-pi, pi] (no symmetry assumed);
+- ``theta_i``, ``phi_i``: the incident nodes (radians): 17 azimuths over
+  [-pi, pi], no symmetry assumed, for isotropic tables too (Mitsuba 3.9 leaves
+  the symmetry reduction of a file with one azimuth unset, ``m_reduction``,
+  and its eval at normal incidence then changes from run to run);
 - ``ndf``, ``sigma``: D on the grid ``theta_m = (pi/2) u^2``,
   ``phi_m = (2 v - 1) pi``, and its projected area
   ``sigma(w) = int D(m) max(0, m.w) dm``;
@@ -54,7 +55,7 @@ from .vec import spherical
 
 THETA_NODES = 25  # incident elevations, uniform in theta from 0 to THETA_MAX
 THETA_MAX = np.radians(89.5)
-PHI_NODES = 17  # incident azimuths of an anisotropic table, over [-pi, pi]
+PHI_NODES = 17  # incident azimuths, over [-pi, pi]
 GRID = 64  # sample-space and D grids, per side
 UNIFORM = 0.05  # share of a uniform distribution in the warp's D
 _DTYPES = {np.dtype(np.uint8): 1, np.dtype(np.float32): 10}
@@ -148,14 +149,13 @@ class WarpDistribution:
         alpha_u, alpha_v, rotation = lobe_moments(table)
         floor = 1e-3
         self.beckmann = Beckmann(max(alpha_u, floor), max(alpha_v, floor), rotation)
-        self.isotropic = table.symmetry == "isotropic"
 
     def __call__(self, m: np.ndarray) -> np.ndarray:
         return (1 - UNIFORM) * self.beckmann.D(m) + UNIFORM / np.pi * (m[..., 2] > 0)
 
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
-        """``ndf`` and ``sigma`` on the (u, v) grid (2 equal rows when isotropic): ``(H, W)`` each."""
-        rows = 2 if self.isotropic else GRID
+        """``ndf`` and ``sigma`` on the (u, v) grid: ``(H, W)`` each."""
+        rows = GRID
         u, v = np.linspace(0, 1, GRID), np.linspace(0, 1, rows)
         directions = spherical(*np.meshgrid(_theta(u), _phi(v)))
         ndf = self(directions)
@@ -182,10 +182,9 @@ def channels_of(table) -> tuple[str, np.ndarray, np.ndarray | None]:
 
 def rgl_fields(table, name: str = "gonio") -> tuple[dict, list[str]]:
     """The fields of the ``.bsdf`` file of ``table``, and notes on what was done."""
-    isotropic = table.symmetry == "isotropic"
     kind, mix, wavelengths = channels_of(table)
     theta_i = np.linspace(0.0, THETA_MAX, THETA_NODES).astype(np.float32)
-    phi_i = np.zeros(1, np.float32) if isotropic else np.linspace(-np.pi, np.pi, PHI_NODES).astype(np.float32)
+    phi_i = np.linspace(-np.pi, np.pi, PHI_NODES).astype(np.float32)
     D = WarpDistribution(table)
     ndf, sigma = D.tables()
     u, v = np.linspace(0, 1, GRID), np.linspace(0, 1, GRID)
@@ -199,12 +198,11 @@ def rgl_fields(table, name: str = "gonio") -> tuple[dict, list[str]]:
     for a, phi in enumerate(phi_i):
         for b, theta in enumerate(theta_i):
             wi = spherical(float(theta), float(phi))
-            offset = float(phi) if isotropic else 0.0
-            m = spherical(_theta(U), _phi(V) + offset)
+            m = spherical(_theta(U), _phi(V))
             s_wi = bilinear(sigma, np.sqrt(float(theta) / (np.pi / 2)), (float(phi) + np.pi) / (2 * np.pi))
             vndf[a, b] = jacobian_u * D(m) * np.maximum(m @ wi, 0) / s_wi
             ux, uy = warp(vndf[a, b], U.ravel(), V.ravel())
-            m = spherical(_theta(ux), _phi(uy) + offset)
+            m = spherical(_theta(ux), _phi(uy))
             cos_h = m @ wi
             wo = 2 * cos_h[:, None] * m - wi
             f = table.eval(np.broadcast_to(wi, wo.shape), wo, "linear-outgoing")
@@ -227,7 +225,7 @@ def rgl_fields(table, name: str = "gonio") -> tuple[dict, list[str]]:
     if wavelengths is not None:
         fields["wavelengths"] = wavelengths
     notes = [
-        f"{'isotropic' if isotropic else 'anisotropic'}, {len(theta_i)} x {len(phi_i)} incident nodes, "
+        f"{len(theta_i)} x {len(phi_i)} incident nodes, "
         f"{GRID} x {GRID} samples; D: Beckmann {D.beckmann.alpha_x:.3f} x {D.beckmann.alpha_y:.3f} of the lobe",
     ]
     return fields, notes
