@@ -139,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("-o", "--output-dir", type=Path, default=Path("outputs"), help="directory of the tables")
     _run_arguments(p, "existing tables", "an interrupted sweep of the same scenes")
+    p.add_argument("--report", action="store_true", help="write one HTML page over the sweep in the directory")
 
     p = sub.add_parser("plan", help="what a scene will run and cost, before anything is traced")
     p.add_argument("scene", nargs="?", help="scene TOML file (default: the built-in default scene)")
@@ -225,19 +226,29 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "plot":
             p.add_argument("-o", "--output", type=_figure_file, required=True, help="figure file (.png, .pdf, .svg)")
             continue
-        if name == "report":
-            p.add_argument("-o", "--output", help="HTML file to write (default: beside the table, TABLE.html)")
-            p.add_argument("--overwrite", action="store_true", help="replace an existing output")
-            continue
-        p.add_argument("-o", "--output", type=_figure_file, help="figure file (.png, .pdf, .svg)")
-        p.add_argument("--json", action="store_true", help="machine-readable output")
-        if name == "compare":
+        if name in ("report", "compare"):
             p.add_argument(
                 "--table",
                 dest="other",
                 metavar="OTHER",
                 help="another table instead of a model: gonio's .h5, Klems XML (.xml) or MERL (.binary)",
             )
+        if name == "report":
+            p.add_argument(
+                "more",
+                nargs="*",
+                metavar="TABLE",
+                help="more tables (a sweep): one page over all of them, against the keys their scenes differ in",
+            )
+            p.add_argument(
+                "-o",
+                "--output",
+                help="HTML file (default: TABLE.html beside the table; for several, <stem>_sweep.html)",
+            )
+            p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+            continue
+        p.add_argument("-o", "--output", type=_figure_file, help="figure file (.png, .pdf, .svg)")
+        p.add_argument("--json", action="store_true", help="machine-readable output")
         if name == "fit":
             p.add_argument("--anisotropic", action="store_true", help="fit the anisotropic form (beckmann, ggx, ward)")
             p.add_argument(

@@ -73,15 +73,35 @@ def _compare(table: BRDFTable, model, args, channel: int):
 
 
 def _shown(args):
-    """The table a figure or page shows, its channel, and the comparison with ``--model`` (None without)."""
+    """The table a figure or page shows, its channel, and the comparison with ``--model`` or ``--table`` (or None)."""
     table = BRDFTable.load(args.table)
     channel = _channel(table, args.channel)
     comparison = None
-    if args.model is not None:
+    if getattr(args, "other", None) is not None:
+        comparison, _ = _against_table(table, args, channel)
+    elif args.model is not None:
         comparison = _compare(table, cmp.build(args.model, _model_params(args)), args, channel)
     elif _model_params(args):
         raise GonioError("model parameters need --model")
     return table, channel, comparison
+
+
+def _against_table(table: BRDFTable, args, channel: int):
+    """``--table OTHER`` on ``table``'s cells: the comparison (both tables' errors where known), and what of it."""
+    if args.model is not None or _model_params(args):
+        raise GonioError("give --model or --table, not both")
+    other = cmp.other_table(args.other, table)
+    values, errors, what = cmp.other_channel(other, table, channel)
+    c = cmp.compare(
+        table,
+        str(args.other),
+        values=values,
+        other_errors=errors,
+        channel=channel,
+        theta_max=_theta_max(args),
+        error=args.error,
+    )
+    return c, what
 
 
 def plot(args) -> int:
@@ -154,22 +174,10 @@ def fit(args) -> int:
 
 def _compare_tables(args) -> int:
     """``compare A.h5 --table B``: B on A's cells, the same metrics as a model's, both tables' errors where known."""
-    if args.model is not None or _model_params(args):
-        raise GonioError("compare takes --model or --table, not both")
     table = BRDFTable.load(args.table)
     channel = _channel(table, args.channel)
-    other = cmp.other_table(args.other, table)
-    values, errors, what = cmp.other_channel(other, table, channel)
     began = time.perf_counter()
-    c = cmp.compare(
-        table,
-        str(args.other),
-        values=values,
-        other_errors=errors,
-        channel=channel,
-        theta_max=_theta_max(args),
-        error=args.error,
-    )
+    c, what = _against_table(table, args, channel)
     seconds = time.perf_counter() - began
     if args.output:
         _brdf_figure(table, args, c, f"{args.table} vs {args.other}", channel)
@@ -182,17 +190,35 @@ def _compare_tables(args) -> int:
 
 
 def report(args) -> int:
-    """``gonio report``: the table's page (:mod:`gonio.report`), with a model's comparison if one is named."""
+    """``gonio report``: a table's page (:mod:`gonio.report`), against a model or table if named; or a sweep's."""
     from pathlib import Path
 
     from .export import writable, write_atomically
     from .report import report_html
 
+    if args.more:
+        return _sweep_report([args.table, *args.more], args)
     output = Path(args.output) if args.output else Path(args.table).with_suffix(".html")
     writable(output, args.overwrite)  # before any work
     began = time.perf_counter()
     table, channel, comparison = _shown(args)
     page = report_html(table, str(args.table), comparison, channel)
+    write_atomically(output, page.encode("utf-8"), args.overwrite)
+    print(f"wrote {output} ({len(page) / 2**20:.2f} MiB, {time.perf_counter() - began:.1f} s)")
+    return 0
+
+
+def _sweep_report(paths: list[str], args) -> int:
+    """``gonio report A.h5 B.h5 ...``: one page over the tables (:mod:`gonio.sweep_report`)."""
+    from .export import write_atomically
+    from .sweep_report import sweep_html, sweep_output
+
+    if args.model is not None or args.other is not None or _model_params(args):
+        raise GonioError("a page over several tables takes no --model or --table: compare them one by one")
+    output = sweep_output(paths, args.output, args.overwrite)
+    began = time.perf_counter()
+    tables = [BRDFTable.load(p) for p in paths]
+    page = sweep_html(tables, paths, [_channel(t, args.channel) for t in tables], f"sweep of {len(paths)} tables")
     write_atomically(output, page.encode("utf-8"), args.overwrite)
     print(f"wrote {output} ({len(page) / 2**20:.2f} MiB, {time.perf_counter() - began:.1f} s)")
     return 0

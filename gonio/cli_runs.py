@@ -19,6 +19,7 @@ import numpy as np
 
 from .checkpoint import partial_path
 from .errors import GonioError, Interrupted
+from .export import write_atomically
 from .plan import make_plan, resolve_threads
 from .run import simulate, simulate_many, written_for
 from .scene import Scene
@@ -71,7 +72,6 @@ def simulate_command(args) -> int:
         return exit_code(err)
     seconds = time.perf_counter() - start
     if args.report:
-        from .export import write_atomically
         from .report import report_html
 
         write_atomically(output.with_suffix(".html"), report_html(table, str(output)).encode("utf-8"), True)
@@ -160,9 +160,15 @@ def sweep(args) -> int:
         _interrupted(outputs)
         return exit_code(err)
     seconds = time.perf_counter() - start
+    tables = [finished[k] if k in finished else traced[todo.index(k)] for k in range(len(scenes))]
+    if args.report:
+        from .sweep_report import sweep_html
+
+        page = sweep_html(tables, [str(o) for o in outputs], [0] * len(tables), f"sweep of {stem}")
+        page_path = args.output_dir / f"{stem}_sweep.html"
+        write_atomically(page_path, page.encode("utf-8"), True)
     if args.quiet:  # warnings and errors alone
         return 0
-    tables = [finished[k] if k in finished else traced[todo.index(k)] for k in range(len(scenes))]
     kept = f" ({len(finished)} finished before)" if finished else ""
     print(f"sweep of {len(tables)} scenes{kept} on {_executor(args.scheduler, scenes[0])}: {seconds:.2f} s")
     print(f"{'table':<48} {'albedo':>15}  {'rel.mc':>7}  {'rel.surf':>8}  {'rays':>12}  {'seconds':>8}")
@@ -174,4 +180,6 @@ def sweep(args) -> int:
             f"{'n/a' if np.isnan(surface) else f'{surface:.2%}':>8}  "
             f"{int(table.stats['rays'].sum()):12,}  {table.stats['seconds'].sum():8.2f}"
         )
+    if args.report:
+        print(f"wrote {page_path}")
     return 0

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from .binning import Partition, lift
 from .heightfield import Heightfield
@@ -15,70 +18,107 @@ from .surface import SurfaceReport, project
 from .vec import spherical
 
 
+@dataclass(frozen=True)
+class Panel:
+    """One panel of a figure: ``draw(fig, ax)`` fills the axes ``ax``; ``polar`` axes; ``wide``: two columns."""
+
+    draw: Callable
+    polar: bool = False
+    wide: bool = False
+
+
+def panel_figure(panels: list[Panel], columns: int, size=(4.25, 4.25), title: str = "") -> Figure:
+    """``panels`` laid out left to right, ``columns`` to a row (a wide one takes two), ``size`` inches each."""
+    slots, row, column = [], 0, 0
+    for panel in panels:
+        span = 2 if panel.wide else 1
+        if column + span > columns:
+            row, column = row + 1, 0
+        slots.append((row, column, span))
+        column += span
+    fig = Figure(figsize=(size[0] * columns, size[1] * (row + 1)), layout="constrained")
+    grid = fig.add_gridspec(row + 1, columns)
+    for panel, (r, c, span) in zip(panels, slots, strict=True):
+        panel.draw(fig, fig.add_subplot(grid[r, c : c + span], projection="polar" if panel.polar else None))
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
 def surface_figure(hf: Heightfield, tile: Tile, report: SurfaceReport, title: str = "") -> Figure:
-    """Height map, slope histograms, measured D and G1 next to the report's models.
+    """Height map, slope histograms, measured D and G1 next to the report's models (:func:`surface_panels`)."""
+    return panel_figure(surface_panels(hf, tile, report), 2, (5.5, 4.25), title)
+
+
+def surface_panels(hf: Heightfield, tile: Tile, report: SurfaceReport) -> list[Panel]:
+    """The panels of :func:`surface_figure`.
 
     Analytic D is shown projected on the same cells as the measurement, so
     the two are the same quantity (the projected-solid-angle cell average).
     Without a masking measurement the G1 panel shows the models alone.
     """
     stats, ndf, masking, models = report.stats, report.ndf, report.masking, report.models
-    fig = Figure(figsize=(11, 8.5), layout="constrained")
-    (ax_h, ax_s), (ax_d, ax_g) = fig.subplots(2, 2)
-    if title:
-        fig.suptitle(title)
 
-    Lx, Ly = hf.size
-    image = ax_h.imshow(hf.height, origin="lower", extent=(0, Lx, 0, Ly), cmap="gray", interpolation="nearest")
-    fig.colorbar(image, ax=ax_h, label="height")
-    ax_h.set(xlabel="x", ylabel="y", title=f"height map ({hf.shape[1]} x {hf.shape[0]}, rms {stats.rms_height:.3g})")
+    def heights(fig, ax):
+        Lx, Ly = hf.size
+        image = ax.imshow(hf.height, origin="lower", extent=(0, Lx, 0, Ly), cmap="gray", interpolation="nearest")
+        fig.colorbar(image, ax=ax, label="height")
+        ax.set(xlabel="x", ylabel="y", title=f"height map ({hf.shape[1]} x {hf.shape[0]}, rms {stats.rms_height:.3g})")
 
-    n = tile.planes[:, :3]
-    for k, (axis, color) in enumerate((("x", "C0"), ("y", "C1"))):
-        slope = -n[:, k] / n[:, 2]
-        ax_s.hist(slope, bins=120, density=True, histtype="step", color=color, label=f"dz/d{axis}")
-        sigma = stats.rms_slope[k]
-        if sigma > 0:
-            s = np.linspace(slope.min(), slope.max(), 400)
-            gauss = np.exp(-0.5 * ((s - stats.mean_slope[k]) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
-            ax_s.plot(s, gauss, color=color, ls=":", label=f"Gaussian, alpha_{axis} = {stats.alpha[k]:.3f}")
-    ax_s.set(xlabel="facet slope", ylabel="density", title="slope histogram (facets, by projected area)")
-    ax_s.legend(fontsize=8)
+    def slopes(fig, ax):
+        n = tile.planes[:, :3]
+        for k, (axis, color) in enumerate((("x", "C0"), ("y", "C1"))):
+            slope = -n[:, k] / n[:, 2]
+            ax.hist(slope, bins=120, density=True, histtype="step", color=color, label=f"dz/d{axis}")
+            sigma = stats.rms_slope[k]
+            if sigma > 0:
+                s = np.linspace(slope.min(), slope.max(), 400)
+                gauss = np.exp(-0.5 * ((s - stats.mean_slope[k]) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
+                ax.plot(s, gauss, color=color, ls=":", label=f"Gaussian, alpha_{axis} = {stats.alpha[k]:.3f}")
+        ax.set(xlabel="facet slope", ylabel="density", title="slope histogram (facets, by projected area)")
+        ax.legend(fontsize=8)
 
-    part = ndf.partition
-    theta_m = np.degrees(part.theta_center)
-    shown = ndf.D > 0
-    ax_d.semilogy(theta_m[shown], ndf.D[shown], "k.", ms=4, label="measured (mesh facets)")
-    for (name, dist), marker in zip(models.items(), ("o", "s", "^"), strict=False):
-        model = project(dist.D, part)
-        keep = model > 1e-6 * ndf.D.max()
-        ax_d.semilogy(theta_m[keep], model[keep], marker, mfc="none", ms=5, alpha=0.6, label=f"{name} {_alphas(dist)}")
-    ax_d.set(xlabel="theta_m of cell (deg)", ylabel="D, cell average (1/sr)")
-    ax_d.set_title(f"normal distribution, {part.scheme} {part.resolution[0]}: int D cos = {ndf.normalisation():.6f}")
-    ax_d.legend(fontsize=8)
+    def normals(fig, ax):
+        part = ndf.partition
+        theta_m = np.degrees(part.theta_center)
+        shown = ndf.D > 0
+        ax.semilogy(theta_m[shown], ndf.D[shown], "k.", ms=4, label="measured (mesh facets)")
+        for (name, dist), marker in zip(models.items(), ("o", "s", "^"), strict=False):
+            model = project(dist.D, part)
+            keep = model > 1e-6 * ndf.D.max()
+            ax.semilogy(
+                theta_m[keep], model[keep], marker, mfc="none", ms=5, alpha=0.6, label=f"{name} {_alphas(dist)}"
+            )
+        ax.set(xlabel="theta_m of cell (deg)", ylabel="D, cell average (1/sr)")
+        ax.set_title(f"normal distribution, {part.scheme} {part.resolution[0]}: int D cos = {ndf.normalisation():.6f}")
+        ax.legend(fontsize=8)
 
-    theta_o = np.degrees(masking.theta) if masking is not None else np.arange(0, 90, 5.0)
-    phi = masking.phi if masking is not None else np.radians(np.arange(0, 360, 45.0))
-    for j in range(0 if masking is None else len(masking.phi)):
-        ax_g.errorbar(
-            theta_o,
-            masking.G1[:, j],
-            yerr=masking.stderr[:, j],
-            fmt=".",
-            ms=3,
-            color="k",
-            alpha=0.5,
-            label="traced (each phi)" if j == 0 else None,
+    def shadowing(fig, ax):
+        theta_o = np.degrees(masking.theta) if masking is not None else np.arange(0, 90, 5.0)
+        phi = masking.phi if masking is not None else np.radians(np.arange(0, 360, 45.0))
+        for j in range(0 if masking is None else len(masking.phi)):
+            ax.errorbar(
+                theta_o,
+                masking.G1[:, j],
+                yerr=masking.stderr[:, j],
+                fmt=".",
+                ms=3,
+                color="k",
+                alpha=0.5,
+                label="traced (each phi)" if j == 0 else None,
+            )
+        t = np.linspace(0, min(89.9, theta_o.max() + 2), 300)
+        for (name, dist), ls in zip(models.items(), ("-", "--", ":"), strict=False):
+            w = spherical(np.radians(t)[:, None], phi[None, :])
+            ax.plot(t, dist.G1(w).mean(axis=1), ls=ls, label=f"Smith-{name}, mean over phi")
+        traced = (
+            "not traced" if masking is None else f"{masking.rays:,} rays per direction x {masking.G1.size} directions"
         )
-    t = np.linspace(0, min(89.9, theta_o.max() + 2), 300)
-    for (name, dist), ls in zip(models.items(), ("-", "--", ":"), strict=False):
-        w = spherical(np.radians(t)[:, None], phi[None, :])
-        ax_g.plot(t, dist.G1(w).mean(axis=1), ls=ls, label=f"Smith-{name}, mean over phi")
-    traced = "not traced" if masking is None else f"{masking.rays:,} rays per direction x {masking.G1.size} directions"
-    ax_g.set(xlabel="theta_o (deg)", ylabel="G1(wo)", ylim=(0, 1.05), title=f"masking, {traced}")
-    if models or masking is not None:
-        ax_g.legend(fontsize=8)
-    return fig
+        ax.set(xlabel="theta_o (deg)", ylabel="G1(wo)", ylim=(0, 1.05), title=f"masking, {traced}")
+        if models or masking is not None:
+            ax.legend(fontsize=8)
+
+    return [Panel(heights), Panel(slopes), Panel(normals), Panel(shadowing)]
 
 
 def _alphas(dist) -> str:
@@ -152,12 +192,24 @@ def _runs(cells: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cells[starts], np.add.reduceat(t, starts) / np.diff(np.r_[starts, len(t)])
 
 
-def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, lobe=False):
+def _slice_cells(table, cell: int, plane: str):
+    """The incident direction, the slice's angles and directions, and the outgoing cells it crosses (in order)."""
     wi = table.incident.centers[cell]
     if table.symmetry == "isotropic":  # outgoing cells are relative to phi_i = 0
         wi = spherical(table.incident.theta_center[cell], 0.0)
     t, wo = _slice(wi, plane)
-    cells, where = _runs(table.outgoing.cell_of(wo), t)
+    return (wi, t, wo, *_runs(table.outgoing.cell_of(wo), t))
+
+
+def slice_values(table, cell: int, plane: str, channel: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A slice of incident cell ``cell`` (``plane`` "in" or "cross"): the mean signed angle (deg) in each
+    outgoing cell it crosses, their f_r and Monte Carlo stderr. ``-> (m,), (m,), (m,)``"""
+    _, _, _, cells, where = _slice_cells(table, cell, plane)
+    return where, table.brdf[cell, cells, channel], table.stderr[cell, cells, channel]
+
+
+def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, lobe=False):
+    wi, t, wo, cells, where = _slice_cells(table, cell, plane)
     f, s = table.brdf[cell, cells, channel], table.stderr[cell, cells, channel]
     cos_o = table.outgoing.centers[cells, 2] if lobe else 1.0
     if lobe:
@@ -167,71 +219,84 @@ def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, l
             wide = table.stderr_surface[cell, cells, channel]
             ax.errorbar(where, f, yerr=wide, fmt="none", ecolor="0.65", lw=3, label="+- surface error (the material)")
         ax.errorbar(where, f, yerr=s, fmt="k.", ms=4, capsize=1.5, lw=0.8, label="table +- stderr (Monte Carlo)")
-    if model is not None:
+    if hasattr(model, "eval"):
         curve = model.eval(wi, wo)
         if lobe:
             ax.plot(np.radians(t), curve * wo[:, 2], "C0-", lw=1, label="model at cell centre")
         else:
             ax.plot(t, curve, "C0-", lw=1, label="model at the incident cell's centre")
-            ax.plot(where, model_row[cells], "o", mfc="none", color="C3", ms=5, label="model, cell average")
+    if model_row is not None and not lobe:
+        what = "model, cell average" if hasattr(model, "eval") else "other table"
+        ax.plot(where, model_row[cells], "o", mfc="none", color="C3", ms=5, label=what)
     if not lobe:
-        what = "plane of incidence (+: forward)" if plane == "in" else "cross-plane through the mirror direction"
-        ax.set(xlabel=f"signed theta along the {what} (deg)", ylabel="f_r (1/sr)", xlim=(-90, 90))
+        what = "in the plane of incidence (+: forward)" if plane == "in" else "across, through the mirror direction"
+        ax.set(xlabel=f"signed theta_o {what} (deg)", ylabel="f_r (1/sr)", xlim=(-90, 90))
         ax.legend(fontsize=7)
 
 
 def brdf_figure(table, cell: int, comparison=None, title: str = "", channel: int = 0) -> Figure:
-    """One incident cell of a table, next to a model if given.
+    """One incident cell of a table, next to a model (or another table) if given (:func:`brdf_panels`)."""
+    return panel_figure(brdf_panels(table, cell, comparison, channel), 4, title=title)
 
-    Top: the outgoing hemisphere (table, model cell averages, their
-    difference) and the in-plane lobe ``f cos(theta_o)`` in polar form.
-    Bottom: in-plane and cross-plane slices with error bars, and the albedo
-    against theta_i over all incident cells. ``comparison`` (from
-    :func:`gonio.compare.compare`) supplies the model's cell averages;
-    without it only the table is drawn.
+
+def brdf_panels(table, cell: int, comparison=None, channel: int = 0, albedo: bool = True) -> list[Panel]:
+    """The panels of :func:`brdf_figure`.
+
+    First the outgoing hemisphere (table, model cell averages, their
+    difference; without a model the relative stderr) and the in-plane lobe
+    ``f cos(theta_o)`` in polar form; then in-plane and cross-plane slices
+    with error bars, and (``albedo``) the albedo against theta_i over all incident cells.
+    ``comparison`` (from :func:`gonio.compare.compare`) supplies the model's
+    cell averages, or another table's values; without it only the table is drawn.
     """
-    fig = Figure(figsize=(17, 8.5), layout="constrained")
-    grid = fig.add_gridspec(2, 4)
-    if title:
-        fig.suptitle(title)
     part = table.outgoing
     theta_i, phi_i = np.degrees(table.incident.theta_center[cell]), np.degrees(table.incident.phi_center[cell])
     where = f"incident cell {cell} (theta {theta_i:.1f}, phi {phi_i:.1f} deg)"
+    f = table.brdf[cell, :, channel]
     row = comparison.model_values[cell] if comparison is not None else None
-    _show_disk(fig, fig.add_subplot(grid[0, 0]), _disk_image(table.brdf[cell, :, channel], part), f"table, {where}")
+    model = comparison.model if comparison is not None else None
+    other = "model" if hasattr(model, "eval") or model is None else "other table"
+    panels = [Panel(lambda fig, ax: _show_disk(fig, ax, _disk_image(f, part), f"table, {where}"))]
     if row is not None:
-        _show_disk(fig, fig.add_subplot(grid[0, 1]), _disk_image(row, part), "model (cell averages)")
         rel = comparison.relative_l2[cell]
-        _show_disk(
-            fig,
-            fig.add_subplot(grid[0, 2]),
-            _disk_image(row - table.brdf[cell, :, channel], part),
-            f"model - table (relative L2 {rel:.3g})",
-            cmap="RdBu_r",
-            symmetric=True,
-            label="difference (1/sr)",
-        )
+        difference = _disk_image(row - f, part)
+        panels += [
+            Panel(lambda fig, ax: _show_disk(fig, ax, _disk_image(row, part), f"{other} (cell averages)")),
+            Panel(
+                lambda fig, ax: _show_disk(
+                    fig, ax, difference, f"{other} - table (relative L2 {rel:.3g})", "RdBu_r", True, "difference (1/sr)"
+                )
+            ),
+        ]
     else:
-        rel_err = np.divide(
-            table.stderr[cell, :, channel],
-            table.brdf[cell, :, channel],
-            out=np.full(part.n, np.nan),
-            where=table.brdf[cell, :, channel] > 0,
+        rel_err = np.divide(table.stderr[cell, :, channel], f, out=np.full(part.n, np.nan), where=f > 0)
+        panels.append(
+            Panel(
+                lambda fig, ax: _show_disk(fig, ax, _disk_image(rel_err, part), "relative stderr", "viridis", label="")
+            )
         )
-        _show_disk(fig, fig.add_subplot(grid[0, 1]), _disk_image(rel_err, part), "relative stderr", "viridis", label="")
-    polar = fig.add_subplot(grid[0, 3], projection="polar")
-    polar.set_theta_zero_location("N")
-    polar.set_theta_direction(-1)  # forward scattering (positive angles) on the right
-    polar.tick_params(labelsize=7)
-    polar.set_thetamin(-90)
-    polar.set_thetamax(90)
-    _plot_slice(polar, table, cell, "in", comparison.model if comparison else None, row, channel, lobe=True)
-    polar.set_title("in-plane lobe f cos(theta_o)")
-    for k, plane in enumerate(("in", "cross")):
-        ax = fig.add_subplot(grid[1, 0:2] if k == 0 else grid[1, 2])
-        _plot_slice(ax, table, cell, plane, comparison.model if comparison else None, row, channel)
-    _plot_albedo(fig.add_subplot(grid[1, 3]), table, comparison, channel)
-    return fig
+
+    def lobe(fig, polar):
+        polar.set_theta_zero_location("N")
+        polar.set_theta_direction(-1)  # forward scattering (positive angles) on the right
+        polar.tick_params(labelsize=7)
+        polar.yaxis.set_major_locator(MaxNLocator(3))  # radial labels sit side by side at the foot
+        polar.set_thetamin(-90)
+        polar.set_thetamax(90)
+        _plot_slice(polar, table, cell, "in", model, row, channel, lobe=True)
+        polar.set_title("in-plane lobe f cos(theta_o)")
+
+    panels.append(Panel(lobe, polar=True))
+    panels += [
+        Panel(lambda fig, ax: _plot_slice(ax, table, cell, "in", model, row, channel), wide=True),
+        Panel(lambda fig, ax: _plot_slice(ax, table, cell, "cross", model, row, channel)),
+    ]
+    return [*panels, albedo_panel(table, comparison, channel)] if albedo else panels
+
+
+def albedo_panel(table, comparison=None, channel: int = 0) -> Panel:
+    """The directional albedo against theta_i over all incident cells (and the model's, with ``comparison``)."""
+    return Panel(lambda fig, ax: _plot_albedo(ax, table, comparison, channel))
 
 
 def _plot_albedo(ax, table, comparison=None, channel=0):
@@ -241,7 +306,8 @@ def _plot_albedo(ax, table, comparison=None, channel=0):
     done = table.stats["done"].astype(bool)
     ax.errorbar(theta[done], albedo[done], yerr=err[done], fmt="k.", ms=4, label="table")
     if comparison is not None:
-        ax.plot(theta[done], comparison.albedo_model[done], "o", mfc="none", color="C3", label="model")
+        what = "model" if hasattr(comparison.model, "eval") else "other table"
+        ax.plot(theta[done], comparison.albedo_model[done], "o", mfc="none", color="C3", label=what)
     ax.set(xlabel="theta_i of the incident cell (deg)", ylabel="directional albedo", title="albedo vs theta_i")
     ax.legend(fontsize=7)
 

@@ -28,18 +28,38 @@ STYLE = """
 body { font-family: system-ui, sans-serif; margin: 0 auto; max-width: 70em; padding: 0.5em 1em; color: #222; }
 h1 { font-size: 1.4em; } h2 { font-size: 1.15em; border-bottom: 1px solid #ccc; margin-top: 1.6em; }
 img { max-width: 100%; height: auto; display: block; margin: 0.5em 0; }
+.panels { display: flex; flex-wrap: wrap; gap: 0 0.5em; align-items: flex-start; }
+.panels img { margin: 0.25em 0; }
 pre { background: #f6f6f6; padding: 0.6em; overflow-x: auto; font-size: 0.85em; }
 table { border-collapse: collapse; font-size: 0.85em; display: block; overflow-x: auto; }
-td, th { border: 1px solid #ddd; padding: 0.2em 0.5em; text-align: right; }
+td, th { border: 1px solid #ddd; padding: 0.2em 0.5em; text-align: right; white-space: nowrap; }
 .warning { color: #a40; } .note { color: #555; }
 """
+
+
+PANEL_SIZE = (4.6, 3.7)  # inches of one panel: 368 x 296 px at DPI, a phone's width
+DPI = 80
 
 
 def figure_data(fig: Figure) -> str:
     """A figure as a ``data:`` URI (PNG, base64)."""
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=80)
+    fig.savefig(buffer, format="png", dpi=DPI)
     return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def panel_images(panels: list, alt: str) -> str:
+    """Each panel its own image, in a row that wraps: side by side on a desktop, one under another on a phone."""
+    from .plot import panel_figure
+
+    images = []
+    for k, panel in enumerate(panels):
+        size = (PANEL_SIZE[0] * (1.5 if panel.wide else 1), PANEL_SIZE[1])
+        fig = panel_figure([type(panel)(panel.draw, panel.polar)], 1, size)
+        for ax in fig.axes:  # a long title wraps inside the panel instead of leaving it
+            ax.title.set(wrap=True, fontsize="medium")
+        images.append(f"<img alt='{html.escape(alt)}, panel {k + 1}' src='{figure_data(fig)}'>")
+    return "<div class='panels'>" + "".join(images) + "</div>"
 
 
 def chosen_cells(table: BRDFTable, most: int = 6) -> list[int]:
@@ -58,34 +78,39 @@ def chosen_cells(table: BRDFTable, most: int = 6) -> list[int]:
     return cells
 
 
-def energy_figure(table: BRDFTable, channel: int = 0) -> Figure:
-    """The energy books against theta_i: every term with its error bars, and the albedo by bounce."""
-    fig = Figure(figsize=(11, 4), layout="constrained")
-    left, right = fig.subplots(1, 2)
+def energy_panels(table: BRDFTable, channel: int = 0) -> list:
+    """The energy books against theta_i (every term with its surface error bars), and the albedo by bounce."""
+    from .plot import Panel
+
     done = table.stats["done"].astype(bool)
     theta = np.degrees(table.incident.theta_center)[done]
     order = np.argsort(theta)
-    for term, values in table.energy.items():
-        if term == "by_bounce":
-            continue
-        v = values[done, channel][order]
-        error = table.energy_stderr_surface.get(term)
-        e = error[done, channel][order] if error is not None and np.ndim(error) == 2 else None
-        left.errorbar(theta[order], v, yerr=e, fmt=".-", ms=3, label=term)
-    left.set(xlabel="theta_i of the incident cell (deg)", ylabel="share of the incident power", title="energy books")
-    left.legend(fontsize=7)
-    bounces = table.energy["by_bounce"][done][:, :, channel][order]
-    bottom = np.zeros(len(order))
-    for k in range(bounces.shape[1]):
-        right.fill_between(theta[order], bottom, bottom + bounces[:, k], step="mid", alpha=0.7, label=f"bounce {k + 1}")
-        bottom = bottom + bounces[:, k]
-    right.set(xlabel="theta_i (deg)", ylabel="reflected share", title="albedo by bounce")
-    if bounces.shape[1] <= 8:
-        right.legend(fontsize=7)
-    return fig
+
+    def books(fig, ax):
+        for term, values in table.energy.items():
+            if term == "by_bounce":
+                continue
+            v = values[done, channel][order]
+            error = table.energy_stderr_surface.get(term)
+            e = error[done, channel][order] if error is not None and np.ndim(error) == 2 else None
+            ax.errorbar(theta[order], v, yerr=e, fmt=".-", ms=3, label=term)
+        ax.set(xlabel="theta_i of the incident cell (deg)", ylabel="share of the incident power", title="energy books")
+        ax.legend(fontsize=7)
+
+    def bounces(fig, ax):
+        shares = table.energy["by_bounce"][done][:, :, channel][order]
+        bottom = np.zeros(len(order))
+        for k in range(shares.shape[1]):
+            ax.fill_between(theta[order], bottom, bottom + shares[:, k], step="mid", alpha=0.7, label=f"bounce {k + 1}")
+            bottom = bottom + shares[:, k]
+        ax.set(xlabel="theta_i (deg)", ylabel="reflected share", title="albedo by bounce")
+        if shares.shape[1] <= 8:
+            ax.legend(fontsize=7)
+
+    return [Panel(books), Panel(bounces)]
 
 
-def _rows(header: list[str], rows: list[list]) -> str:
+def rows_html(header: list[str], rows: list[list]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
@@ -100,7 +125,7 @@ def _plan_lines(table: BRDFTable) -> list[str]:
 
 def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0) -> str:
     """The page of ``table`` (and of its ``comparison`` with a model, if given)."""
-    from .plot import brdf_figure  # matplotlib's pyplot-free figures, only here
+    from .plot import albedo_panel, brdf_panels  # matplotlib's pyplot-free figures, only here
 
     done = table.stats["done"].astype(bool)
     n_in = table.incident.n
@@ -122,18 +147,25 @@ def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0)
         parts.append(f"<h2>Warnings</h2><ul class='warning'>{items}</ul>")
     parts.append(_surface_section(table))
     parts.append("<h2>Energy against incidence</h2>")
-    parts.append(f"<img alt='energy books' src='{figure_data(energy_figure(table, channel))}'>")
+    panels = [*energy_panels(table, channel), albedo_panel(table, comparison, channel)]
+    parts.append(panel_images(panels, "energy books and albedo"))
     parts.append("<h2>Lobes</h2>")
     parts.append(
         "<p class='note'>The outgoing hemisphere of each incident cell, its relative error (or the model and the "
         "difference), the in-plane lobe, and in-plane and cross-plane slices with error bars.</p>"
     )
     for cell in chosen_cells(table):
-        fig = brdf_figure(table, cell, comparison, channel=channel)
-        parts.append(f"<img alt='incident cell {cell}' src='{figure_data(fig)}'>")
+        theta, phi = np.degrees(table.incident.theta_center[cell]), np.degrees(table.incident.phi_center[cell])
+        parts.append(f"<h3>Incident cell {cell}: theta {theta:.1f}, phi {phi:.1f} deg</h3>")
+        parts.append(panel_images(brdf_panels(table, cell, comparison, channel, False), f"incident cell {cell}"))
     if comparison is not None:
         parts.append(_comparison_section(table, comparison))
     parts.append(_accuracy_section(table, channel))
+    return page(title, parts)
+
+
+def page(title: str, parts: list[str]) -> str:
+    """A whole HTML document: ``parts`` in its body, the style inline, sized for the device's width."""
     body = "\n".join(parts)
     return (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
@@ -144,10 +176,16 @@ def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0)
 
 def _comparison_section(table: BRDFTable, c) -> str:
     o = c.overall
-    meaning = "chi2/dof near 1 means the model is within the table's errors; well above 1, the difference is real" + (
-        " (in units of the surface error: whether the model describes the material)"
+    model = hasattr(c.model, "eval")
+    what = "model" if model else "other table"
+    error = (
+        "the surface error (the material's): whether it describes the material"
         if c.error == "surface"
-        else " (in units of the Monte Carlo error: whether it describes this very surface)"
+        else "the Monte Carlo error: whether it describes this very surface"
+    )
+    meaning = (
+        f"chi2/dof near 1 means the {what} is within the table's errors, well above 1 that the difference is real; "
+        f"in units of {error}" + ("" if model else ", both tables' errors added where the other has them")
     )
     rows = [
         [
@@ -159,10 +197,12 @@ def _comparison_section(table: BRDFTable, c) -> str:
         ]
         for i in np.flatnonzero(c.mask.any(axis=1))
     ]
+    name = c.model if isinstance(c.model, str) else type(c.model).__name__
     return (
-        "<h2>Against the model</h2>"
-        f"<p>Relative L2 {o['relative_l2']:.4g} over {o['bins']:,} bins; chi2/dof {o['chi2_per_dof']:.4g}: "
-        f"{html.escape(meaning)}.</p>" + _rows(["cell", "theta_i", "rel. L2", "albedo table", "albedo model"], rows)
+        f"<h2>Against the {what}</h2><p>{html.escape(name)}: relative L2 <span id='relative-l2'>"
+        f"{o['relative_l2']:.4g}</span> over {o['bins']:,} bins (the table's own noise alone gives "
+        f"{o['noise_l2']:.4g}); chi2/dof <span id='chi2'>{o['chi2_per_dof']:.4g}</span>: {html.escape(meaning)}.</p>"
+        + rows_html(["cell", "theta_i", "rel. L2", "albedo table", f"albedo {what}"], rows)
     )
 
 
@@ -198,7 +238,7 @@ def _accuracy_section(table: BRDFTable, channel: int) -> str:
         "Largest Monte Carlo error over the bright bins: "
         f"<span id='max-mc'>{np.nanmax(rel_mc[done]):.2%}</span>. Halving it takes four times the rays: about "
         f"{3 * total:,.0f} s more.{surface}</p>"
-        + _rows(["cell", "theta_i", "rays", "seconds", "rel. err. (MC)", "rel. err. (surface)"], rows)
+        + rows_html(["cell", "theta_i", "rays", "seconds", "rel. err. (MC)", "rel. err. (surface)"], rows)
     )
 
 
@@ -208,7 +248,7 @@ SURFACE_RAYS = 5000  # rays per viewing direction for the surface's traced maski
 def _surface_section(table: BRDFTable) -> str:
     """The surface the table was traced on, rebuilt from its scene: statistics, D and G1 against the models."""
     from .mesh import build_tile
-    from .plot import surface_figure
+    from .plot import surface_panels
     from .scene import Scene
     from .summary import print_surface
     from .surface import analyse
@@ -223,10 +263,9 @@ def _surface_section(table: BRDFTable) -> str:
     text = io.StringIO()
     with contextlib.redirect_stdout(text):  # what gonio surface stats prints
         print_surface(report, f"{scene.surface['generator']} (realisation 0)")
-    fig = surface_figure(heightfield, tile, report, f"{scene.surface['generator']} surface (realisation 0)")
     return (
         "<h2>Surface</h2><p class='note'>Measured on the mesh the rays saw (realisation 0); masking traced with "
         f"{SURFACE_RAYS:,} rays per direction.</p>"
         + f"<pre>{html.escape(text.getvalue())}</pre>"
-        + f"<img alt='surface' src='{figure_data(fig)}'>"
+        + panel_images(surface_panels(heightfield, tile, report), "surface")
     )

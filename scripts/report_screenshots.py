@@ -13,19 +13,20 @@ import shutil
 import subprocess
 from pathlib import Path
 
-WIDTHS = {"phone": (390, 2400), "desktop": (1280, 2400)}
+WIDTHS = {"phone": 390, "desktop": 1280}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("report", type=Path)
     parser.add_argument("--out", type=Path, default=Path("outputs/studies"))
+    parser.add_argument("--height", type=int, default=2400, help="window height in px: what of the page is shot")
     args = parser.parse_args()
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
         raise SystemExit("no chromium on this machine: apt-get install chromium")
     args.out.mkdir(parents=True, exist_ok=True)
-    for name, (width, height) in WIDTHS.items():
+    for name, width in WIDTHS.items():
         shot = args.out / f"{args.report.stem}_{name}.png"
         subprocess.run(
             [
@@ -35,7 +36,7 @@ def main() -> None:
                 "--disable-gpu",
                 "--hide-scrollbars",
                 f"--screenshot={shot}",
-                f"--window-size={width},{height}",
+                f"--window-size={width},{args.height}",
                 args.report.resolve().as_uri(),
             ],
             check=True,

@@ -12,7 +12,7 @@ from PIL import Image
 from gonio import BRDFTable
 from gonio.cli import main
 
-from .conftest import one_line_error, run
+from .conftest import one_line_error, run, shirley_chiu_cell_points
 
 VOID = {"meta", "img", "br", "hr", "link", "input"}
 
@@ -125,3 +125,114 @@ def test_simulate_writes_the_report_beside_the_table(tmp_path, capsys):
     assert main(["simulate", str(scene), "-o", str(tmp_path / "t.h5"), "--quiet", "--report"]) == 0
     _, page = read(tmp_path / "t.html")
     assert len(page.sources) >= 2
+
+
+def test_against_another_table_of_other_ray_seeds_chi2_is_near_one(table, tmp_path, capsys):
+    """Two tables of the same surface, independent rays: they differ by their Monte Carlo noise alone."""
+    t = BRDFTable.load(table)
+    other = run(
+        {
+            "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 0.125, "alpha": 0.3},
+            "incident": {"resolution": 4},
+            "receiver": {"resolution": 12},
+            "simulation": {"rays_per_cell": 4000, "seed": 1},
+        }
+    )
+    other_path = other.save(tmp_path / "other.h5")
+    out = tmp_path / "o.html"
+    args = [str(table), "--table", str(other_path), "--error", "mc"]
+    assert main(["report", *args, "-o", str(out)]) == 0
+    text, page = read(out)
+    assert "Against the other table" in text
+    chi2 = float(page.ids["chi2"])
+    assert 0.7 < chi2 < 1.4  # independent rays: a chi-square of its degrees of freedom
+    capsys.readouterr()
+    assert main(["compare", *args, "--json"]) == 0  # the page says what compare says
+    import json
+
+    said = json.loads(capsys.readouterr().out)
+    assert page.ids["chi2"] == f"{said['chi2_per_dof']:.4g}"
+    assert page.ids["relative-l2"] == f"{said['relative_l2']:.4g}"
+    figure = tmp_path / "o.png"  # the figure of a table against a table (slices have no model curve)
+    assert main(["compare", *args, "-o", str(figure)]) == 0
+    Image.open(figure).verify()
+    assert t.incident.n == other.incident.n
+
+
+def sweep_tables(directory, alphas=(0.1, 0.2, 0.4)):
+    paths = []
+    for alpha in alphas:
+        t = run(
+            {
+                "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 0.125, "alpha": alpha},
+                "incident": {"resolution": 8},  # cells narrow enough not to widen the lobe by much (~12% at 0.1)
+                "receiver": {"resolution": 32},
+                "simulation": {"rays_per_cell": 3000},
+            }
+        )
+        paths.append(t.save(directory / f"s_surface.alpha={alpha}.h5"))
+    return paths
+
+
+def test_a_sweep_page_follows_the_swept_key(tmp_path, capsys):
+    from gonio.compare import lobe_moments
+
+    paths = sweep_tables(tmp_path)
+    assert main(["report", *map(str, paths)]) == 0
+    out = tmp_path / "s_sweep.html"  # beside the tables, named by their common stem
+    assert f"wrote {out}" in capsys.readouterr().out
+    text, page = read(out)
+    assert page.ids["swept"] == "surface.alpha"
+    assert len(page.sources) == 6
+    for source in page.sources:
+        Image.open(io.BytesIO(base64.b64decode(source.split(",", 1)[1]))).verify()
+    assert page.links == []
+    widths = []
+    for path in paths:
+        t = BRDFTable.load(path)
+        albedo = t.albedo()[:, 0]
+        assert f"{albedo.min():.4f} - {albedo.max():.4f}" in text
+        alpha_u, alpha_v, _ = lobe_moments(t)
+        assert f"{alpha_u:.3f} x {alpha_v:.3f}" in text
+        widths.append(alpha_u * alpha_v)
+    # Near normal incidence the lobe is the distribution of facet slopes (alpha^2 / 2 per axis), widened by the
+    # incident cell: a ray from wi reflects to wo_xy ~ 2 m_xy - wi_xy, so the half vector taken from the cell's
+    # centre strays from m by (wi_c - wi)_xy / 2, whose variance the cell's spread of directions gives.
+    cell = int(np.argmax(t.incident.centers[:, 2]))
+    wi = shirley_chiu_cell_points(8, cell)
+    spread = np.var(wi[:, 0]) / 4 + np.var(wi[:, 1]) / 4  # both axes, per axis twice the slope variance
+    expected = np.sqrt(np.array([mesh_alpha(BRDFTable.load(p)) for p in paths]) ** 2 + spread)
+    assert np.allclose(np.sqrt(widths), expected, rtol=0.05), (np.sqrt(widths), expected)
+
+
+def mesh_alpha(table) -> float:
+    """sqrt(alpha_x alpha_y) of the facets the rays met, alpha^2 = 2 var(slope); grid triangles have equal area."""
+    from gonio import Scene
+    from gonio.mesh import build_tile
+
+    n = build_tile(Scene.from_toml_text(table.scene).heightfield()).planes[:, :3]
+    return float(np.sqrt(2 * np.sqrt(np.var(n[:, 0] / n[:, 2]) * np.var(n[:, 1] / n[:, 2]))))
+
+
+def test_sweep_report_and_its_bad_input(in_tmp, capsys):
+    from .test_cli import small_scene
+
+    small_scene(in_tmp / "s.toml", rays=300)
+    (in_tmp / "out").mkdir()
+    args = ["sweep", "s.toml", "--vary", "simulation.max_bounces=1,3", "-o", "out", "--quiet", "--report"]
+    assert main(args) == 0
+    _, page = read(in_tmp / "out" / "s_sweep.html")
+    assert page.ids["swept"] == "simulation.max_bounces"
+    tables = sorted(str(p) for p in (in_tmp / "out").glob("*.h5"))
+    capsys.readouterr()
+    err = one_line_error(capsys, main(["report", *tables, "--model", "ggx"]))
+    assert "--model" in err
+    t = BRDFTable.load(tables[0])
+    t.stats["done"][:] = False
+    t.complete = False
+    empty = t.save(in_tmp / "empty.h5")
+    err = one_line_error(capsys, main(["report", tables[1], str(empty), "-o", "e.html"]))
+    assert "no finished incident cell" in err
+    (in_tmp / "foreign.h5").write_bytes(b"\x89HDF\r\n")
+    one_line_error(capsys, main(["report", tables[1], "foreign.h5", "-o", "f.html"]))
+    assert sorted(p.name for p in in_tmp.glob("*.html")) == []
