@@ -371,7 +371,7 @@ def _cmd_lookup(args) -> int:
 
 def _cmd_export(args) -> int:
     table = BRDFTable.load(args.table)
-    done = export(table, args.output, args.format, overwrite=args.overwrite)
+    done = export(table, args.output, args.format, overwrite=args.overwrite, inputs=[args.table])
     print(f"wrote {done.path} ({done.format}, from {table.incident.n} x {table.outgoing.n} cells)")
     for note in done.notes:
         print(f"  {note}")

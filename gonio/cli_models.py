@@ -193,13 +193,13 @@ def report(args) -> int:
     """``gonio report``: a table's page (:mod:`gonio.report`), against a model or table if named; or a sweep's."""
     from pathlib import Path
 
-    from .export import writable, write_atomically
+    from .files import writable, write_atomically
     from .report import report_html
 
     if args.more:
         return _sweep_report([args.table, *args.more], args)
     output = Path(args.output) if args.output else Path(args.table).with_suffix(".html")
-    writable(output, args.overwrite)  # before any work
+    writable(output, args.overwrite, [args.table, args.other] if args.other else [args.table])  # before any work
     began = time.perf_counter()
     table, channel, comparison = _shown(args)
     page = report_html(table, str(args.table), comparison, channel)
@@ -210,12 +210,12 @@ def report(args) -> int:
 
 def _sweep_report(paths: list[str], args) -> int:
     """``gonio report A.h5 B.h5 ...``: one page over the tables (:mod:`gonio.sweep_report`)."""
-    from .export import write_atomically
+    from .files import write_atomically
     from .sweep_report import sweep_html, sweep_output
 
     if args.model is not None or args.other is not None or _model_params(args):
         raise GonioError("a page over several tables takes no --model or --table: compare them one by one")
-    output = sweep_output(paths, args.output, args.overwrite)
+    output = sweep_output(paths, args.output, args.overwrite)  # before any work
     began = time.perf_counter()
     tables = [BRDFTable.load(p) for p in paths]
     page = sweep_html(tables, paths, [_channel(t, args.channel) for t in tables], f"sweep of {len(paths)} tables")

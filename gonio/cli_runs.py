@@ -19,7 +19,7 @@ import numpy as np
 
 from .checkpoint import partial_path
 from .errors import GonioError, Interrupted
-from .export import write_atomically
+from .files import write_atomically
 from .plan import make_plan, resolve_threads
 from .run import simulate, simulate_many, written_for
 from .scene import Scene

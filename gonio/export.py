@@ -1,9 +1,9 @@
 """Export of BRDF tables to the formats renderers and lighting tools read: ``gonio export``.
 
-One module per format; here the choice of format, the checks every format
-shares (a complete table, an output that may be written) and the writing
-under a temporary name, renamed when complete, so that a failed export
-leaves nothing under the name asked for.
+One module per format; here the choice of format and the checks every
+format shares (a complete table; an output that may be written, and the
+writing under a temporary name: :mod:`gonio.files`), so that a failed
+export leaves nothing under the name asked for.
 
 - ``klems``: WINDOW/Radiance BSDF XML on a Klems basis (:mod:`gonio.klems_xml`);
 - ``merl``: the MERL binary format of isotropic BRDFs (:mod:`gonio.merl`);
@@ -12,11 +12,11 @@ leaves nothing under the name asked for.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import GonioError
+from .files import writable, write_atomically
 from .klems_xml import klems_xml
 from .merl import merl_bytes
 from .rgl import rgl_bytes
@@ -33,36 +33,14 @@ class Exported:
     notes: tuple[str, ...]
 
 
-def export(table, path: Path | str, format: str, overwrite: bool = False) -> Exported:
-    """Write ``table`` to ``path`` in ``format`` (one of :data:`FORMATS`)."""
+def export(table, path: Path | str, format: str, overwrite: bool = False, inputs=()) -> Exported:
+    """Write ``table`` to ``path`` in ``format`` (one of :data:`FORMATS`); ``path`` must not be one of ``inputs``."""
     if format not in FORMATS:
         raise GonioError(f"export format {format!r}: must be one of {', '.join(map(repr, FORMATS))}")
     if not table.complete:
         raise GonioError("the table is incomplete (an interrupted run): resume it before exporting")
     path = Path(path)
-    writable(path, overwrite)
+    writable(path, overwrite, inputs)
     payload, notes = FORMATS[format](table, name=path.stem)
     write_atomically(path, payload.encode("utf-8") if isinstance(payload, str) else payload, overwrite)
     return Exported(path, format, tuple(notes))
-
-
-def writable(path: Path, overwrite: bool) -> None:
-    """Refuse, before any work, an output that is a directory, or exists without ``overwrite``."""
-    if path.is_dir():
-        raise GonioError(f"output {str(path)!r} is a directory; give a file name")
-    if path.exists() and not overwrite:
-        raise GonioError(f"output {str(path)!r} exists; pass --overwrite to replace it")
-
-
-def write_atomically(path: Path, data: bytes, overwrite: bool = False) -> None:
-    """``data`` to ``path`` under a temporary name, renamed when whole: a failure leaves nothing under ``path``."""
-    path = Path(path)
-    writable(path, overwrite)
-    tmp = path.with_name(path.name + ".partial")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except OSError as err:
-        raise GonioError(f"cannot write {str(path)!r}: {err.strerror or err}") from None
-    finally:
-        tmp.unlink(missing_ok=True)

@@ -28,7 +28,6 @@ import fcntl
 import math
 import os
 import signal
-import tempfile
 import threading
 import warnings
 from collections import Counter
@@ -43,6 +42,7 @@ from .checkpoint import TableWriter, partial_path
 from .effects import Optics
 from .errors import GonioError, GonioWarning, Interrupted
 from .estimate import Estimates, Moments
+from .files import check_directory
 from .mesh import build_tile
 from .plan import check_memory, make_plan, resolve_threads
 from .rays import child
@@ -430,7 +430,7 @@ def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> 
     for path in (output, tmp):
         if path.is_dir():
             raise GonioError(f"output {str(path)!r} is a directory; give a file name (--overwrite never replaces one)")
-    _check_directory(output)
+    check_directory(output)
     for name, source in _inputs(scene):
         if source in (output.resolve(), tmp.resolve()):
             raise GonioError(f"output {str(output)!r} is the run's {name} {str(source)!r}; choose another name")
@@ -449,21 +449,6 @@ def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> 
         raise GonioError(
             f"{str(tmp)!r} holds an interrupted run; pass --resume to continue it or --overwrite to start again"
         )
-
-
-def _check_directory(output: Path) -> None:
-    """The output's directory exists and is writable, or can be created: its first existing ancestor can."""
-    existing = output.parent
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise GonioError(f"cannot write {str(output)!r}: {str(existing)!r} is a file, not a directory")
-    try:
-        with tempfile.TemporaryFile(dir=existing):  # a real try: permissions, read-only mounts, /proc
-            pass
-    except OSError as err:
-        reason = (err.strerror or str(err)).lower()
-        raise GonioError(f"cannot write in {str(existing)!r} ({reason}); choose another output") from None
 
 
 def _inputs(scene: Scene) -> list[tuple[str, Path]]:

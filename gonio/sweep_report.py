@@ -25,7 +25,7 @@ import numpy as np
 
 from .compare import lobe_moments
 from .errors import GonioError
-from .export import writable
+from .files import writable
 from .report import page, panel_images, rows_html
 from .table import BRDFTable
 
@@ -39,7 +39,7 @@ def sweep_output(paths: list, output: str | None, overwrite: bool) -> Path:
         stem = os.path.commonprefix([Path(p).stem for p in paths])  # noqa: RUF071 (sweep tables: <stem>_<point>.h5)
         stem = stem.rsplit("_", 1)[0] if "_" in stem else stem.rstrip("=.,-")
         output = Path(paths[0]).with_name(f"{stem}_sweep.html" if stem else "sweep.html")
-    writable(Path(output), overwrite)  # before any work
+    writable(Path(output), overwrite, paths)  # before any work
     return Path(output)
 
 

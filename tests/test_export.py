@@ -147,18 +147,19 @@ def test_tables_klems_xml_cannot_hold_are_refused_and_nothing_is_written(klems_t
 
 
 def test_export_on_the_command_line(klems_table, tmp_path, capsys):
-    """Written once; an existing output, a directory, a missing directory: one line, exit 2, nothing written."""
+    """Written once; an existing output, a directory, a file as directory, the table itself: one line, exit 2."""
     table = klems_table.save(tmp_path / "k.h5")
     out = tmp_path / "k.xml"
     assert main(["export", str(table), "--format", "klems", "-o", str(out)]) == 0
     assert "wrote" in capsys.readouterr().out
     first = out.read_bytes()
-    for target, message in (
-        (out, "exists; pass --overwrite"),
-        (tmp_path, "is a directory"),
-        (tmp_path / "no" / "k.xml", "cannot write"),
+    for target, overwrite, message in (
+        (out, [], "exists; pass --overwrite"),
+        (tmp_path, [], "is a directory"),
+        (out / "k.xml", [], "is a file, not a directory"),
+        (table, ["--overwrite"], "is the table it is made from"),
     ):
-        assert main(["export", str(table), "--format", "klems", "-o", str(target)]) == 2
+        assert main(["export", str(table), "--format", "klems", "-o", str(target), *overwrite]) == 2
         err = capsys.readouterr().err.strip()
         assert message in err
         assert len(err.splitlines()) == 1

@@ -115,7 +115,12 @@ def test_bad_input_is_one_line(table, tmp_path, capsys):
     (tmp_path / "out").mkdir()
     err = one_line_error(capsys, main(["report", str(table), "-o", str(tmp_path / "out")]))
     assert "is a directory" in err
+    err = one_line_error(capsys, main(["report", str(table), "-o", str(table), "--overwrite"]))
+    assert "is the table it is made from" in err
+    err = one_line_error(capsys, main(["report", str(table), "-o", str(tmp_path / "foreign.h5" / "r.html")]))
+    assert "is a file, not a directory" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["foreign.h5", "out"]
+    assert BRDFTable.load(table).complete  # the table is untouched
 
 
 def test_simulate_writes_the_report_beside_the_table(tmp_path, capsys):
