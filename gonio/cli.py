@@ -204,7 +204,17 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=text)
         p.add_argument("table", help="HDF5 table written by gonio")
         p.add_argument("--model", required=name == "fit", choices=list(cmp.FAMILIES), help="model family")
-        p.add_argument("--incident", type=_direction, metavar="THETA,PHI", help="incident direction of the figure")
+        if name == "report":
+            p.add_argument(
+                "--incident",
+                type=_direction,
+                action="append",
+                metavar="THETA,PHI",
+                help="an incident direction whose lobes to show; repeatable (default: all of a small table, else "
+                "the cells nearest 0, 30, 60 and 80 deg)",
+            )
+        else:
+            p.add_argument("--incident", type=_direction, metavar="THETA,PHI", help="incident direction of the figure")
         p.add_argument("--theta-max", type=_positive_float, metavar="DEG", help="leave out cells beyond this theta")
         p.add_argument("--threads", type=_non_negative_int, default=0, help="threads, 0 = all cores")
         p.add_argument("--channel", default="0", help="channel of the table: its index, name or wavelength (default 0)")

@@ -202,7 +202,7 @@ def report(args) -> int:
     writable(output, args.overwrite, [args.table, args.other] if args.other else [args.table])  # before any work
     began = time.perf_counter()
     table, channel, comparison = _shown(args)
-    page = report_html(table, str(args.table), comparison, channel)
+    page = report_html(table, str(args.table), comparison, channel, args.incident)
     write_atomically(output, page.encode("utf-8"), args.overwrite)
     print(f"wrote {output} ({len(page) / 2**20:.2f} MiB, {time.perf_counter() - began:.1f} s)")
     return 0

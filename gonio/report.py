@@ -18,10 +18,13 @@ import contextlib
 import html
 import io
 import json
+import tomllib
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from .errors import GonioError
+from .estimate import relative_error
 from .table import BRDFTable
 
 STYLE = """
@@ -62,9 +65,16 @@ def panel_images(panels: list, alt: str) -> str:
     return "<div class='panels'>" + "".join(images) + "</div>"
 
 
-def chosen_cells(table: BRDFTable, most: int = 6) -> list[int]:
-    """The incident cells drawn: all of a small table's done cells, else those nearest theta 0, 30, 60, 80 deg."""
+def chosen_cells(table: BRDFTable, most: int = 6, directions=None) -> list[int]:
+    """The incident cells drawn: those of ``directions`` (unit vectors toward the light) if given, else all of a
+    small table's done cells, else those nearest theta 0, 30, 60, 80 deg."""
     done = np.flatnonzero(table.stats["done"])
+    if directions:
+        cells = list(dict.fromkeys(int(table.incident.cell_of(d)) for d in directions))
+        missing = [c for c in cells if c not in done]
+        if missing:
+            raise GonioError(f"--incident: cell {missing[0]} is not in the table (an interrupted run: resume it)")
+        return cells
     if len(done) <= most:
         return [int(i) for i in done]
     centres = table.incident.centers[done]
@@ -123,8 +133,9 @@ def _plan_lines(table: BRDFTable) -> list[str]:
     return [f"{'on ' if s['on'] else 'off'}  {s['name']:20s} {s['detail']}" for s in plan.get("stages", [])]
 
 
-def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0) -> str:
-    """The page of ``table`` (and of its ``comparison`` with a model, if given)."""
+def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0, incident=None) -> str:
+    """The page of ``table`` (and of its ``comparison`` with a model or table, if given); the lobes of the
+    cells holding the directions ``incident`` (unit vectors), else those of :func:`chosen_cells`."""
     from .plot import albedo_panel, brdf_panels  # matplotlib's pyplot-free figures, only here
 
     done = table.stats["done"].astype(bool)
@@ -154,7 +165,7 @@ def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0)
         "<p class='note'>The outgoing hemisphere of each incident cell, its relative error (or the model and the "
         "difference), the in-plane lobe, and in-plane and cross-plane slices with error bars.</p>"
     )
-    for cell in chosen_cells(table):
+    for cell in chosen_cells(table, directions=incident):
         theta, phi = np.degrees(table.incident.theta_center[cell]), np.degrees(table.incident.phi_center[cell])
         parts.append(f"<h3>Incident cell {cell}: theta {theta:.1f}, phi {phi:.1f} deg</h3>")
         parts.append(panel_images(brdf_panels(table, cell, comparison, channel, False), f"incident cell {cell}"))
@@ -194,6 +205,7 @@ def _comparison_section(table: BRDFTable, c) -> str:
             f"{c.relative_l2[i]:.4f}",
             f"{c.albedo_table[i]:.4f}",
             f"{c.albedo_model[i]:.4f}",
+            f"{c.chi2[i] / c.dof[i]:.3g}" if c.dof[i] else "n/a",
         ]
         for i in np.flatnonzero(c.mask.any(axis=1))
     ]
@@ -202,7 +214,7 @@ def _comparison_section(table: BRDFTable, c) -> str:
         f"<h2>Against the {what}</h2><p>{html.escape(name)}: relative L2 <span id='relative-l2'>"
         f"{o['relative_l2']:.4g}</span> over {o['bins']:,} bins (the table's own noise alone gives "
         f"{o['noise_l2']:.4g}); chi2/dof <span id='chi2'>{o['chi2_per_dof']:.4g}</span>: {html.escape(meaning)}.</p>"
-        + rows_html(["cell", "theta_i", "rel. L2", "albedo table", f"albedo {what}"], rows)
+        + rows_html(["cell", "theta_i", "rel. L2", "albedo table", f"albedo {what}", "chi2/dof"], rows)
     )
 
 
@@ -219,18 +231,23 @@ def _accuracy_section(table: BRDFTable, channel: int) -> str:
             i,
             f"{np.degrees(table.incident.theta_center[i]):.1f}",
             f"{int(table.stats['rays'][i]):,}",
+            f"{int(table.stats['segments'][i]):,}",
             f"{table.stats['seconds'][i]:.2f}",
             f"{rel_mc[i]:.2%}",
             "n/a" if np.isnan(rel_s[i]) else f"{rel_s[i]:.2%}",
         ]
         for i in np.flatnonzero(done)
     ]
-    surface = (
-        f" The surface error (the material's) is at most {np.nanmax(rel_s):.2%}; more rays do not lower it, "
-        "more surface does (surface.realisations)."
-        if table.has_surface_error
-        else ""
-    )
+    surface = ""
+    if table.has_surface_error:
+        part = relative_error(table.brdf, table.surface_part(), table.outgoing.projected_solid_angle)[done, channel]
+        n = _realisations(table)
+        more = f"surface.realisations = {4 * n}" if n else "four times the surface"
+        surface = (
+            f" The surface error (the material's) is at most {np.nanmax(rel_s[done]):.2%}, and the surface's own "
+            f"part of it (the Monte Carlo part taken out) at most {np.nanmax(part):.2%}: more rays do not lower "
+            f"that part; four times the surface halves it ({more})."
+        )
     return (
         "<h2>Accuracy and cost</h2>"
         f"<p>{int(rays.sum()):,} primary rays, {int(segments.sum()):,} segments, "
@@ -238,8 +255,16 @@ def _accuracy_section(table: BRDFTable, channel: int) -> str:
         "Largest Monte Carlo error over the bright bins: "
         f"<span id='max-mc'>{np.nanmax(rel_mc[done]):.2%}</span>. Halving it takes four times the rays: about "
         f"{3 * total:,.0f} s more.{surface}</p>"
-        + rows_html(["cell", "theta_i", "rays", "seconds", "rel. err. (MC)", "rel. err. (surface)"], rows)
+        + rows_html(["cell", "theta_i", "rays", "segments", "seconds", "rel. err. (MC)", "rel. err. (surface)"], rows)
     )
+
+
+def _realisations(table: BRDFTable) -> int | None:
+    """``surface.realisations`` of the table's scene (None if its scene cannot be read)."""
+    try:
+        return int(tomllib.loads(table.scene)["surface"].get("realisations", 1))
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
+        return None
 
 
 SURFACE_RAYS = 5000  # rays per viewing direction for the surface's traced masking G1

@@ -99,7 +99,7 @@ def test_with_a_model_the_page_compares(table, tmp_path):
     assert "chi2/dof" in text
 
 
-def test_an_incomplete_table_says_which_cells_are_missing(table, tmp_path):
+def test_an_incomplete_table_says_which_cells_are_missing(table, tmp_path, capsys):
     t = BRDFTable.load(table)
     t.stats["done"][[1, 5]] = False
     t.complete = False
@@ -107,6 +107,13 @@ def test_an_incomplete_table_says_which_cells_are_missing(table, tmp_path):
     assert main(["report", str(partial), "-o", str(tmp_path / "p.html")]) == 0
     _, page = read(tmp_path / "p.html")
     assert page.ids["missing"].strip() == "Incident cells not in the table: 1, 5."
+    theta, phi = np.degrees(t.incident.theta_center), np.degrees(t.incident.phi_center)
+    asked = [f"{theta[k]},{phi[k]}" for k in (2, 0, 2)]  # the lobes of these cells, once each, in this order
+    out = tmp_path / "i.html"
+    assert main(["report", str(partial), "-o", str(out), *(a for d in asked for a in ("--incident", d))]) == 0
+    assert re.findall(r"<h3>Incident cell (\d+):", out.read_text()) == ["2", "0"]
+    args = ["report", str(partial), "-o", str(tmp_path / "j.html"), "--incident", f"{theta[5]},{phi[5]}"]
+    assert "cell 5 is not in the table" in one_line_error(capsys, main(args))
 
 
 def test_bad_input_is_one_line(table, tmp_path, capsys):
