@@ -56,9 +56,8 @@ def panel_images(panels: list, alt: str) -> str:
     from .plot import panel_figure
 
     images = []
-    for k, panel in enumerate(panels):
-        size = (PANEL_SIZE[0] * (1.5 if panel.wide else 1), PANEL_SIZE[1])
-        fig = panel_figure([type(panel)(panel.draw, panel.polar)], 1, size)
+    for k, panel in enumerate(panels):  # all of one size: a wider one would shrink below a phone's legibility
+        fig = panel_figure([type(panel)(panel.draw, panel.polar)], 1, PANEL_SIZE)
         for ax in fig.axes:  # a long title wraps inside the panel instead of leaving it
             ax.title.set(wrap=True, fontsize="medium")
         images.append(f"<img alt='{html.escape(alt)}, panel {k + 1}' src='{figure_data(fig)}'>")

@@ -163,7 +163,7 @@ def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> l
         for k, (t, c) in enumerate(zip(tables, channels, strict=True)):
             where, f, s = slice_values(t, nearest_cell(t, 0.0), "in", c)
             ax.errorbar(where, f, yerr=s, fmt=".-", ms=3, lw=0.8, color=f"C{k % 10}", label=labels[k])
-        ax.set(xlabel="signed theta_o in the plane of incidence (deg)", ylabel="f_r (1/sr)", xlim=(-90, 90))
+        ax.set(xlabel="signed theta_o in the plane of incidence (deg, +: forward)", ylabel="f_r (1/sr)", xlim=(-90, 90))
         ax.set(yscale="log", title="in-plane lobe at the cell nearest the pole")
         ax.legend(fontsize=7)
 
