@@ -229,8 +229,8 @@ def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, l
         what = "model, cell average" if hasattr(model, "eval") else "other table"
         ax.plot(where, model_row[cells], "o", mfc="none", color="C3", ms=5, label=what)
     if not lobe:
-        what = "in the plane of incidence (deg, +: forward)" if plane == "in" else "across the mirror direction (deg)"
-        ax.set(xlabel=f"signed theta_o {what}", ylabel="f_r (1/sr)", xlim=(-90, 90))
+        what = ", plane of incidence (deg, +: forward)" if plane == "in" else " across the mirror direction (deg)"
+        ax.set(xlabel=f"signed theta_o{what}", ylabel="f_r (1/sr)", xlim=(-90, 90))
         ax.legend(fontsize=7)
 
 

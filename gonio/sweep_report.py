@@ -65,28 +65,42 @@ def nearest_cell(table: BRDFTable, theta_deg: float) -> int:
     return int(done[np.argmin(np.abs(np.degrees(table.incident.theta_center[done]) - theta_deg))])
 
 
+SHORT = 40  # characters: a longer label is shown in legends by its point's number (the page's table has it whole)
+
+
 def sweep_axis(keys: dict[str, list], n: int) -> tuple[np.ndarray, str, list[str], list[tuple[str, np.ndarray]]]:
     """The points' positions on the figures' axis, its label, each point's label, and the lines drawn.
 
-    The axis is the numeric swept key of most values (floats before integers); the other
-    keys split the points into lines (one per combination of their values).
-    Without a numeric key the axis is the sweep point, numbered from 1.
+    The axis is the numeric swept key of most values (floats before
+    integers); the other keys split the points into lines (one per
+    combination of their values). Without a numeric key, or when no line
+    would join two points, the axis is the sweep point, numbered from 1.
+    Labels and line names longer than :data:`SHORT` become point numbers.
     """
     labels = [", ".join(f"{k} = {v[i]}" for k, v in keys.items()) or f"table {i + 1}" for i in range(n)]
     numeric = [k for k, v in keys.items() if all(isinstance(a, int | float) and not isinstance(a, bool) for a in v)]
-    if not numeric:
-        return (
-            np.arange(1.0, n + 1),
-            "sweep point",
-            [f"{i + 1}: {label}" for i, label in enumerate(labels)],
-            [("", np.arange(n))],
-        )
-    # the axis: the key of most values, a continuous one (floats) before a count
-    axis = max(numeric, key=lambda k: (len(set(keys[k])), any(isinstance(a, float) for a in keys[k])))
-    lines: dict[str, list[int]] = {}
-    for i in range(n):
-        lines.setdefault(", ".join(f"{k} = {v[i]}" for k, v in keys.items() if k != axis), []).append(i)
-    return np.array(keys[axis], float), axis, labels, [(name, np.array(m)) for name, m in lines.items()]
+    if numeric:
+        # the axis: the key of most values, a continuous one (floats) before a count
+        axis = max(numeric, key=lambda k: (len(set(keys[k])), any(isinstance(a, float) for a in keys[k])))
+        lines: dict[str, list[int]] = {}
+        for i in range(n):
+            lines.setdefault(", ".join(f"{k} = {v[i]}" for k, v in keys.items() if k != axis), []).append(i)
+        if any(len(m) > 1 for m in lines.values()):
+            named = [(_short(name, m), np.array(m)) for name, m in lines.items()]
+            return np.array(keys[axis], float), axis, [_short(label, [i]) for i, label in enumerate(labels)], named
+    return (
+        np.arange(1.0, n + 1),
+        "sweep point",
+        [_short(label, [i]) for i, label in enumerate(labels)],
+        [("", np.arange(n))],
+    )
+
+
+def _short(label: str, points: list[int]) -> str:
+    """``label``, or the numbers of its points where it is too long for a legend."""
+    if len(label) <= SHORT:
+        return label
+    return ("point " if len(points) == 1 else "points ") + ", ".join(str(i + 1) for i in points)
 
 
 LINE_STYLES = ("-", "--", ":", "-.")
@@ -163,7 +177,7 @@ def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> l
         for k, (t, c) in enumerate(zip(tables, channels, strict=True)):
             where, f, s = slice_values(t, nearest_cell(t, 0.0), "in", c)
             ax.errorbar(where, f, yerr=s, fmt=".-", ms=3, lw=0.8, color=f"C{k % 10}", label=labels[k])
-        ax.set(xlabel="signed theta_o in the plane of incidence (deg, +: forward)", ylabel="f_r (1/sr)", xlim=(-90, 90))
+        ax.set(xlabel="signed theta_o, plane of incidence (deg, +: forward)", ylabel="f_r (1/sr)", xlim=(-90, 90))
         ax.set(yscale="log", title="in-plane lobe at the cell nearest the pole")
         ax.legend(fontsize=7)
 
@@ -189,17 +203,19 @@ def sweep_html(tables: list[BRDFTable], names: list[str], channels: list[int], t
             raise GonioError(f"{name} has no finished incident cell (an interrupted run: finish it with --resume)")
     keys = swept(tables)
     axis = sweep_axis(keys, len(tables))
-    labels = axis[2]
     parts = [f"<h1>{html.escape(title)}</h1>"]
     varied = ", ".join(keys) if keys else "nothing: the tables' scenes are the same"
     parts.append(f"<p>{len(tables)} tables; the scenes differ in <span id='swept'>{html.escape(varied)}</span>.</p>")
     incomplete = [n for n, t in zip(names, tables, strict=True) if not t.complete]
     if incomplete:
         parts.append(f"<p class='warning' id='incomplete'>Incomplete tables: {html.escape(', '.join(incomplete))}.</p>")
+    said: dict[str, list[str]] = {}  # each warning once, with the tables it is of
     for name, t in zip(names, tables, strict=True):
-        if t.warnings:
-            items = "".join(f"<li>{html.escape(w)}</li>" for w in t.warnings)
-            parts.append(f"<p>Warnings of {html.escape(name)}:</p><ul class='warning'>{items}</ul>")
+        for w in t.warnings:
+            said.setdefault(w, []).append(Path(name).name)
+    if said:
+        items = "".join(f"<li>{html.escape(w)} ({html.escape(', '.join(of))})</li>" for w, of in said.items())
+        parts.append(f"<h2>Warnings</h2><ul class='warning'>{items}</ul>")
     parts.append("<h2>Against the sweep</h2>")
     parts.append(
         "<p class='note'>Error bars: each table's surface error where it has one (the material's), else its Monte "
@@ -207,22 +223,23 @@ def sweep_html(tables: list[BRDFTable], names: list[str], channels: list[int], t
         "nearest the pole; its error is not estimated.</p>"
     )
     parts.append(panel_images(sweep_panels(tables, channels, axis), "sweep"))
-    parts.append("<h2>The tables</h2>" + _table_rows(tables, names, labels, channels))
+    parts.append("<h2>The tables</h2>" + _table_rows(tables, names, keys, channels))
     parts.append("<h2>The first scene</h2><pre>" + html.escape(tables[0].scene) + "</pre>")
     return page(title, parts)
 
 
-def _table_rows(tables, names, labels, channels) -> str:
+def _table_rows(tables, names, keys, channels) -> str:
     rows = []
-    for name, label, t, c in zip(names, labels, tables, channels, strict=True):
+    for k, (name, t, c) in enumerate(zip(names, tables, channels, strict=True)):
         done = t.stats["done"].astype(bool)
         albedo = t.albedo()[done, c]
         alpha_u, alpha_v, _ = lobe_moments(t, c)
         surface = np.nanmax(t.relative_error(error="surface")[:, c]) if t.has_surface_error else np.nan
         rows.append(
             [
+                k + 1,
                 Path(name).name,
-                label,
+                ", ".join(f"{key} = {v[k]}" for key, v in keys.items()),
                 f"{albedo.min():.4f} - {albedo.max():.4f}",
                 f"{alpha_u:.3f} x {alpha_v:.3f}",
                 f"{np.nanmax(t.relative_error()[:, c]):.2%}",
@@ -231,5 +248,15 @@ def _table_rows(tables, names, labels, channels) -> str:
                 f"{t.stats['seconds'].sum():.2f}",
             ]
         )
-    header = ["table", "point", "albedo", "lobe alpha", "rel. err. (MC)", "rel. err. (surface)", "rays", "seconds"]
+    header = [
+        "point",
+        "table",
+        "swept keys",
+        "albedo",
+        "lobe alpha",
+        "rel. err. (MC)",
+        "rel. err. (surface)",
+        "rays",
+        "seconds",
+    ]
     return rows_html(header, rows)

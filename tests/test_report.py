@@ -248,3 +248,21 @@ def test_sweep_report_and_its_bad_input(in_tmp, capsys):
     (in_tmp / "foreign.h5").write_bytes(b"\x89HDF\r\n")
     one_line_error(capsys, main(["report", tables[1], "foreign.h5", "-o", "f.html"]))
     assert sorted(p.name for p in in_tmp.glob("*.html")) == []
+
+
+def test_the_sweep_axis_is_a_numeric_key_when_lines_join_points():
+    from gonio.sweep_report import sweep_axis
+
+    grid = {"simulation.max_bounces": [1, 4, 1, 4], "surface.alpha": [0.2, 0.2, 0.4, 0.4]}
+    x, label, _, lines = sweep_axis(grid, 4)  # floats before counts; the other key makes the lines
+    assert label == "surface.alpha"
+    assert list(x) == [0.2, 0.2, 0.4, 0.4]
+    assert [(name, list(m)) for name, m in lines] == [
+        ("simulation.max_bounces = 1", [0, 2]),
+        ("simulation.max_bounces = 4", [1, 3]),
+    ]
+    unrelated = {"effects.fresnel": ["conductor", "dielectric"], "simulation.max_bounces": [1, 8]}
+    x, label, labels, lines = sweep_axis(unrelated, 2)  # no line would join two points
+    assert label == "sweep point"
+    assert list(x) == [1.0, 2.0]
+    assert labels == ["point 1", "point 2"]  # too long for a legend: the table below has them
