@@ -304,7 +304,7 @@ def _plot_albedo(ax, table, comparison=None, channel=0):
     albedo = table.albedo()[:, channel]
     err = table.albedo_stderr()[:, channel]
     done = table.stats["done"].astype(bool)
-    ax.errorbar(theta[done], albedo[done], yerr=err[done], fmt="k.", ms=4, label="table")
+    ax.errorbar(theta[done], albedo[done], yerr=err[done], fmt="k.", ms=4, label="table +- stderr (Monte Carlo)")
     if comparison is not None:
         what = "model" if hasattr(comparison.model, "eval") else "other table"
         ax.plot(theta[done], comparison.albedo_model[done], "o", mfc="none", color="C3", label=what)

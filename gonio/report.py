@@ -87,6 +87,15 @@ def chosen_cells(table: BRDFTable, most: int = 6, directions=None) -> list[int]:
     return cells
 
 
+def energy_error(table: BRDFTable, term: str) -> np.ndarray | None:
+    """The surface error of one energy term, ``(n_in, n_channels)``; None where the table holds none.
+
+    (The tables hold no Monte Carlo error of the energy shares.)
+    """
+    error = table.energy_stderr_surface.get(term)
+    return error if error is not None and np.ndim(error) == 2 else None
+
+
 def energy_panels(table: BRDFTable, channel: int = 0) -> list:
     """The energy books against theta_i (every term with its surface error bars), and the albedo by bounce."""
     from .plot import Panel
@@ -99,10 +108,11 @@ def energy_panels(table: BRDFTable, channel: int = 0) -> list:
         for term, values in table.energy.items():
             if term == "by_bounce":
                 continue
+            e = energy_error(table, term)
             v = values[done, channel][order]
-            error = table.energy_stderr_surface.get(term)
-            e = error[done, channel][order] if error is not None and np.ndim(error) == 2 else None
-            ax.errorbar(theta[order], v, yerr=e, fmt=".-", ms=3, label=term)
+            ax.errorbar(
+                theta[order], v, yerr=None if e is None else e[done, channel][order], fmt=".-", ms=3, label=term
+            )
         ax.set(xlabel="theta_i of the incident cell (deg)", ylabel="share of the incident power", title="energy books")
         ax.legend(fontsize=7)
 
@@ -157,6 +167,10 @@ def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0,
         parts.append(f"<h2>Warnings</h2><ul class='warning'>{items}</ul>")
     parts.append(_surface_section(table))
     parts.append("<h2>Energy against incidence</h2>")
+    parts.append(
+        "<p class='note'>Error bars of the energy books: the surface error (the material's), where the table has "
+        "one; of the albedo: the Monte Carlo error.</p>"
+    )
     panels = [*energy_panels(table, channel), albedo_panel(table, comparison, channel)]
     parts.append(panel_images(panels, "energy books and albedo"))
     parts.append("<h2>Lobes</h2>")

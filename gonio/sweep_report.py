@@ -26,7 +26,7 @@ import numpy as np
 from .compare import lobe_moments
 from .errors import GonioError
 from .files import writable
-from .report import page, panel_images, rows_html
+from .report import energy_error, page, panel_images, rows_html
 from .table import BRDFTable
 
 THETAS = (0.0, 30.0, 60.0, 80.0)  # incidences (deg) whose albedo is followed across the sweep
@@ -192,8 +192,8 @@ def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> l
 
 
 def _energy_error(table: BRDFTable, term: str, cell: int, channel: int) -> float:
-    error = table.energy_stderr_surface.get(term)
-    return float(error[cell, channel]) if error is not None and np.ndim(error) == 2 else np.nan
+    error = energy_error(table, term)
+    return np.nan if error is None else float(error[cell, channel])
 
 
 def sweep_html(tables: list[BRDFTable], names: list[str], channels: list[int], title: str) -> str:
@@ -218,8 +218,9 @@ def sweep_html(tables: list[BRDFTable], names: list[str], channels: list[int], t
         parts.append(f"<h2>Warnings</h2><ul class='warning'>{items}</ul>")
     parts.append("<h2>Against the sweep</h2>")
     parts.append(
-        "<p class='note'>Error bars: each table's surface error where it has one (the material's), else its Monte "
-        "Carlo error. The lobe width is the Beckmann alpha of the reflected energy's half-vector slopes at the cell "
+        "<p class='note'>Error bars: of the albedo, each table's surface error where it has one (the material's), "
+        "else its Monte Carlo error; of the energy not reflected, the surface error (none where the table has "
+        "none). The lobe width is the Beckmann alpha of the reflected energy's half-vector slopes at the cell "
         "nearest the pole; its error is not estimated.</p>"
     )
     parts.append(panel_images(sweep_panels(tables, channels, axis), "sweep"))
