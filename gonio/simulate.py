@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -46,6 +47,10 @@ from .vec import rotate_z
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
 ACHROMATIC = Optics(np.array(["1"]))  # one channel, F = 1
+
+
+_WARMING = threading.Lock()
+_WARMED: weakref.WeakSet = weakref.WeakSet()  # the tracers whose path has been traced once in this process
 
 
 class Cancelled(Exception):
@@ -165,6 +170,7 @@ class CellJob:
         estimated error favours runs whose noise happened to look small;
         checking after whole rounds keeps that bias well below the error.
         """
+        self._warm_up(tracer)
         seed = stream_of(self.rng)
         if self.sampler == "sobol":
             return self._sobol(tracer, seed, stop, map)
@@ -199,6 +205,27 @@ class CellJob:
                 segments += used
             launched, batches = launched + size, batches + len(jobs)
         return self._result(Moments.of(tally, launched, segments, self.first_piece))
+
+    def _warm_up(self, tracer: Tracer) -> None:
+        """Trace a few rays of this unit's path, once per surface and process, before any batch is timed.
+
+        numba compiles the loops on their first call (seconds, on a new
+        install) or loads them from its disk cache; that work belongs to no
+        cell, and without this it landed in the first cell of each thread.
+        The rays come from a generator of their own and go to a tally that
+        is thrown away: the unit's own rays and results are untouched.
+        """
+        with _WARMING:
+            if tracer in _WARMED:
+                return
+            generator = np.random.default_rng(0)
+            if self.sampler == "sobol":
+                dims = 2 if isinstance(self.incident, Directions) else 4
+                o, d = sobol_rays(tracer.tile, self.incident, self.cell, generator.random((64, dims)), self.margin)
+            else:
+                o, d = primary_rays(tracer.tile, self.incident, self.cell, 64, generator, self.margin)
+            _follow(tracer, self, o, d, self.tally(), generator)
+            _WARMED.add(tracer)
 
     def _result(self, moments: Moments) -> CellResult:
         return CellResult(
@@ -378,7 +405,6 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
     cells = sorted({int(wanted[np.argmin(theta)]), int(wanted[np.argmax(theta)])})
     margin, bounces = scene.surface.get("margin", FINITE_MARGIN), scene.simulation["max_bounces"]
     rng = np.random.default_rng(0)
-    began = time.perf_counter()
     jobs = [
         CellJob(
             incident, outgoing, c, rays, bounces, stream_of(rng), margin, optics, pieces=pieces, target_kind="surface"
@@ -386,7 +412,7 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
         for c in cells
     ]
     results = [job.run(tracer) for job in jobs]
-    seconds = time.perf_counter() - began
+    seconds = sum(r.seconds for r in results)  # the batches' own time: not numba's first compilation
     traced = rays * len(cells)
     errors = [job._errors(r.moments) for job, r in zip(jobs, results, strict=True)]
     return {
