@@ -193,12 +193,12 @@ def report(args) -> int:
     """``gonio report``: a table's page (:mod:`gonio.report`), against a model or table if named; or a sweep's."""
     from pathlib import Path
 
-    from .files import writable, write_atomically
+    from .files import beside, writable, write_atomically
     from .report import report_html
 
     if args.more:
         return _sweep_report([args.table, *args.more], args)
-    output = Path(args.output) if args.output else Path(args.table).with_suffix(".html")
+    output = Path(args.output) if args.output else beside(args.table, ".html")
     writable(output, args.overwrite, [args.table, args.other] if args.other else [args.table])  # before any work
     began = time.perf_counter()
     table, channel, comparison = _shown(args)

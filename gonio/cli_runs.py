@@ -19,7 +19,7 @@ import numpy as np
 
 from .checkpoint import partial_path
 from .errors import GonioError, Interrupted
-from .files import write_atomically
+from .files import beside, write_atomically
 from .plan import make_plan, resolve_threads
 from .run import simulate, simulate_many, written_for
 from .scene import Scene
@@ -74,7 +74,7 @@ def simulate_command(args) -> int:
     if args.report:
         from .report import report_html
 
-        write_atomically(output.with_suffix(".html"), report_html(table, str(output)).encode("utf-8"), True)
+        write_atomically(beside(output, ".html"), report_html(table, str(output)).encode("utf-8"), True)
     if args.json:
         print(json_text({"output": str(output), "seconds": seconds, **table_info(table)}, indent=2))
     elif not args.quiet:  # quiet: warnings and errors alone

@@ -33,6 +33,12 @@ def check_directory(output: Path) -> None:
         raise GonioError(f"cannot write in {str(existing)!r} ({reason}); choose another output") from None
 
 
+def beside(path: Path, suffix: str) -> Path:
+    """The file beside ``path`` with ``suffix`` in place of its own; ``path`` + ``suffix`` if it has that suffix."""
+    path = Path(path)
+    return path.with_name(path.name + suffix) if path.suffix == suffix else path.with_suffix(suffix)
+
+
 def writable(path: Path, overwrite: bool, inputs=()) -> None:
     """Refuse, before any work, an output that cannot or must not be written (see the module's text).
 

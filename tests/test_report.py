@@ -137,6 +137,10 @@ def test_simulate_writes_the_report_beside_the_table(tmp_path, capsys):
     assert main(["simulate", str(scene), "-o", str(tmp_path / "t.h5"), "--quiet", "--report"]) == 0
     _, page = read(tmp_path / "t.html")
     assert len(page.sources) >= 2
+    # a table named like a page keeps its name; its page goes beside it
+    assert main(["simulate", str(scene), "-o", str(tmp_path / "u.html"), "--quiet", "--report"]) == 0
+    assert BRDFTable.load(tmp_path / "u.html").complete
+    read(tmp_path / "u.html.html")
 
 
 def test_against_another_table_of_other_ray_seeds_chi2_is_near_one(table, tmp_path, capsys):
