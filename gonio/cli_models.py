@@ -73,17 +73,21 @@ def _compare(table: BRDFTable, model, args, channel: int):
 
 
 def _shown(args):
-    """The table a figure or page shows, its channel, and the comparison with ``--model`` or ``--table`` (or None)."""
+    """The table a figure or page shows, its channel, the comparison with ``--model`` or ``--table`` (or None),
+    and what it is against, in words."""
     table = BRDFTable.load(args.table)
     channel = _channel(table, args.channel)
-    comparison = None
+    comparison, against = None, None
     if getattr(args, "other", None) is not None:
-        comparison, _ = _against_table(table, args, channel)
+        comparison, what = _against_table(table, args, channel)
+        against = f"{args.other}: {what}"
     elif args.model is not None:
-        comparison = _compare(table, cmp.build(args.model, _model_params(args)), args, channel)
+        params = cmp.resolve(args.model, _model_params(args))
+        comparison = _compare(table, cmp.build(args.model, params), args, channel)
+        against = f"{args.model}: {show_params(params)}"
     elif _model_params(args):
         raise GonioError("model parameters need --model")
-    return table, channel, comparison
+    return table, channel, comparison, against
 
 
 def _against_table(table: BRDFTable, args, channel: int):
@@ -105,7 +109,7 @@ def _against_table(table: BRDFTable, args, channel: int):
 
 
 def plot(args) -> int:
-    table, channel, comparison = _shown(args)
+    table, channel, comparison, _ = _shown(args)
     _brdf_figure(table, args, comparison, str(args.table), channel)
     print(f"wrote {args.output}")
     return 0
@@ -201,8 +205,8 @@ def report(args) -> int:
     output = Path(args.output) if args.output else beside(args.table, ".html")
     writable(output, args.overwrite, [args.table, args.other] if args.other else [args.table])  # before any work
     began = time.perf_counter()
-    table, channel, comparison = _shown(args)
-    page = report_html(table, str(args.table), comparison, channel, args.incident)
+    table, channel, comparison, against = _shown(args)
+    page = report_html(table, str(args.table), comparison, channel, args.incident, against)
     write_atomically(output, page.encode("utf-8"), args.overwrite)
     print(f"wrote {output} ({len(page) / 2**20:.2f} MiB, {time.perf_counter() - began:.1f} s)")
     return 0

@@ -61,20 +61,30 @@ def incident_weights(table: BRDFTable) -> np.ndarray:
     return table.incident.projected_solid_angle
 
 
-def lobe_moments(table: BRDFTable, channel: int = 0) -> tuple[float, float, float]:
+def pole_cell(table: BRDFTable) -> int:
+    """The done incident cell nearest normal incidence."""
+    done = done_cells(table)
+    return int(done[np.argmax(table.incident.centers[done, 2])])
+
+
+def lobe_moments(table: BRDFTable, channel: int = 0, values: np.ndarray | None = None) -> tuple[float, float, float]:
     """Beckmann roughness ``(alpha_u, alpha_v)`` of the lobe nearest normal incidence, and the angle of u.
 
     Near normal incidence the reflected energy ``f_ij P_j`` over half vectors
     is close to ``D(h) cos(theta_h) dh``, the distribution of facet slopes
     (Heitz 2014, §2.3): the slopes of the half vectors, weighted by it, have
     the surface's slope covariance, ``alpha^2 / 2`` per axis. A start for
-    fits, not a measurement: grazing cells and masking bias it.
+    fits, not a measurement: the width of the incident cell widens it, and
+    it saturates for wide lobes (half vectors of the upper hemisphere stay
+    within 45 deg of the pole, and masking cuts the grazing tail; a Beckmann
+    lobe of alpha 0.8 measures about 0.54). ``values (n_out,)``: another
+    lobe at the same cell (e.g. a model's) measured the same way.
     """
-    done = done_cells(table)
-    i = done[np.argmax(table.incident.centers[done, 2])]
+    i = pole_cell(table)
     h = unit(table.incident.centers[i] + table.outgoing.centers)
     slopes = -h[:, :2] / h[:, 2:]
-    energy = table.brdf[i, :, channel] * table.outgoing.projected_solid_angle
+    row = table.brdf[i, :, channel] if values is None else values
+    energy = row * table.outgoing.projected_solid_angle
     mean = energy @ slopes / energy.sum()
     centred = slopes - mean
     var_u, var_v, rotation = principal_axes((centred * energy[:, None]).T @ centred / energy.sum())
@@ -124,6 +134,21 @@ class Comparison:
     dof: np.ndarray
     error: str = "mc"
     overall: dict = field(default_factory=dict)
+    channel: int = 0
+    other_errors: np.ndarray | None = None  # (n_in, n_out) another table's errors, added in quadrature
+
+    def in_units_of(self, table: BRDFTable, error: str) -> Comparison:
+        """The same comparison in units of the table's ``error`` ("mc" or "surface"), without projecting again."""
+        theta_max = self.overall.get("theta_max_deg")
+        return compare(
+            table,
+            self.model,
+            values=self.model_values,
+            other_errors=self.other_errors,
+            channel=self.channel,
+            theta_max=None if theta_max is None else math.radians(theta_max),
+            error=error,
+        )
 
     def to_dict(self) -> dict:
         cells = [
@@ -217,6 +242,8 @@ def compare(
         chi2=z2.sum(axis=1),
         dof=dof,
         error=error,
+        channel=channel,
+        other_errors=other_errors,
     )
     w = P_in[:, None] * P_out[None, :]
     norm = np.sum(w * t_in**2)

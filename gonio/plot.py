@@ -155,8 +155,8 @@ def _disk_image(values: np.ndarray, partition: Partition, n: int = 241) -> np.nd
     return out
 
 
-def _show_disk(fig, ax, image, title, cmap="inferno", symmetric=False, label="f_r (1/sr)"):
-    limit = np.nanmax(np.abs(image)) if symmetric else None
+def _show_disk(fig, ax, image, title, cmap="inferno", symmetric=False, label="f_r (1/sr)", vmax=None):
+    limit = np.nanmax(np.abs(image)) if symmetric else vmax
     shown = ax.imshow(
         image,
         origin="lower",
@@ -213,7 +213,7 @@ def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, l
     f, s = table.brdf[cell, cells, channel], table.stderr[cell, cells, channel]
     cos_o = table.outgoing.centers[cells, 2] if lobe else 1.0
     if lobe:
-        ax.plot(np.radians(where), f * cos_o, "k.", ms=4, label="table")
+        ax.plot(np.radians(where), f * cos_o, "k.", ms=4, label="table (no error bars)")
     else:
         if table.has_surface_error:  # the material's error, wider and behind this surface's
             wide = table.stderr_surface[cell, cells, channel]
@@ -225,12 +225,19 @@ def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, l
             ax.plot(np.radians(t), curve * wo[:, 2], "C0-", lw=1, label="model at cell centre")
         else:
             ax.plot(t, curve, "C0-", lw=1, label="model at the incident cell's centre")
-    if model_row is not None and not lobe:
+    if model_row is not None:
         what = "model, cell average" if hasattr(model, "eval") else "other table"
-        ax.plot(where, model_row[cells], "o", mfc="none", color="C3", ms=5, label=what)
+        if lobe:
+            ax.plot(np.radians(where), model_row[cells] * cos_o, "o", mfc="none", color="C3", ms=4, label=what)
+        else:
+            ax.plot(where, model_row[cells], "o", mfc="none", color="C3", ms=5, label=what)
     if not lobe:
-        what = ", plane of incidence (deg, +: forward)" if plane == "in" else " across the mirror direction (deg)"
-        ax.set(xlabel=f"signed theta_o{what}", ylabel="f_r (1/sr)", xlim=(-90, 90))
+        what = (
+            "signed theta_o, plane of incidence (deg, +: forward)"
+            if plane == "in"
+            else "angle from the mirror direction, across the plane (deg)"
+        )
+        ax.set(xlabel=what, ylabel="f_r (1/sr)", xlim=(-90, 90))
         ax.legend(fontsize=7)
 
 
@@ -270,11 +277,10 @@ def brdf_panels(table, cell: int, comparison=None, channel: int = 0, albedo: boo
         ]
     else:
         rel_err = np.divide(table.stderr[cell, :, channel], f, out=np.full(part.n, np.nan), where=f > 0)
-        panels.append(
-            Panel(
-                lambda fig, ax: _show_disk(fig, ax, _disk_image(rel_err, part), "relative stderr", "viridis", label="")
-            )
-        )
+        image = _disk_image(rel_err, part)
+        top = float(np.nanpercentile(rel_err, 95)) if np.isfinite(rel_err).any() else 1.0  # rim bins of a ray or two
+        title = "relative stderr, Monte Carlo (the top 5% of bins at the top colour)"
+        panels.append(Panel(lambda fig, ax: _show_disk(fig, ax, image, title, "viridis", label="", vmax=top)))
 
     def lobe(fig, polar):
         polar.set_theta_zero_location("N")
@@ -284,7 +290,8 @@ def brdf_panels(table, cell: int, comparison=None, channel: int = 0, albedo: boo
         polar.set_thetamin(-90)
         polar.set_thetamax(90)
         _plot_slice(polar, table, cell, "in", model, row, channel, lobe=True)
-        polar.set_title("in-plane lobe f cos(theta_o)")
+        polar.set_title("in-plane lobe, f cos(theta_o) (1/sr) on the radius")
+        polar.legend(fontsize=6, loc="lower center", bbox_to_anchor=(0.5, -0.25))
 
     panels.append(Panel(lobe, polar=True))
     panels += [
@@ -299,16 +306,24 @@ def albedo_panel(table, comparison=None, channel: int = 0) -> Panel:
     return Panel(lambda fig, ax: _plot_albedo(ax, table, comparison, channel))
 
 
+def incident_thetas(table) -> tuple[np.ndarray, np.ndarray]:
+    """Each incident cell's cos-weighted mean theta_i (deg), and its reach below and above that as x error bars."""
+    mean, lo, hi = (np.degrees(a) for a in table.incident.theta_spread())
+    return mean, np.stack([mean - lo, hi - mean])
+
+
 def _plot_albedo(ax, table, comparison=None, channel=0):
-    theta = np.degrees(table.incident.theta_center)
+    theta, reach = incident_thetas(table)
     albedo = table.albedo()[:, channel]
     err = table.albedo_stderr()[:, channel]
     done = table.stats["done"].astype(bool)
+    ax.errorbar(theta[done], albedo[done], xerr=reach[:, done], fmt="none", ecolor="0.85", lw=0.8)
     ax.errorbar(theta[done], albedo[done], yerr=err[done], fmt="k.", ms=4, label="table +- stderr (Monte Carlo)")
     if comparison is not None:
         what = "model" if hasattr(comparison.model, "eval") else "other table"
         ax.plot(theta[done], comparison.albedo_model[done], "o", mfc="none", color="C3", label=what)
-    ax.set(xlabel="theta_i of the incident cell (deg)", ylabel="directional albedo", title="albedo vs theta_i")
+    ax.set(xlabel="theta_i, mean over the cell (grey: its extent, deg)", ylabel="directional albedo")
+    ax.set_title("albedo vs theta_i")
     ax.legend(fontsize=7)
 
 

@@ -76,15 +76,21 @@ def chosen_cells(table: BRDFTable, most: int = 6, directions=None) -> list[int]:
         return cells
     if len(done) <= most:
         return [int(i) for i in done]
-    centres = table.incident.centers[done]
-    cells = []
+    mean, lo, hi = (np.degrees(a)[done] for a in table.incident.theta_spread())
+    cells, spans = [], set()
     for theta in (0.0, 30.0, 60.0, 80.0):
-        t = np.radians(theta)
-        target = np.array([np.sin(t), 0.0, np.cos(t)])
-        cell = int(done[np.argmax(centres @ target)])
-        if cell not in cells:
-            cells.append(cell)
+        k = int(np.argmin(np.abs(mean - theta) + 1e-6 * np.abs(table.incident.phi_center[done])))
+        span = (round(lo[k], 6), round(hi[k], 6))
+        if span not in spans:  # two targets in one ring of cells (the same extent in theta) show it once
+            spans.add(span)
+            cells.append(int(done[k]))
     return cells
+
+
+def theta_text(table: BRDFTable, cell: int) -> str:
+    """An incident cell's theta as a reader needs it: its cos-weighted mean and its extent (deg)."""
+    mean, lo, hi = (np.degrees(a[cell]) for a in table.incident.theta_spread())
+    return f"{mean:.1f}" if hi - lo < 1e-6 else f"{mean:.1f} ({lo:.1f}-{hi:.1f})"
 
 
 def energy_error(table: BRDFTable, term: str) -> np.ndarray | None:
@@ -98,10 +104,10 @@ def energy_error(table: BRDFTable, term: str) -> np.ndarray | None:
 
 def energy_panels(table: BRDFTable, channel: int = 0) -> list:
     """The energy books against theta_i (every term with its surface error bars), and the albedo by bounce."""
-    from .plot import Panel
+    from .plot import Panel, incident_thetas
 
     done = table.stats["done"].astype(bool)
-    theta = np.degrees(table.incident.theta_center)[done]
+    theta = incident_thetas(table)[0][done]
     order = np.argsort(theta)
 
     def books(fig, ax):
@@ -113,7 +119,7 @@ def energy_panels(table: BRDFTable, channel: int = 0) -> list:
             ax.errorbar(
                 theta[order], v, yerr=None if e is None else e[done, channel][order], fmt=".-", ms=3, label=term
             )
-        ax.set(xlabel="theta_i of the incident cell (deg)", ylabel="share of the incident power", title="energy books")
+        ax.set(xlabel="theta_i, mean over the cell (deg)", ylabel="share of the incident power", title="energy books")
         ax.legend(fontsize=7)
 
     def bounces(fig, ax):
@@ -122,7 +128,7 @@ def energy_panels(table: BRDFTable, channel: int = 0) -> list:
         for k in range(shares.shape[1]):
             ax.fill_between(theta[order], bottom, bottom + shares[:, k], step="mid", alpha=0.7, label=f"bounce {k + 1}")
             bottom = bottom + shares[:, k]
-        ax.set(xlabel="theta_i (deg)", ylabel="reflected share", title="albedo by bounce")
+        ax.set(xlabel="theta_i, mean over the cell (deg)", ylabel="reflected share", title="albedo by bounce")
         if shares.shape[1] <= 8:
             ax.legend(fontsize=7)
 
@@ -142,9 +148,12 @@ def _plan_lines(table: BRDFTable) -> list[str]:
     return [f"{'on ' if s['on'] else 'off'}  {s['name']:20s} {s['detail']}" for s in plan.get("stages", [])]
 
 
-def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0, incident=None) -> str:
+def report_html(
+    table: BRDFTable, title: str, comparison=None, channel: int = 0, incident=None, against: str | None = None
+) -> str:
     """The page of ``table`` (and of its ``comparison`` with a model or table, if given); the lobes of the
-    cells holding the directions ``incident`` (unit vectors), else those of :func:`chosen_cells`."""
+    cells holding the directions ``incident`` (unit vectors), else those of :func:`chosen_cells`; ``against``
+    names the model or table compared with."""
     from .plot import albedo_panel, brdf_panels  # matplotlib's pyplot-free figures, only here
 
     done = table.stats["done"].astype(bool)
@@ -153,7 +162,8 @@ def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0,
     state = "complete" if table.complete else "incomplete (an interrupted run)"
     parts.append(
         f"<p>{table.incident.n} x {table.outgoing.n} cells ({table.incident.scheme} {table.incident.resolution} x "
-        f"{table.outgoing.scheme} {table.outgoing.resolution}), channels {', '.join(map(str, table.channels))}; "
+        f"{table.outgoing.scheme} {table.outgoing.resolution}), channels: {', '.join(map(str, table.channels))} "
+        f"(shown: {html.escape(str(table.channels[channel]))}); "
         f"{state}: {int(done.sum())} of {n_in} incident cells. Written by gonio {html.escape(table.version)} on "
         f"{html.escape(table.created)}.</p>"
     )
@@ -175,15 +185,17 @@ def report_html(table: BRDFTable, title: str, comparison=None, channel: int = 0,
     parts.append(panel_images(panels, "energy books and albedo"))
     parts.append("<h2>Lobes</h2>")
     parts.append(
-        "<p class='note'>The outgoing hemisphere of each incident cell, its relative error (or the model and the "
-        "difference), the in-plane lobe, and in-plane and cross-plane slices with error bars.</p>"
+        "<p class='note'>The outgoing hemisphere of each incident cell, its relative Monte Carlo error (or the model "
+        "and the difference), the in-plane lobe f cos(theta_o), and slices in and across the plane of incidence "
+        "with both error bars (black: Monte Carlo, this surface; grey: the surface error, the material). A cell's "
+        "theta is its cos-weighted mean, with its extent.</p>"
     )
     for cell in chosen_cells(table, directions=incident):
-        theta, phi = np.degrees(table.incident.theta_center[cell]), np.degrees(table.incident.phi_center[cell])
-        parts.append(f"<h3>Incident cell {cell}: theta {theta:.1f}, phi {phi:.1f} deg</h3>")
+        phi = np.degrees(table.incident.phi_center[cell])
+        parts.append(f"<h3>Incident cell {cell}: theta {theta_text(table, cell)}, phi {phi:.1f} deg</h3>")
         parts.append(panel_images(brdf_panels(table, cell, comparison, channel, False), f"incident cell {cell}"))
     if comparison is not None:
-        parts.append(_comparison_section(table, comparison))
+        parts.append(_comparison_section(table, comparison, against or "the comparison"))
     parts.append(_accuracy_section(table, channel))
     return page(title, parts)
 
@@ -198,40 +210,59 @@ def page(title: str, parts: list[str]) -> str:
     )
 
 
-def _comparison_section(table: BRDFTable, c) -> str:
+def _comparison_section(table: BRDFTable, c, against: str) -> str:
+    """The comparison: how far apart, against the table's own errors of both kinds, and per incident cell."""
     o = c.overall
-    model = hasattr(c.model, "eval")
-    what = "model" if model else "other table"
-    error = (
-        "the surface error (the material's): whether it describes the material"
-        if c.error == "surface"
-        else "the Monte Carlo error: whether it describes this very surface"
+    what = "model" if hasattr(c.model, "eval") else "other table"
+    floors = f"Monte Carlo {o['noise_l2']:.4g}"
+    if o.get("surface_l2") is not None:
+        both = float(np.hypot(o["noise_l2"], o["surface_l2"]))
+        floors += f", the surface's own part {o['surface_l2']:.4g}, both {both:.4g}"
+    kinds = [c] + (
+        [c.in_units_of(table, "mc" if c.error == "surface" else "surface")] if table.has_surface_error else []
     )
+    chi2 = "; ".join(
+        f"in units of the {ERROR_WORDS[k.error]}: "
+        + (f"<span id='chi2'>{k.overall['chi2_per_dof']:.4g}</span>" if k is c else f"{k.overall['chi2_per_dof']:.4g}")
+        for k in kinds
+    )
+    dof = o["dof"]
     meaning = (
-        f"chi2/dof near 1 means the {what} is within the table's errors, well above 1 that the difference is real; "
-        f"in units of {error}" + ("" if model else ", both tables' errors added where the other has them")
+        f"For a {what} that describes this very surface, chi2/dof in units of the Monte Carlo error is 1 within "
+        f"+-{np.sqrt(2 / dof) if dof else np.nan:.3f} (sqrt(2/dof): its bins' errors are independent); the surface "
+        "error asks whether it describes the material, but the surface errors of neighbouring bins are correlated "
+        "(they share the surface), so in those units chi2/dof is a guide, not a test"
+        + ("" if what == "model" else ". Both tables' errors are added where the other table has them")
     )
     rows = [
         [
             i,
-            f"{np.degrees(table.incident.theta_center[i]):.1f}",
+            theta_text(table, i),
             f"{c.relative_l2[i]:.4f}",
-            f"{c.albedo_table[i]:.4f}",
+            f"{c.albedo_table[i]:.4f} +- {c.albedo_stderr[i]:.1e}",
             f"{c.albedo_model[i]:.4f}",
             f"{c.chi2[i] / c.dof[i]:.3g}" if c.dof[i] else "n/a",
         ]
         for i in np.flatnonzero(c.mask.any(axis=1))
     ]
-    name = c.model if isinstance(c.model, str) else type(c.model).__name__
     return (
-        f"<h2>Against the {what}</h2><p>{html.escape(name)}: relative L2 <span id='relative-l2'>"
-        f"{o['relative_l2']:.4g}</span> over {o['bins']:,} bins (the table's own noise alone gives "
-        f"{o['noise_l2']:.4g}); chi2/dof <span id='chi2'>{o['chi2_per_dof']:.4g}</span>: {html.escape(meaning)}.</p>"
-        + rows_html(["cell", "theta_i", "rel. L2", "albedo table", f"albedo {what}", "chi2/dof"], rows)
+        f"<h2>Against the {what}</h2><p>{html.escape(against)}.</p>"
+        f"<p>Relative L2 difference <span id='relative-l2'>{o['relative_l2']:.4g}</span> over {o['bins']:,} bins; "
+        f"the table's own errors alone would give: {floors}. chi2/dof over the {dof:,} bins that at least 20 rays "
+        f"reached: {chi2}. {html.escape(meaning)}.</p>"
+        + rows_html(
+            ["cell", "theta_i", "rel. L2", f"albedo table (+- {c.error})", f"albedo {what}", f"chi2/dof ({c.error})"],
+            rows,
+        )
     )
 
 
+ERROR_WORDS = {"mc": "Monte Carlo error (this surface)", "surface": "surface error (the material)"}
+OUTLIER = 10.0  # a cell slower than this many times the median cell is named
+
+
 def _accuracy_section(table: BRDFTable, channel: int) -> str:
+    """Rays, segments, seconds and errors per cell; what halving the errors would take; closure, reciprocity."""
     done = table.stats["done"].astype(bool)
     rays, segments, seconds = (table.stats[k][done] for k in ("rays", "segments", "seconds"))
     rel_mc = table.relative_error()[:, channel]
@@ -239,10 +270,13 @@ def _accuracy_section(table: BRDFTable, channel: int) -> str:
         table.relative_error(error="surface")[:, channel] if table.has_surface_error else np.full(len(rel_mc), np.nan)
     )
     total = float(seconds.sum())
+    median = float(np.median(seconds))
+    slow = np.flatnonzero(done)[seconds > OUTLIER * median]
+    typical = float(np.where(seconds > OUTLIER * median, median, seconds).sum())
     rows = [
         [
             i,
-            f"{np.degrees(table.incident.theta_center[i]):.1f}",
+            theta_text(table, i),
             f"{int(table.stats['rays'][i]):,}",
             f"{int(table.stats['segments'][i]):,}",
             f"{table.stats['seconds'][i]:.2f}",
@@ -251,33 +285,67 @@ def _accuracy_section(table: BRDFTable, channel: int) -> str:
         ]
         for i in np.flatnonzero(done)
     ]
-    surface = ""
-    if table.has_surface_error:
-        part = relative_error(table.brdf, table.surface_part(), table.outgoing.projected_solid_angle)[done, channel]
-        n = _realisations(table)
-        more = f"surface.realisations = {4 * n}" if n else "four times the surface"
-        surface = (
-            f" The surface error (the material's) is at most {np.nanmax(rel_s[done]):.2%}, and the surface's own "
-            f"part of it (the Monte Carlo part taken out) at most {np.nanmax(part):.2%}: more rays do not lower "
-            f"that part; four times the surface halves it ({more})."
+    text = [
+        f"{int(rays.sum()):,} primary rays, {int(segments.sum()):,} Embree segments, "
+        f"<span id='seconds'>{total:.2f}</span> s of tracing summed over cells (thread-seconds: on T threads the "
+        "run took about 1/T of it).",
+        "The relative errors are those of the worst bin among the bins holding 90% of each cell's reflected "
+        f"energy. The largest Monte Carlo one: <span id='max-mc'>{np.nanmax(rel_mc[done]):.2%}</span>; halving it "
+        f"takes four times the rays, about {3 * typical:,.1f} thread-seconds more.",
+    ]
+    if len(slow):
+        text.append(
+            f"Cells {', '.join(map(str, slow))} took over {OUTLIER:g} times the median cell ({median:.3f} s), and are "
+            "counted at the median in that estimate (on the first run after an install, older tables counted numba's "
+            "compiling in the first cell of each thread)."
         )
+    text.append(_surface_advice(table, rel_s[done], channel))
+    text.append(_checks(table, channel))
     return (
-        "<h2>Accuracy and cost</h2>"
-        f"<p>{int(rays.sum()):,} primary rays, {int(segments.sum()):,} segments, "
-        f"<span id='seconds'>{total:.2f}</span> s of tracing summed over cells. "
-        "Largest Monte Carlo error over the bright bins: "
-        f"<span id='max-mc'>{np.nanmax(rel_mc[done]):.2%}</span>. Halving it takes four times the rays: about "
-        f"{3 * total:,.0f} s more.{surface}</p>"
+        "<h2>Accuracy and cost</h2><p>"
+        + " ".join(t for t in text if t)
+        + "</p>"
         + rows_html(["cell", "theta_i", "rays", "segments", "seconds", "rel. err. (MC)", "rel. err. (surface)"], rows)
     )
 
 
-def _realisations(table: BRDFTable) -> int | None:
-    """``surface.realisations`` of the table's scene (None if its scene cannot be read)."""
-    try:
-        return int(tomllib.loads(table.scene)["surface"].get("realisations", 1))
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
-        return None
+def _surface_advice(table: BRDFTable, rel_s: np.ndarray, channel: int) -> str:
+    """What the surface error is, and what would halve the part of it more rays cannot lower."""
+    if not table.has_surface_error:
+        return ""
+    from .realisations import MEASURED, RANDOM
+
+    surface = tomllib.loads(table.scene).get("surface", {}) if table.scene else {}
+    generator = surface.get("generator")
+    if generator not in RANDOM and generator not in MEASURED:  # deterministic: the surface error is the MC one
+        return f"The surface is deterministic ({generator}): its surface error is its Monte Carlo error."
+    done = table.stats["done"].astype(bool)
+    part = relative_error(table.brdf, table.surface_part(), table.outgoing.projected_solid_angle)[done, channel]
+    how = (
+        f"surface.realisations = {4 * int(surface.get('realisations', 1))}"
+        if generator in RANDOM
+        else "a measured patch of four times the area"
+    )
+    return (
+        f"The largest surface error (the material's) is {np.nanmax(rel_s):.2%}, and of the surface's own part of it "
+        f"(the Monte Carlo part taken out) {np.nanmax(part):.2%}: more rays do not lower that part; four times "
+        f"the surface halves it ({how})."
+    )
+
+
+def _checks(table: BRDFTable, channel: int) -> str:
+    """Energy closure, the rays nobody could follow, and reciprocity where both sides have the same cells."""
+    done = table.stats["done"].astype(bool)
+    closure = float(np.abs(table.energy_closure()[done, channel]).max())
+    unresolved = float(table.energy["unresolved"][done, channel].max())
+    text = f"Energy books: max |sum of the terms - 1| = {closure:.1e}, largest unresolved share {unresolved:.1e}."
+    if table.incident.same_as(table.outgoing) and table.complete:
+        r = table.reciprocity_error()
+        text += (
+            f" Reciprocity f_ij = f_ji: chi2/dof {r.chi2 / r.dof if r.dof else np.nan:.3f} over {r.dof:,} pairs of "
+            f"bins (Monte Carlo errors, p = {r.p_value:.2f}), relative difference {r.relative:.3g}."
+        )
+    return text
 
 
 SURFACE_RAYS = 5000  # rays per viewing direction for the surface's traced masking G1

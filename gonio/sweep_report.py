@@ -9,9 +9,11 @@ table knows best (the surface error where the table has it, else the Monte
 Carlo error). The lobe width is the Beckmann alpha of the second moments of
 the half-vector slopes at the incident cell nearest the pole
 (:func:`gonio.compare.lobe_moments`): near normal incidence, single
-scattering on mirror facets, it is the surface's own alpha (Heitz 2014,
-§2.3); masking and multiple scattering move it. Its error is not estimated
-(the bins' surface errors are correlated); the page says so.
+scattering on mirror facets, it follows the surface's alpha (Heitz 2014,
+§2.3), widened by the incident cell and saturating for wide lobes, so the
+page sets beside it the same moment of a Beckmann-Smith lobe of the scene's
+alpha on the same cells. Its error is not estimated (the bins' surface
+errors are correlated); the page says so.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .compare import lobe_moments
+from .compare import build, lobe_moments, pole_cell
 from .errors import GonioError
 from .files import writable
 from .report import energy_error, page, panel_images, rows_html
@@ -60,9 +62,10 @@ def swept(tables: list[BRDFTable]) -> dict[str, list]:
 
 
 def nearest_cell(table: BRDFTable, theta_deg: float) -> int:
-    """The done incident cell whose centre is nearest ``theta_deg`` in theta."""
+    """The done incident cell whose cos-weighted mean theta is nearest ``theta_deg``."""
     done = np.flatnonzero(table.stats["done"])
-    return int(done[np.argmin(np.abs(np.degrees(table.incident.theta_center[done]) - theta_deg))])
+    mean = np.degrees(table.incident.theta_spread()[0][done])
+    return int(done[np.argmin(np.abs(mean - theta_deg) + 1e-6 * np.abs(table.incident.phi_center[done]))])
 
 
 SHORT = 40  # characters: a longer label is shown in legends by its point's number (the page's table has it whole)
@@ -108,7 +111,7 @@ LINE_STYLES = ("-", "--", ":", "-.")
 
 def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> list:
     """The figures of the page: albedo against theta_i and against the sweep, lobe width, lost energy, lobes, cost."""
-    from .plot import Panel, slice_values
+    from .plot import Panel, incident_thetas, slice_values
 
     x, xlabel, labels, lines = axis
 
@@ -133,24 +136,28 @@ def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> l
     def albedo_curves(fig, ax):
         for k, (t, c) in enumerate(zip(tables, channels, strict=True)):
             done = t.stats["done"].astype(bool)
-            theta = np.degrees(t.incident.theta_center[done])
+            theta = incident_thetas(t)[0][done]
             o = np.argsort(theta)
             albedo = t.albedo()[done, c][o]
             error = t.albedo_stderr(t.default_error())[done, c][o]
             ax.errorbar(theta[o], albedo, yerr=error, fmt=".-", ms=3, color=f"C{k % 10}", label=labels[k])
-        ax.set(xlabel="theta_i of the incident cell (deg)", ylabel="directional albedo", title="albedo vs theta_i")
+        ax.set(xlabel="theta_i, mean over the cell (deg)", ylabel="directional albedo", title="albedo vs theta_i")
         ax.legend(fontsize=7)
 
     def albedo_sweep(fig, ax):
         seen = set()
         for m, theta in enumerate(THETAS):
             cells = tuple(nearest_cell(t, theta) for t in tables)
-            if cells in seen:  # the tables' cells stop short of this incidence
+            spans = tuple(
+                tuple(np.round([a[i] for a in t.incident.theta_spread()[1:]], 6))
+                for t, i in zip(tables, cells, strict=True)
+            )
+            if spans in seen:  # one ring of cells (the same extent in theta) for two incidences: shown once
                 continue
-            seen.add(cells)
+            seen.add(spans)
             albedo = at(theta, lambda t, i, c: t.albedo()[i, c])
             error = at(theta, lambda t, i, c: t.albedo_stderr(t.default_error())[i, c])
-            shown = np.degrees(tables[0].incident.theta_center[cells[0]])
+            shown = incident_thetas(tables[0])[0][cells[0]]
             draw(ax, albedo, error, color=f"C{m}", label=f"theta_i {shown:.1f}")
         ax.set(ylabel="directional albedo", title="albedo at fixed incidence (cells nearest 0, 30, 60, 80 deg)")
 
@@ -160,7 +167,8 @@ def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> l
         draw(ax, moments[:, 1], marker="s", color="C1", label="lobe alpha_v", mfc="none")
         alphas = [flat(tomllib.loads(t.scene)).get("surface.alpha") for t in tables]
         if all(isinstance(a, int | float) for a in alphas):
-            draw(ax, np.array(alphas, float), marker="", color="k", label="the scene's surface alpha", lw=0.8)
+            beckmann = [_beckmann_width(t, a) for t, a in zip(tables, alphas, strict=True)]
+            draw(ax, np.array(beckmann), marker="", color="k", label="Beckmann-Smith, the scene's alpha", lw=0.8)
         ax.set(ylabel="Beckmann alpha of the lobe", title="lobe width at the cell nearest the pole (no error bar)")
 
     def lost(fig, ax):
@@ -178,7 +186,7 @@ def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> l
             where, f, s = slice_values(t, nearest_cell(t, 0.0), "in", c)
             ax.errorbar(where, f, yerr=s, fmt=".-", ms=3, lw=0.8, color=f"C{k % 10}", label=labels[k])
         ax.set(xlabel="signed theta_o, plane of incidence (deg, +: forward)", ylabel="f_r (1/sr)", xlim=(-90, 90))
-        ax.set(yscale="log", title="in-plane lobe at the cell nearest the pole")
+        ax.set(yscale="log", title="in-plane lobe at the cell nearest the pole (+- Monte Carlo)")
         ax.legend(fontsize=7)
 
     def cost(fig, ax):
@@ -189,6 +197,21 @@ def sweep_panels(tables: list[BRDFTable], channels: list[int], axis: tuple) -> l
         ax.set(ylabel="seconds (summed over cells); error (%)", title="cost and Monte Carlo error")
 
     return [Panel(p) for p in (albedo_curves, albedo_sweep, width, lost, lobes, cost)]
+
+
+def _beckmann_width(table: BRDFTable, alpha: float) -> float:
+    """sqrt(alpha_u alpha_v) of :func:`lobe_moments` on a Beckmann-Smith lobe of ``alpha`` at the table's pole
+    cell: the model averaged over the incident cell (its midpoint nodes), at the outgoing cells' centres."""
+    model = build("beckmann", {"alpha": float(alpha)})
+    i = pole_cell(table)
+    try:
+        wi = table.incident.quadrature(8)[i]
+    except NotImplementedError:  # a collimated direction
+        wi = table.incident.centers[i][None]
+    wo = table.outgoing.centers
+    row = np.mean([model.eval(np.broadcast_to(w, wo.shape), wo) for w in wi], axis=0)
+    u, v, _ = lobe_moments(table, values=row)
+    return float(np.sqrt(u * v))
 
 
 def _energy_error(table: BRDFTable, term: str, cell: int, channel: int) -> float:
@@ -220,8 +243,10 @@ def sweep_html(tables: list[BRDFTable], names: list[str], channels: list[int], t
     parts.append(
         "<p class='note'>Error bars: of the albedo, each table's surface error where it has one (the material's), "
         "else its Monte Carlo error; of the energy not reflected, the surface error (none where the table has "
-        "none). The lobe width is the Beckmann alpha of the reflected energy's half-vector slopes at the cell "
-        "nearest the pole; its error is not estimated.</p>"
+        "none); of the lobes, the Monte Carlo error. The lobe width is the Beckmann alpha of the second moments of "
+        "the reflected energy's half-vector slopes at the cell nearest the pole, beside the same moment of a "
+        "Beckmann-Smith lobe of the scene's alpha on the same cells (the moment saturates for wide lobes: alpha 0.8 "
+        "measures about 0.54); its own error is not estimated. theta_i: the cell's cos-weighted mean.</p>"
     )
     parts.append(panel_images(sweep_panels(tables, channels, axis), "sweep"))
     parts.append("<h2>The tables</h2>" + _table_rows(tables, names, keys, channels))

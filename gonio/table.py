@@ -265,15 +265,34 @@ class BRDFTable:
     def albedo_stderr(self, error: str = "mc") -> np.ndarray:
         """Standard error of :meth:`albedo`. ``(n_in, n_channels)``
 
-        ``error="mc"``: ``sqrt(sum_j (s_ij P_j)^2)``, conservative: the bins of
-        one cell share its rays, and their negative covariance (a ray in one
-        bin is missing from the others) is left out. ``"surface"``: the
-        surface error of the reflected energy, from the pieces of surface.
+        ``error="mc"``: the smaller of two upper bounds.
+
+        - ``sqrt(a (1 - a) / N)`` from the cell's ``N`` rays. Each ray
+          carries a reflected weight ``w`` in [0, 1] (Fresnel factors, facet
+          albedos and the parts of a split ray never add up to more than the
+          power it started with), so ``Var(w) = E[w^2] - a^2 <= E[w] - a^2 =
+          a (1 - a)``. It is exact for unit weights and independent rays,
+          and stratified or quasi-random rays only do better.
+        - ``sqrt(sum_j (s_ij P_j)^2)``, the bins' errors as if independent.
+          The bins of one cell share its rays, and their covariance is
+          negative (a ray in one bin is missing from the others). The first
+          bound is far tighter for a bright cell (``a`` near 1). This one is
+          tighter for a dark cell, and not a bound with transmission, where
+          the parts of one ray can reach several bins; it is left out there.
+
+        ``"surface"``: the surface error of the reflected energy, from the pieces of surface.
         """
         if error == "surface":
             self.errors("surface")  # refuses a table that has none
             return self.energy_stderr_surface["reflected"]
-        return np.sqrt(np.einsum("ijc,j->ic", self.stderr**2, self.outgoing.projected_solid_angle**2))
+        a = self.albedo()
+        rays = self.stats["rays"].astype(float)[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            binomial = np.where(rays > 0, np.sqrt(np.clip(a * (1 - a), 0, None) / rays), np.inf)
+        if self.btdf is not None:
+            return binomial
+        bins = np.sqrt(np.einsum("ijc,j->ic", self.stderr**2, self.outgoing.projected_solid_angle**2))
+        return np.fmin(bins, binomial)
 
     @property
     def has_surface_error(self) -> bool:

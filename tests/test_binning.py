@@ -211,3 +211,21 @@ def test_directions_partition():
 def test_bad_partitions_are_refused(scheme, resolution, directions):
     with pytest.raises(GonioError):
         make_partition(scheme, resolution, directions)
+
+
+def test_theta_spread_of_rings_is_their_edges_and_cos_weighted_mean():
+    """On rings of equal theta steps: the extent is the ring's edges, the mean the projected-solid-angle mean,
+    int theta sin cos dtheta / int sin cos dtheta = [sin 2t / 8 - t cos 2t / 4] / [sin^2 t / 2] over the ring."""
+    part = Uniform(6, 4)
+    mean, lo, hi = part.theta_spread(k=64)
+    edges = np.linspace(0, np.pi / 2, 7)
+    a, b = edges[:-1], edges[1:]
+
+    def primitive(t):
+        return np.sin(2 * t) / 8 - t * np.cos(2 * t) / 4
+
+    expected = (primitive(b) - primitive(a)) / ((np.sin(b) ** 2 - np.sin(a) ** 2) / 2)
+    ring = np.repeat(np.arange(6), 4)
+    np.testing.assert_allclose(lo, a[ring], atol=1e-9)
+    np.testing.assert_allclose(hi, b[ring], atol=1e-6)
+    np.testing.assert_allclose(mean, expected[ring], atol=2e-4)

@@ -220,6 +220,20 @@ def test_error_bars_match_the_spread_between_seeds(figure):
     ratio = f.std(0, ddof=1)[use] / s.mean(0)[use]
     figure("12 seeds", f"median spread / stderr = {np.median(ratio):.3f}")
     assert 0.8 < np.median(ratio) < 1.1, np.median(ratio)
+    # the directional albedo: its spread between seeds against its stated Monte Carlo error, which for unit
+    # weights is the binomial sqrt(a (1 - a) / N), far below the bins' errors added as if independent
+    albedo = np.array([t.albedo()[:, 0] for t in runs])
+    stated = np.mean([t.albedo_stderr()[:, 0] for t in runs], axis=0)
+    as_if_independent = np.mean(
+        [np.sqrt((t.stderr[..., 0] ** 2) @ t.outgoing.projected_solid_angle**2) for t in runs], 0
+    )
+    spread = albedo.std(0, ddof=1)
+    figure(
+        "12 seeds, albedo",
+        f"spread / stated error = {np.round(spread / stated, 2)}; bins as if independent: "
+        f"{np.round(spread / as_if_independent, 2)}",
+    )
+    assert 0.6 < np.median(spread / stated) < 1.2, spread / stated
 
 
 # -- microfacet theory -------------------------------------------------------
