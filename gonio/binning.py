@@ -175,15 +175,20 @@ class Partition:
         angles), the extremes over a ``(k + 1) x (k + 1)`` grid of the cell's
         map, its edges included. A cell without extent is its centre.
         """
-        try:
-            nodes = self.quadrature(k)
-        except NotImplementedError:
-            return self.theta_center, self.theta_center, self.theta_center
-        u = np.minimum(np.linspace(0, 1, k + 1), 1 - 1e-12)
-        uv = np.stack(np.meshgrid(u, u), -1).reshape(-1, 2)
-        edge = self.at(np.repeat(np.arange(self.n), len(uv)), np.tile(uv, (self.n, 1))).reshape(self.n, -1, 3)
-        theta = np.arccos(np.clip(edge[..., 2], -1, 1))
-        return np.arccos(np.clip(nodes[..., 2], -1, 1)).mean(axis=1), theta.min(axis=1), theta.max(axis=1)
+        kept = self.__dict__.setdefault("_theta_spread", {})  # a partition does not change: found once per k
+        if k not in kept:
+            try:
+                nodes = self.quadrature(k)
+            except NotImplementedError:
+                kept[k] = (self.theta_center, self.theta_center, self.theta_center)
+                return kept[k]
+            u = np.minimum(np.linspace(0, 1, k + 1), 1 - 1e-12)
+            uv = np.stack(np.meshgrid(u, u), -1).reshape(-1, 2)
+            edge = self.at(np.repeat(np.arange(self.n), len(uv)), np.tile(uv, (self.n, 1))).reshape(self.n, -1, 3)
+            theta = np.arccos(np.clip(edge[..., 2], -1, 1))
+            mean = np.arccos(np.clip(nodes[..., 2], -1, 1)).mean(axis=1)
+            kept[k] = (mean, theta.min(axis=1), theta.max(axis=1))
+        return kept[k]
 
     def same_as(self, other: Partition) -> bool:
         """True when both partitions have the same cells."""
