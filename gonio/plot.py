@@ -257,8 +257,8 @@ def brdf_panels(table, cell: int, comparison=None, channel: int = 0, albedo: boo
     cell averages, or another table's values; without it only the table is drawn.
     """
     part = table.outgoing
-    theta_i, phi_i = np.degrees(table.incident.theta_center[cell]), np.degrees(table.incident.phi_center[cell])
-    where = f"incident cell {cell} (theta {theta_i:.1f}, phi {phi_i:.1f} deg)"
+    theta_i, phi_i = incident_thetas(table)[0][cell], np.degrees(table.incident.phi_center[cell])
+    where = f"incident cell {cell} (mean theta {theta_i:.1f}, phi {phi_i:.1f} deg)"
     f = table.brdf[cell, :, channel]
     row = comparison.model_values[cell] if comparison is not None else None
     model = comparison.model if comparison is not None else None
