@@ -209,17 +209,22 @@ def merl_albedo(values, theta_i, n=240):
     return np.pi * merl_lookup(values, wi, wo).reshape(-1, 3).mean(axis=0)
 
 
-def test_merl_through_its_own_reader_keeps_the_albedo(tmp_path, figure):
-    """An isotropic table (rings of 10 deg): the albedo the MERL file integrates to at 15-55 deg, within 3%."""
-    table = run(
+def isotropic_table(rays: int):
+    """The rough surface on rings of incidence 10 deg wide, isotropic: what MERL's format holds."""
+    return run(
         {
             "surface": ROUGH | {"resolution": 128},
             "incident": {"scheme": "uniform", "resolution": [9, 1]},
             "receiver": {"scheme": "uniform", "resolution": [16, 32]},
-            "simulation": {"rays_per_cell": 40_000},
+            "simulation": {"rays_per_cell": rays},
             "effects": {"symmetry": "isotropic"},
         }
     )
+
+
+def test_merl_through_its_own_reader_keeps_the_albedo(tmp_path, figure):
+    """An isotropic table (rings of 10 deg): the albedo the MERL file integrates to at 15-55 deg, within 3%."""
+    table = isotropic_table(40_000)
     done = export(table, tmp_path / "t.binary", "merl")
     values = read_merl(done.path)
     rows = []
@@ -290,15 +295,7 @@ def test_merl_reads_back_onto_the_cells_it_came_from(tmp_path, figure):
 
     The lobe is sampled twice by nearest cell (table -> MERL's samples -> cells), which blurs it: reported.
     """
-    table = run(
-        {
-            "surface": ROUGH | {"resolution": 128},
-            "incident": {"scheme": "uniform", "resolution": [9, 1]},
-            "receiver": {"scheme": "uniform", "resolution": [16, 32]},
-            "simulation": {"rays_per_cell": 20_000},
-            "effects": {"symmetry": "isotropic"},
-        }
-    )
+    table = isotropic_table(20_000)
     path = export(table, tmp_path / "t.binary", "merl").path
     back = gonio.BRDFTable.from_merl(path, table.incident, table.outgoing, "isotropic")
     rings = slice(1, 6)  # 10-60 deg
