@@ -32,6 +32,7 @@ from .cli_runs import sweep_points as sweep_points
 from .errors import GonioError, GonioWarning, Interrupted, StorageError
 from .export import FORMATS, export
 from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, Heightfield
+from .klems_xml import SIDES
 from .mesh import build_tile
 from .plan import check_memory
 from .scene import Scene
@@ -194,6 +195,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("-o", "--output", required=True, help="file to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    p.add_argument(
+        "--side",
+        choices=sorted(SIDES),
+        help="klems: the side the surface is seen from; interior (the default): from +z, Radiance's front, where "
+        "a floor's or a window's normal points (the room); exterior: from -z, a facade seen from outside",
+    )
 
     for name, text in (
         ("report", "one self-contained HTML page of a table: scene, energy, lobes, accuracy, cost (and a model)"),
@@ -381,7 +388,7 @@ def _cmd_lookup(args) -> int:
 
 def _cmd_export(args) -> int:
     table = BRDFTable.load(args.table)
-    done = export(table, args.output, args.format, overwrite=args.overwrite, inputs=[args.table])
+    done = export(table, args.output, args.format, overwrite=args.overwrite, inputs=[args.table], side=args.side)
     print(f"wrote {done.path} ({done.format}, from {table.incident.n} x {table.outgoing.n} cells)")
     for note in done.notes:
         print(f"  {note}")

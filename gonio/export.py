@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .errors import GonioError
 from .files import writable, write_atomically
-from .klems_xml import klems_xml
+from .klems_xml import check_side, klems_xml
 from .merl import merl_bytes
 from .rgl import rgl_bytes
 
@@ -33,14 +33,25 @@ class Exported:
     notes: tuple[str, ...]
 
 
-def export(table, path: Path | str, format: str, overwrite: bool = False, inputs=()) -> Exported:
-    """Write ``table`` to ``path`` in ``format`` (one of :data:`FORMATS`); ``path`` must not be one of ``inputs``."""
+def export(
+    table, path: Path | str, format: str, overwrite: bool = False, inputs=(), side: str | None = None
+) -> Exported:
+    """Write ``table`` to ``path`` in ``format`` (one of :data:`FORMATS`); ``path`` must not be one of ``inputs``.
+
+    ``side`` (klems only): "interior", the surface seen from +z (the default),
+    or "exterior" (:mod:`gonio.klems_xml`).
+    """
     if format not in FORMATS:
         raise GonioError(f"export format {format!r}: must be one of {', '.join(map(repr, FORMATS))}")
+    options = {}
+    if side is not None:
+        if format != "klems":
+            raise GonioError(f"side = {side!r} applies to the klems format (Radiance's two sides), not {format!r}")
+        options["side"] = check_side(side)
     if not table.complete:
         raise GonioError("the table is incomplete (an interrupted run): resume it before exporting")
     path = Path(path)
     writable(path, overwrite, inputs)
-    payload, notes = FORMATS[format](table, name=path.stem)
+    payload, notes = FORMATS[format](table, name=path.stem, **options)
     write_atomically(path, payload.encode("utf-8") if isinstance(payload, str) else payload, overwrite)
     return Exported(path, format, tuple(notes))

@@ -1,21 +1,31 @@
 """BRDF tables as WINDOW/Radiance BSDF XML on a Klems basis (the LBNL WindowsBSDF layout).
 
-The file holds one ``WavelengthDataBlock`` per matrix: ``Reflection Front``,
-rows the outgoing and columns the incident Klems cells
+The file holds one ``WavelengthDataBlock`` per matrix of reflection, rows
+the outgoing and columns the incident Klems cells
 (``IncidentDataStructure = Columns``), in 1/sr. Radiance reads it with its
 BSDF library (``bsdf_m.c``), WINDOW and the three- and five-phase methods
 as any genBSDF output.
 
+Which side: gonio's surface is seen from +z (its normal). Radiance's
+library puts its *front* at +z, where a surface's normal points and, for a
+window, where the room is (genBSDF's manual: "the positive Z-axis points
+into the room"); WINDOW's naming is the reverse, its ``Front`` being the
+exterior. So the surface seen from +z is the block WINDOW calls
+``Reflection Back`` (``bsdf_m.c`` loads it as ``rf``, Radiance's front),
+and a polygon whose normal faces the viewer shows it: a floor facing up
+into a room, genBSDF's reflection of a device below z = 0 seen from the
+room. ``side = "exterior"`` writes it as ``Reflection Front`` instead,
+which Radiance reads on its -z side (``rb``): the material of a facade
+seen from outside the building, a gonio direction (x, y, z) being then
+Radiance's (x, y, -z).
+
 Conventions, as Radiance's library reads such a file:
 
 - WINDOW's incident basis lists directions of incidence: incident cell k
-  is the outgoing cell k turned 180 deg in azimuth (``fi_getvec`` of
-  ``bsdf_m.c``). gonio's ``wi`` points toward the light, so the column of
-  gonio's incident cell at (theta, phi) is the Klems cell at
-  (theta, phi + 180 deg).
-- The front of a WINDOW file is Radiance's -z side: a gonio direction
-  (x, y, z) is Radiance's (x, y, -z) (``pyradiance.bsdf.query`` at
-  ``180 deg - theta``).
+  is the outgoing cell k turned 180 deg in azimuth (``fi_getvec`` and
+  ``bi_getvec`` of ``bsdf_m.c``). gonio's ``wi`` points toward the light,
+  so the column of gonio's incident cell at (theta, phi) is the Klems cell
+  at (theta, phi + 180 deg), on either side.
 - Radiance's XML holds luminous values (``Visible``, the CIE Y detector)
   and, for colour, CIE X and Z beside them (``CIE-X``, ``CIE-Z``), as
   wrapBSDF writes them. A grey table is written as Y alone; an ``rgb``
@@ -43,6 +53,17 @@ CIE_XYZ_OF_RGB = np.array(  # CIE 1931: X, Y, Z of the RGB primaries (700, 546.1
     [[0.49000, 0.31000, 0.20000], [0.17697, 0.81240, 0.01063], [0.00000, 0.01000, 0.99000]]
 )
 DETECTORS = {"CIE-X": "ASTM E308 1931 X.dsp", "Visible": "ASTM E308 1931 Y.dsp", "CIE-Z": "ASTM E308 1931 Z.dsp"}
+SIDES = {  # the side the surface is seen from -> WINDOW's name of its reflection block
+    "interior": "Reflection Back",  # +z: Radiance's front (bsdf.h), the room of genBSDF's manual
+    "exterior": "Reflection Front",  # -z: WINDOW's front, a facade seen from outside
+}
+
+
+def check_side(side: str) -> str:
+    """``side`` if it is one of :data:`SIDES`, else a GonioError naming them."""
+    if side not in SIDES:
+        raise GonioError(f"side = {side!r}: must be one of {', '.join(map(repr, SIDES))}")
+    return side
 
 
 def window_columns(incident: Klems) -> np.ndarray:
@@ -66,8 +87,13 @@ def tristimulus(table) -> tuple[dict[str, np.ndarray], str]:
     )
 
 
-def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
-    """The XML text of ``table`` (Klems cells on both sides), and a note on what its values are."""
+def klems_xml(table, name: str = "gonio", side: str = "interior") -> tuple[str, list[str]]:
+    """The XML text of ``table`` (Klems cells on both sides), and a note on what its values are.
+
+    ``side``: "interior" (the surface seen from +z, Radiance's front) or
+    "exterior" (from -z, WINDOW's front; module docstring).
+    """
+    direction = SIDES[check_side(side)]
     incident, outgoing = table.incident, table.outgoing
     if not (isinstance(incident, Klems) and isinstance(outgoing, Klems)):
         raise GonioError(
@@ -81,7 +107,7 @@ def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
     channels, what = tristimulus(table)
     basis = incident.name
     columns = window_columns(incident)
-    data = "\n".join(_wavelength_data(name, values, columns, basis) for name, values in channels.items())
+    data = "\n".join(_wavelength_data(name, values, columns, basis, direction) for name, values in channels.items())
     blocks = "\n".join(
         f"\t\t\t<AngleBasisBlock><Theta>{np.degrees(t):g}</Theta><nPhis>{n}</nPhis>"
         f"<ThetaBounds><LowerTheta>{np.degrees(lo):g}</LowerTheta><UpperTheta>{np.degrees(hi):g}</UpperTheta>"
@@ -113,11 +139,12 @@ def klems_xml(table, name: str = "gonio") -> tuple[str, list[str]]:
 </Optical>
 </WindowElement>
 """
-    return text, [f"values: {what}, on {basis}"]
+    seen = "from +z (Radiance's front)" if side == "interior" else "from -z (WINDOW's front, Radiance's back)"
+    return text, [f"values: {what}, on {basis}", f"'{direction}': the surface seen {seen}"]
 
 
-def _wavelength_data(name: str, values: np.ndarray, columns: np.ndarray, basis: str) -> str:
-    """One ``WavelengthData`` element: the front reflection of one tristimulus value, ``values [in, out]``."""
+def _wavelength_data(name: str, values: np.ndarray, columns: np.ndarray, basis: str, direction: str) -> str:
+    """One ``WavelengthData`` element: the reflection ``direction`` of one tristimulus value, ``values [in, out]``."""
     matrix = np.zeros((values.shape[1], values.shape[0]))  # rows outgoing, columns incident
     matrix[:, columns] = values.T
     rows = "\n".join(" ".join(f"{v:.7g}" for v in row) for row in matrix)
@@ -127,7 +154,7 @@ def _wavelength_data(name: str, values: np.ndarray, columns: np.ndarray, basis: 
 \t\t<SourceSpectrum>CIE Illuminant D65 1nm.ssp</SourceSpectrum>
 \t\t<DetectorSpectrum>{DETECTORS[name]}</DetectorSpectrum>
 \t\t<WavelengthDataBlock>
-\t\t\t<WavelengthDataDirection>Reflection Front</WavelengthDataDirection>
+\t\t\t<WavelengthDataDirection>{direction}</WavelengthDataDirection>
 \t\t\t<ColumnAngleBasis>{basis}</ColumnAngleBasis>
 \t\t\t<RowAngleBasis>{basis}</RowAngleBasis>
 \t\t\t<ScatteringDataType>BRDF</ScatteringDataType>
@@ -141,15 +168,22 @@ def _wavelength_data(name: str, values: np.ndarray, columns: np.ndarray, basis: 
 BASIS_KEYS = {"LBNL/Klems Full": "full", "LBNL/Klems Half": "half", "LBNL/Klems Quarter": "quarter"}
 
 
-def read_klems_xml(path) -> tuple[Klems, np.ndarray, list[str]]:
-    """The front reflection of a WINDOW/Radiance BSDF XML file (genBSDF's, gonio's, WINDOW's), on gonio's cells.
+def read_klems_xml(path, side: str | None = None) -> tuple[Klems, np.ndarray, list[str]]:
+    """The reflection of a WINDOW/Radiance BSDF XML file (genBSDF's, gonio's, WINDOW's) seen from one side.
 
-    ``-> basis, f (n, n) in 1/sr indexed [incident, outgoing] as a gonio table, notes``. The luminous block is
-    read (``Visible``, detector CIE Y or none). Anything else is refused with one line: not XML, no
-    Klems basis, a tensor tree, no front reflection, too few or too many values.
+    ``side``: "interior" (from +z, the block ``Reflection Back``) or
+    "exterior" (from -z, ``Reflection Front``), as :func:`klems_xml` writes
+    them (module docstring); by default the interior where the file has it,
+    else the exterior (the side the notes name). ``-> basis, f (n, n) in
+    1/sr indexed [incident, outgoing] as a gonio table, notes``. The
+    luminous block is read (``Visible``, detector CIE Y or none). Anything
+    else is refused with one line: not XML, no Klems basis, a tensor tree,
+    no reflection of the side asked, too few or too many values.
     """
     import xml.etree.ElementTree as ET
 
+    if side is not None:
+        check_side(side)
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as err:
@@ -173,7 +207,7 @@ def read_klems_xml(path) -> tuple[Klems, np.ndarray, list[str]]:
     if name not in BASIS_KEYS:
         raise GonioError(f"{str(path)!r}: angle basis {name or 'missing'!r}; gonio reads {', '.join(BASIS_KEYS)}")
     basis = Klems(BASIS_KEYS[name])
-    chosen = None
+    blocks = {}  # WavelengthDataDirection -> the luminous block
     for data in root.iter():
         if not data.tag.endswith("WavelengthData"):
             continue
@@ -182,13 +216,15 @@ def read_klems_xml(path) -> tuple[Klems, np.ndarray, list[str]]:
         if "1931 Z" in text(data, "DetectorSpectrum"):
             continue
         for block in data:
-            if (
-                block.tag.endswith("WavelengthDataBlock")
-                and text(block, "WavelengthDataDirection") == "Reflection Front"
-            ):
-                chosen = block
+            if block.tag.endswith("WavelengthDataBlock"):
+                blocks[text(block, "WavelengthDataDirection")] = block
+    if side is None:
+        side = "interior" if SIDES["interior"] in blocks else "exterior"
+    chosen = blocks.get(SIDES[side])
     if chosen is None:
-        raise GonioError(f"{str(path)!r} has no luminous (Visible) 'Reflection Front' block")
+        other = [name for name, d in SIDES.items() if d in blocks]
+        has = f"; it has {SIDES[other[0]]!r}, the {other[0]} side" if other else ""
+        raise GonioError(f"{str(path)!r} has no luminous (Visible) {SIDES[side]!r} block (the {side} side){has}")
     for axis in ("ColumnAngleBasis", "RowAngleBasis"):
         if text(chosen, axis) != name:
             raise GonioError(f"{str(path)!r}: {axis} {text(chosen, axis)!r}; gonio reads {name} on both axes")
@@ -200,4 +236,6 @@ def read_klems_xml(path) -> tuple[Klems, np.ndarray, list[str]]:
     if values.size != n * n:
         raise GonioError(f"{str(path)!r}: ScatteringData holds {values.size} values; {name} needs {n} x {n} = {n * n}")
     matrix = values.reshape(n, n) if structure == "Columns" else values.reshape(n, n).T  # [outgoing, column]
-    return basis, matrix[:, window_columns(basis)].T, [f"read from {path} ({name}, front reflection, luminous)"]
+    seen = "+z" if side == "interior" else "-z"
+    note = f"read from {path} ({name}, {SIDES[side]}: the surface seen from {seen}, luminous)"
+    return basis, matrix[:, window_columns(basis)].T, [note]

@@ -192,15 +192,17 @@ class BRDFTable:
     # -- tables of other tools --------------------------------------------------
 
     @classmethod
-    def from_klems_xml(cls, path: Path | str) -> BRDFTable:
-        """The front reflection of a WINDOW/Radiance BSDF XML file on a Klems basis (genBSDF's, WINDOW's, gonio's).
+    def from_klems_xml(cls, path: Path | str, side: str | None = None) -> BRDFTable:
+        """The reflection of a WINDOW/Radiance BSDF XML file on a Klems basis (genBSDF's, WINDOW's, gonio's).
 
-        Luminous values, no error bars (nan), on the file's Klems cells both sides
-        (:func:`gonio.klems_xml.read_klems_xml`).
+        ``side``: "interior" (seen from +z, Radiance's front, WINDOW's
+        ``Reflection Back``) or "exterior"; by default the interior where the
+        file has it. Luminous values, no error bars (nan), on the file's Klems
+        cells both sides (:func:`gonio.klems_xml.read_klems_xml`).
         """
         from .klems_xml import read_klems_xml
 
-        basis, f, notes = read_klems_xml(path)
+        basis, f, notes = read_klems_xml(path, side)
         return cls._foreign(f[..., None], np.array(["1"]), basis, basis, "none", notes)
 
     @classmethod

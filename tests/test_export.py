@@ -11,6 +11,7 @@ import pytest
 import gonio
 from gonio import GonioError, Heightfield, export
 from gonio.cli import main
+from gonio.renderers import rtrace_floor
 
 from .conftest import run
 
@@ -35,36 +36,39 @@ RADIANCE = """
 import sys, numpy as np, pyradiance.bsdf as B
 sd = B.load_file(sys.argv[1])
 pairs, incident = np.load(sys.argv[2])["pairs"], np.load(sys.argv[2])["incident"]
-values = [B.query(sd, 180 - ti, pi, 180 - to, po) for ti, pi, to, po in pairs]
-albedo = [B.direct_hemi(sd, 180 - t, p, B.SAMPLE_R | B.SAMPLE_SP) for t, p in incident]
+z = (lambda t: t) if sys.argv[4] == "interior" else (lambda t: 180 - t)  # the exterior is Radiance's -z side
+values = [B.query(sd, z(ti), pi, z(to), po) for ti, pi, to, po in pairs]
+albedo = [B.direct_hemi(sd, z(t), p, B.SAMPLE_R | B.SAMPLE_SP) for t, p in incident]
 np.savez(sys.argv[3], values=values, albedo=albedo)
 """
 
 
-def radiance(xml, pairs, incident=()):
+def radiance(xml, pairs, incident=(), side="interior"):
     """Radiance's BSDF library on ``xml``, in a process of its own (pyradiance frees its data on its own terms).
 
     ``pairs (m, 4)``: gonio's (theta_i, phi_i, theta_o, phi_o) in degrees -> CIE X, Y, Z ``(m, 3)``; ``incident (k, 2)``
-    -> directional albedos. Radiance reads a WINDOW file's front at -z: theta goes to 180 deg - theta.
+    -> directional albedos. ``side``: the interior is Radiance's +z (its front), the exterior its -z, where theta
+    goes to 180 deg - theta.
     """
     given, answer = xml.with_suffix(".in.npz"), xml.with_suffix(".out.npz")
     np.savez(given, pairs=np.reshape(pairs, (-1, 4)), incident=np.reshape(incident, (-1, 2)))
-    subprocess.run([sys.executable, "-c", RADIANCE, str(xml), str(given), str(answer)], check=True)
+    subprocess.run([sys.executable, "-c", RADIANCE, str(xml), str(given), str(answer), side], check=True)
     out = np.load(answer)
     given.unlink()
     answer.unlink()
     return out["values"], out["albedo"]
 
 
-def test_radiance_reads_the_klems_xml_back_at_every_pair(klems_table, tmp_path, figure):
-    """All 145 x 145 pairs at the cell centres: Radiance's value is the table's, to 1e-3."""
-    path = export(klems_table, tmp_path / "t.xml", "klems").path
+@pytest.mark.parametrize("side", ["interior", "exterior"])
+def test_radiance_reads_the_klems_xml_back_at_every_pair(klems_table, side, tmp_path, figure):
+    """All 145 x 145 pairs at the cell centres, on the side asked: Radiance's value is the table's, to 1e-3."""
+    path = export(klems_table, tmp_path / "t.xml", "klems", side=side).path
     k = klems_table.incident
     theta, phi = np.degrees(k.theta_center), np.degrees(k.phi_center)
     i, o = np.meshgrid(np.arange(k.n), np.arange(k.n), indexing="ij")
     cells = [0, 5, 40, 100, 140]
     values, radiance_albedo = radiance(
-        path, np.stack([theta[i], phi[i], theta[o], phi[o]], -1), np.stack([theta[cells], phi[cells]], -1)
+        path, np.stack([theta[i], phi[i], theta[o], phi[o]], -1), np.stack([theta[cells], phi[cells]], -1), side
     )
     values = values[:, 1].reshape(k.n, k.n)
     table = klems_table.brdf[..., 0]
@@ -73,12 +77,42 @@ def test_radiance_reads_the_klems_xml_back_at_every_pair(klems_table, tmp_path, 
     # directional albedo: Radiance's own integral over its cells
     albedo = klems_table.albedo()[cells, 0]
     figure(
-        "Radiance reads the Klems XML",
+        f"Radiance reads the Klems XML, {side}",
         f"worst relative difference over 145 x 145 pairs {worst:.1e}; directional albedo Radiance / table at theta "
         + ", ".join(f"{theta[i]:g}: {r:.5f} / {a:.5f}" for i, r, a in zip(cells, radiance_albedo, albedo, strict=True)),
     )
     assert worst <= 1e-3
     np.testing.assert_allclose(radiance_albedo, albedo, rtol=1e-3)
+
+
+def unit_vectors(theta_phi_deg):
+    t, p = np.radians(np.asarray(theta_phi_deg, float)).T
+    return np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1)
+
+
+@pytest.mark.parametrize("side", ["interior", "exterior"])
+def test_a_floor_in_rtrace_shows_the_table_from_the_side_asked(klems_table, side, tmp_path, figure):
+    """An up-facing floor of the klems export, lit by a sun and seen by ``rtrace``: pi f of the table at each pair.
+
+    Interior (the default): sun and eye above the floor, in the room; exterior: both below it, where a gonio
+    direction (x, y, z) is (x, y, -z). The other side is black, as Radiance draws a BSDF with no reflection there.
+    Radiance traces from the eye and reads the BSDF by reciprocity, the view as the incident direction: the
+    pair it shows is f(view, sun).
+    """
+    path = export(klems_table, tmp_path / "floor.xml", "klems", side=side).path
+    sun_gonio = unit_vectors([[40.0, 200.0]])[0]
+    views_gonio = unit_vectors([[40.0, 20.0], [10.0, 0.0], [30.0, 100.0], [60.0, 250.0], [70.0, 15.0]])
+    flip = np.array([1.0, 1.0, 1.0 if side == "interior" else -1.0])
+    seen = rtrace_floor(path, sun_gonio * flip, views_gonio * flip, tmp_path)
+    expected = np.pi * klems_table.eval(views_gonio, np.broadcast_to(sun_gonio, views_gonio.shape))[:, 0]
+    other = rtrace_floor(path, sun_gonio * -flip * [-1, -1, 1], views_gonio * -flip * [-1, -1, 1], tmp_path)
+    figure(
+        f"rtrace floor, {side}",
+        "pi f rtrace / table: " + ", ".join(f"{a:.4f}/{b:.4f}" for a, b in zip(seen, expected, strict=True)),
+    )
+    assert expected.max() > 1.0  # the mirror direction is among the views
+    np.testing.assert_allclose(seen, expected, rtol=2e-3, atol=1e-4)
+    np.testing.assert_allclose(other, 0.0, atol=1e-6)
 
 
 def test_a_flat_mirror_reaches_radiance_as_its_mirror_cells(tmp_path):
@@ -339,3 +373,20 @@ def test_truncated_xml_and_merl_files_are_refused_in_one_line(tmp_path, klems_ta
         err = capsys.readouterr().err.strip()
         assert message in err, err
         assert len(err.splitlines()) == 1
+
+
+def test_the_side_on_the_command_line_and_in_reading(klems_table, tmp_path, capsys):
+    """--side exterior writes WINDOW's front; read back by side, the other side is refused naming the one there."""
+    table = klems_table.save(tmp_path / "k.h5")
+    out = tmp_path / "outside.xml"
+    assert main(["export", str(table), "--format", "klems", "-o", str(out), "--side", "exterior"]) == 0
+    assert "'Reflection Front': the surface seen from -z" in capsys.readouterr().out
+    assert "Reflection Back" not in out.read_text()
+    np.testing.assert_allclose(gonio.BRDFTable.from_klems_xml(out).brdf, klems_table.brdf, rtol=1e-6)
+    with pytest.raises(GonioError, match="no luminous .* 'Reflection Back' block .* it has 'Reflection Front'"):
+        gonio.BRDFTable.from_klems_xml(out, side="interior")
+    assert main(["export", str(table), "--format", "rgl", "-o", str(tmp_path / "x.bsdf"), "--side", "exterior"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "applies to the klems format" in err
+    assert len(err.splitlines()) == 1
+    assert not (tmp_path / "x.bsdf").exists()
