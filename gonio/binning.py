@@ -190,6 +190,10 @@ class Partition:
             kept[k] = (mean, theta.min(axis=1), theta.max(axis=1))
         return kept[k]
 
+    def cells(self, i: int) -> Partition:
+        """The outgoing cells of incident cell ``i``: the same for every incident cell, but on the rgl layout."""
+        return self
+
     def same_as(self, other: Partition) -> bool:
         """True when both partitions have the same cells."""
         return (

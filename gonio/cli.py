@@ -179,9 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--interpolation",
         choices=INTERPOLATIONS,
-        default="nearest",
-        help="nearest: the cells' value; linear: continuous, keeping each cell's average; linear-outgoing: "
-        "continuous in wo, the incident cell's albedo (errors: the cells')",
+        default=None,
+        help="nearest: the cells' value; linear: continuous, keeping each cell's average (on the rgl layout: the "
+        "RGL readers' reconstruction, errors carried through it); linear-outgoing: continuous in wo, the incident "
+        "cell's albedo (errors: the cells'). Default: the table's own (rgl: linear; others: nearest)",
     )
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
@@ -242,6 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
             group.add_argument(f"--{param.replace('_', '-')}", dest=f"param_{param}", type=float, metavar="X")
         if name == "plot":
             p.add_argument("-o", "--output", type=_figure_file, required=True, help="figure file (.png, .pdf, .svg)")
+            p.add_argument(
+                "--light",
+                type=_light_angle,
+                default=50.0,
+                metavar="DEG",
+                help="the sphere's light, degrees from the view (0 to 89; default 50)",
+            )
             continue
         if name in ("report", "compare"):
             p.add_argument(
@@ -348,11 +356,21 @@ def _cmd_info(args) -> int:
     return 0
 
 
+def _light_angle(text: str) -> float:
+    """A light's angle from the view in degrees, in [0, 90)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 <= value < 90:
+        raise argparse.ArgumentTypeError(f"{text!r}: the light must be 0 to 90 deg (not included) from the view")
+    return value
+
+
 def _cmd_lookup(args) -> int:
     table = BRDFTable.load(args.table)
-    f, s = table.eval(args.wi, args.wo, args.interpolation), table.stderr_at(args.wi, args.wo)
-    surface = table.stderr_at(args.wi, args.wo, "surface") if table.has_surface_error else np.full_like(s, np.nan)
-    i, j = int(table.incident.cell_of(args.wi)), int(table.outgoing.cell_of(args.wo))
+    how = table._interpolation(args.interpolation)
+    i, j = (int(k) for k in table.cells_at(args.wi, args.wo))
     if not table.stats["done"][i]:
         done = int(table.stats["done"].sum())
         why = "an interrupted run: resume it" if not table.complete else "outside the run's [incident] theta"
@@ -361,13 +379,15 @@ def _cmd_lookup(args) -> int:
             f"{np.degrees(table.incident.phi_center[i]):.1f} deg) is not in the table, which holds {done} of "
             f"{table.incident.n} incident cells ({why})"
         )
+    f, s = table.eval(args.wi, args.wo, how), table.stderr_at(args.wi, args.wo, interpolation=how)
+    surface = table.stderr_at(args.wi, args.wo, "surface", how) if table.has_surface_error else np.full_like(s, np.nan)
     if args.json:
         print(
             json_text(
                 {
                     "incident_cell": i,
                     "outgoing_cell": j,
-                    "interpolation": args.interpolation,
+                    "interpolation": how,
                     "channels": [str(c) for c in table.channels],
                     "brdf": f.tolist(),
                     "stderr": s.tolist(),

@@ -34,7 +34,8 @@ def _brdf_figure(table: BRDFTable, args, comparison, title: str, channel: int) -
     """The table's figure (beside a model's, with ``comparison``) at the cell ``args`` names, to ``args.output``."""
     from .plot import brdf_figure, save  # matplotlib (~1 s to import) only for figures
 
-    save(brdf_figure(table, _figure_cell(table, args), comparison, title=title, channel=channel), args.output)
+    cell, light = _figure_cell(table, args), getattr(args, "light", 50.0)
+    save(brdf_figure(table, cell, comparison, title=title, channel=channel, light=light), args.output)
 
 
 def _channel(table: BRDFTable, text: str) -> int:

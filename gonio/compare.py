@@ -81,10 +81,11 @@ def lobe_moments(table: BRDFTable, channel: int = 0, values: np.ndarray | None =
     lobe at the same cell (e.g. a model's) measured the same way.
     """
     i = pole_cell(table)
-    h = unit(table.incident.centers[i] + table.outgoing.centers)
-    slopes = -h[:, :2] / h[:, 2:]
+    h = unit(table.incident.centers[i] + table.outgoing_cells(i).centers)
+    up = h[:, 2] > 0  # (rgl nodes below the horizon hold nothing)
+    slopes = np.where(up[:, None], -h[:, :2] / np.where(up, h[:, 2], 1.0)[:, None], 0.0)
     row = table.brdf[i, :, channel] if values is None else values
-    energy = row * table.outgoing.projected_solid_angle
+    energy = np.where(up, row * table.P_out[i], 0.0)
     mean = energy @ slopes / energy.sum()
     centred = slopes - mean
     var_u, var_v, rotation = principal_axes((centred * energy[:, None]).T @ centred / energy.sum())
@@ -95,13 +96,14 @@ def _bin_mask(table: BRDFTable, theta_max: float | None) -> np.ndarray:
     """``(n_in, n_out)`` bins kept: both cell centres within ``theta_max`` (radians); incident cells done."""
     keep_in = np.zeros(table.incident.n, bool)
     keep_in[done_cells(table)] = True
-    keep_out = np.ones(table.outgoing.n, bool)
+    keep_out = np.ones((table.incident.n, table.outgoing.n), bool)
     if theta_max is not None:
         keep_in &= table.incident.theta_center <= theta_max
-        keep_out &= table.outgoing.theta_center <= theta_max
-    if not keep_in.any() or not keep_out.any():
+        keep_out &= np.broadcast_to(table.outgoing.theta_center, keep_out.shape) <= theta_max
+    mask = keep_in[:, None] & keep_out
+    if not mask.any():
         raise GonioError(f"theta_max = {np.degrees(theta_max):.4g} deg leaves no cell to compare")
-    return keep_in[:, None] & keep_out[None, :]
+    return mask
 
 
 @dataclass
@@ -218,7 +220,7 @@ def compare(
     else:
         mv = project(model, table.incident, table.outgoing, k_in, k_out, threads, grid or GRID, relative)
     t, s_mc = table.brdf[..., channel], table.stderr[..., channel]
-    P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
+    P_in, P_out = incident_weights(table), table.P_out
     d = np.where(mask, mv - t, 0.0)
     t_in = np.where(mask, t, 0.0)
     gaussian = mask & (s > 0) & (table.rays_per_bin()[..., channel] >= min_rays)
@@ -226,7 +228,7 @@ def compare(
     dof = gaussian.sum(axis=1)
     cell = mask.any(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        rel = np.sqrt((d**2 @ P_out) / (t_in**2 @ P_out))
+        rel = np.sqrt(np.sum(d**2 * P_out, axis=1) / np.sum(t_in**2 * P_out, axis=1))
     nan = np.full(table.incident.n, np.nan)
     result = Comparison(
         model=model,
@@ -236,16 +238,16 @@ def compare(
         mask=mask,
         relative_l2=np.where(cell, rel, nan),
         max_abs=np.where(cell, np.abs(d).max(axis=1), nan),
-        albedo_table=np.where(cell, t @ P_out, nan),
+        albedo_table=np.where(cell, np.sum(t * P_out, axis=1), nan),
         albedo_stderr=np.where(cell, table.albedo_stderr(error)[:, channel], nan),
-        albedo_model=np.where(cell, mv @ P_out, nan),
+        albedo_model=np.where(cell, np.sum(mv * P_out, axis=1), nan),
         chi2=z2.sum(axis=1),
         dof=dof,
         error=error,
         channel=channel,
         other_errors=other_errors,
     )
-    w = P_in[:, None] * P_out[None, :]
+    w = P_in[:, None] * P_out
     norm = np.sum(w * t_in**2)
 
     def part(sd) -> float:

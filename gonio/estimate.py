@@ -302,7 +302,8 @@ class Moments:
         unknown (nan).
         """
         N = max(self.rays, 1)
-        P = P[:, None]
+        # A cell no direction above the horizon reaches (P = 0, on the rgl layout) holds 0: no ray lands there.
+        inverse_P = np.divide(1.0, P, out=np.zeros(len(P)), where=P > 0)[:, None]
 
         def surface_sd(q: str) -> np.ndarray:
             B = self.pieces
@@ -313,12 +314,12 @@ class Moments:
             return np.sqrt(B / (B - 1) * np.maximum(spread, 0.0)) / N
 
         def pair(q: str):
-            value, mc = self.sums[q] / N / P, np.sqrt(self.mc[q]) / N / P
+            value, mc = self.sums[q] / N * inverse_P, np.sqrt(self.mc[q]) / N * inverse_P
             if surface == "exact":
                 return value, mc, mc.copy()
             if surface == "none":
                 return value, mc, np.full_like(mc, np.nan)
-            return value, mc, np.maximum(surface_sd(q) / P, mc)  # the material's error holds the rays' error
+            return value, mc, np.maximum(surface_sd(q) * inverse_P, mc)  # the material's error holds the rays' error
 
         brdf, stderr, stderr_surface = pair("brdf")
         btdf = pair("btdf") if "btdf" in self.sums else (None, None, None)
@@ -329,7 +330,7 @@ class Moments:
         else:
             energy_surface = {q: np.full_like(energy[q], np.nan) for q in terms}
         with np.errstate(invalid="ignore", divide="ignore"):
-            batches = self.groups / self.group_rays[:, None, None] / P[None]
+            batches = self.groups / self.group_rays[:, None, None] * inverse_P[None]
         return Estimates(
             brdf=brdf,
             stderr=stderr,
@@ -369,9 +370,11 @@ def relative_error(brdf: np.ndarray, stderr: np.ndarray, P: np.ndarray, mass: fl
 
     Bins are taken in order of decreasing energy ``f_ij P_j`` until their sum
     reaches ``mass`` of the cell's total. ``(n_in, n_out, C) -> (n_in, C)``;
-    nan where nothing was reflected.
+    ``P (n_out,)``, or ``(n_in, n_out)`` where each incident cell has cells of
+    its own (the rgl layout); nan where nothing was reflected.
     """
-    energy = brdf * P[None, :, None]
+    P = np.asarray(P)
+    energy = brdf * (P if P.ndim == 2 else P[None])[:, :, None]
     order = np.argsort(-energy, axis=1)
     e = np.take_along_axis(energy, order, axis=1)
     rel = np.divide(stderr, brdf, out=np.full_like(brdf, np.nan), where=brdf > 0)

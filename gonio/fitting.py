@@ -236,14 +236,15 @@ def fit(
 
     t, s = table.brdf[..., channel], table.errors(error)[..., channel]
     mask = _bin_mask(table, theta_max)
-    P_in, P_out = incident_weights(table), table.outgoing.projected_solid_angle
+    P_in, P_out = incident_weights(table), table.P_out
     # an empty bin's error bar is 0; one ray more would make it 1 / (rays P_j)
-    one_ray = 1.0 / (np.maximum(table.stats["rays"], 1)[:, None] * P_out[None, :])
+    with np.errstate(divide="ignore"):
+        one_ray = 1.0 / (np.maximum(table.stats["rays"], 1)[:, None] * P_out)
     s_used = np.maximum(s, one_ray)[mask]
     t_used = t[mask]
     relative = table.symmetry == "isotropic"
     if weight == "projected":
-        w = np.sqrt(P_in[:, None] * P_out[None, :])[mask]
+        w = np.sqrt(P_in[:, None] * P_out)[mask]
         w = w / np.sqrt(np.sum((w * t_used) ** 2))
     else:
         w = 1.0 / s_used
@@ -267,7 +268,7 @@ def fit(
     if grid is None and k_in is None and k_out is None:
         model = model_at(result.x)
         converged = project_converged(model, table.incident, table.outgoing, threads, relative, errors=s)
-        energy = np.sqrt(P_in[:, None] * P_out[None, :])[mask]
+        energy = np.sqrt(P_in[:, None] * P_out)[mask]
         off = np.linalg.norm(energy * (on_grid(model) - converged.values)[mask])
         allowed = np.linalg.norm(energy * s[mask])
         if off > 0.5 * allowed:  # the grid misplaces the lobe: fit again on the converged projection's rule

@@ -250,10 +250,10 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: P
     """
     check_memory(scene)
     sim, eff = scene.simulation, scene.effects
-    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    hf = scene.heightfield() if hf is None else hf
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition(hf)
     optics = Optics.from_effects(eff)
     C = len(optics.channels)
-    hf = scene.heightfield() if hf is None else hf
     ny, nx = hf.shape
     facets = 2 * (nx if hf.periodic else nx - 1) * (ny if hf.periodic else ny - 1)
     rays = sim["rays_per_cell"]
@@ -323,8 +323,23 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: P
         _stage(
             "isotropic symmetry",
             iso,
-            lambda: "rings of incidence, outgoing azimuth phi_o - phi_i (a 3-D table)",
+            lambda: (
+                "one azimuth of incidence, each ray from an azimuth of its own, outgoing azimuth phi_o - phi_i; "
+                "the lobe's mirror halves about the plane of incidence folded onto one (a 3-D table)"
+                if incident.scheme == "rgl"
+                else "rings of incidence, outgoing azimuth phi_o - phi_i (a 3-D table)"
+            ),
             "the full 4-D table",
+        ),
+        _stage(
+            "rgl layout",
+            outgoing.scheme == "rgl",
+            lambda: (
+                f"per incident node, {outgoing.N} x {outgoing.N} samples warped onto its lobe (Beckmann "
+                f"{outgoing.distribution.beckmann.alpha_x:.3f} x {outgoing.distribution.beckmann.alpha_y:.3f} of the "
+                "surface's slopes): cells that share the rays alike; exported to .bsdf as it is"
+            ),
+            "outgoing cells the same for every incident cell",
         ),
     ]
     weights = batch * C * 8 * 3 if optics.weighted else 0

@@ -198,7 +198,7 @@ def _slice_cells(table, cell: int, plane: str):
     if table.symmetry == "isotropic":  # outgoing cells are relative to phi_i = 0
         wi = spherical(table.incident.theta_center[cell], 0.0)
     t, wo = _slice(wi, plane)
-    return (wi, t, wo, *_runs(table.outgoing.cell_of(wo), t))
+    return (wi, t, wo, *_runs(table.outgoing_cells(cell).cell_of(wo), t))
 
 
 def slice_values(table, cell: int, plane: str, channel: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -211,7 +211,7 @@ def slice_values(table, cell: int, plane: str, channel: int = 0) -> tuple[np.nda
 def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, lobe=False):
     wi, t, wo, cells, where = _slice_cells(table, cell, plane)
     f, s = table.brdf[cell, cells, channel], table.stderr[cell, cells, channel]
-    cos_o = table.outgoing.centers[cells, 2] if lobe else 1.0
+    cos_o = np.maximum(table.outgoing_cells(cell).centers[cells, 2], 0.0) if lobe else 1.0
     if lobe:
         ax.plot(np.radians(where), f * cos_o, "k.", ms=4, label="table (no error bars)")
     else:
@@ -241,9 +241,11 @@ def _plot_slice(ax, table, cell, plane, model=None, model_row=None, channel=0, l
         ax.legend(fontsize=7)
 
 
-def brdf_figure(table, cell: int, comparison=None, title: str = "", channel: int = 0) -> Figure:
-    """One incident cell of a table, next to a model (or another table) if given (:func:`brdf_panels`)."""
-    return panel_figure(brdf_panels(table, cell, comparison, channel), 4, title=title)
+def brdf_figure(table, cell: int, comparison=None, title: str = "", channel: int = 0, light: float = 50.0) -> Figure:
+    """One incident cell of a table, next to a model (or another table) if given (:func:`brdf_panels`), and the
+    table on a sphere lit from ``light`` deg (:func:`sphere_panels`)."""
+    panels = brdf_panels(table, cell, comparison, channel) + sphere_panels(table, comparison, channel, (light,))
+    return panel_figure(panels, 4, title=title)
 
 
 def brdf_panels(table, cell: int, comparison=None, channel: int = 0, albedo: bool = True) -> list[Panel]:
@@ -256,7 +258,7 @@ def brdf_panels(table, cell: int, comparison=None, channel: int = 0, albedo: boo
     ``comparison`` (from :func:`gonio.compare.compare`) supplies the model's
     cell averages, or another table's values; without it only the table is drawn.
     """
-    part = table.outgoing
+    part = table.outgoing_cells(cell)
     theta_i, phi_i = incident_thetas(table)[0][cell], np.degrees(table.incident.phi_center[cell])
     where = f"incident cell {cell} (mean theta {theta_i:.1f}, phi {phi_i:.1f} deg)"
     f = table.brdf[cell, :, channel]
@@ -299,6 +301,81 @@ def brdf_panels(table, cell: int, comparison=None, channel: int = 0, albedo: boo
         Panel(lambda fig, ax: _plot_slice(ax, table, cell, "cross", model, row, channel)),
     ]
     return [*panels, albedo_panel(table, comparison, channel)] if albedo else panels
+
+
+SPHERE_LIGHTS = (0.0, 50.0, 75.0)  # deg from the view: the lights of gonio's Mitsuba judge (scripts/render_accuracy.py)
+
+
+def sphere_image(f, light_deg: float, size: int = 161) -> np.ndarray:
+    """A unit sphere of BRDF ``f`` seen from +z (orthographic) under a directional light of irradiance 1.
+
+    The way BRDF viewers show a material: the light ``light_deg`` from the view, turned toward +x. Each
+    pixel's local frame has its normal n, its x axis the world's x projected on the tangent plane (its y
+    where that vanishes) and its y axis ``n x x``, so that a table's x axis runs left to right across the
+    sphere. ``f(wi, wo)``: ``(m, 3), (m, 3) -> (m,)`` in that frame. Returns the radiance
+    ``f cos(theta_i)``, ``(size, size)`` (rows from the bottom), nan outside the sphere.
+    """
+    x = np.linspace(-1, 1, size)
+    X, Y = np.meshgrid(x, x)
+    inside = X**2 + Y**2 < 1
+    n = np.stack([X[inside], Y[inside], np.sqrt(1 - X[inside] ** 2 - Y[inside] ** 2)], -1)
+    ex = np.array([1.0, 0.0, 0.0]) - n[:, :1] * n  # world x on the tangent plane
+    ey = np.array([0.0, 1.0, 0.0]) - n[:, 1:2] * n
+    flat = np.linalg.norm(ex, axis=1) < 1e-6
+    t = np.where(flat[:, None], ey, ex)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    b = np.cross(n, t)
+    a = np.radians(light_deg)
+    light, view = np.array([np.sin(a), 0.0, np.cos(a)]), np.array([0.0, 0.0, 1.0])
+    frame = np.stack([t, b, n], 1)  # (m, 3, 3): rows the local axes
+    wi, wo = frame @ light, frame @ view
+    lit = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    radiance = np.zeros(len(n))
+    radiance[lit] = np.nan_to_num(np.asarray(f(wi[lit], wo[lit]), float)) * wi[lit, 2]
+    image = np.full(X.shape, np.nan)
+    image[inside] = radiance
+    return image
+
+
+def sphere_panels(table, comparison=None, channel: int = 0, lights=SPHERE_LIGHTS, size: int = 161) -> list[Panel]:
+    """The table on a sphere under each light (:func:`sphere_image`), from :meth:`BRDFTable.eval`; with a model
+    (``comparison``), the model's sphere and the difference beside each. Another table is not drawn."""
+    how = table._interpolation(None)
+    how = "linear" if how == "nearest" else how  # a renderer's smooth reading, not the cells' steps
+    reading = "as RGL readers see it" if table.lobe_layout else "linear between cells"
+    model = comparison.model if comparison is not None and hasattr(comparison.model, "eval") else None
+    panels = []
+    for light in lights:
+        mine = sphere_image(lambda wi, wo: table.eval(wi, wo, how)[:, channel], light, size)
+        top = float(np.nanmax(mine)) if np.isfinite(mine).any() else 1.0
+        title = f"table on a sphere, light at {light:g} deg ({reading})"
+        panels.append(Panel(lambda fig, ax, im=mine, t=title, v=top: _show_sphere(fig, ax, im, t, v)))
+        if model is None:
+            continue
+        theirs = sphere_image(lambda wi, wo: model.eval(wi, wo), light, size)
+        peak = float(np.nanmax(theirs)) or 1.0
+        l2 = float(np.sqrt(np.nansum((mine - theirs) ** 2) / np.nansum(theirs**2)))
+        panels.append(Panel(lambda fig, ax, im=theirs, v=peak: _show_sphere(fig, ax, im, "model on the sphere", v)))
+        diff = (mine - theirs) / peak
+        title = f"table - model, of the model's peak (relative L2 {l2:.3g})"
+        panels.append(Panel(lambda fig, ax, im=diff, t=title: _show_sphere(fig, ax, im, t, None, symmetric=True)))
+    return panels
+
+
+def _show_sphere(fig, ax, image, title, vmax, symmetric=False):
+    limit = float(np.nanmax(np.abs(image))) if symmetric else vmax
+    shown = ax.imshow(
+        image,
+        origin="lower",
+        extent=(-1, 1, -1, 1),
+        cmap="RdBu_r" if symmetric else "gray",
+        vmin=-limit if symmetric else 0,
+        vmax=limit,
+        interpolation="nearest",
+    )
+    fig.colorbar(shown, ax=ax, shrink=0.8, label="relative difference" if symmetric else "radiance (irradiance 1)")
+    ax.set(title=title, aspect="equal", xticks=[], yticks=[])
+    ax.title.set_fontsize(8)
 
 
 def albedo_panel(table, comparison=None, channel: int = 0) -> Panel:

@@ -59,6 +59,9 @@ MAX_EVALUATIONS = 4e8  # model evaluations one projection may spend refining (ab
 NEAR = 2  # boxes this many lobe widths (beyond their radii) from the mirror direction are near it ...
 WIDEST = 3  # ... and are split until their radius is at most this many lobe widths
 CHUNK = 1 << 19  # pairs of directions evaluated at once
+LOBE_NODES = (
+    3  # Gauss-Legendre nodes on each piece of an rgl cell (gonio.lobe.RGLReceiver.cell_rule), twice as many to check
+)
 
 
 def nodes_per_side(partition: Partition, grid: int) -> int:
@@ -93,6 +96,8 @@ def project(
     azimuth from each incident direction (a ``symmetry = "isotropic"`` table).
     """
     f = _function(model)
+    if outgoing.scheme == "rgl":  # cells of each incident node's own: Gauss-Legendre in their sample squares
+        return _project_lobes(f, outgoing, LOBE_NODES if k_out is None else k_out, threads)
     k_in = nodes_per_side(incident, grid) if k_in is None else k_in
     k_out = nodes_per_side(outgoing, grid) if k_out is None else k_out
     wi, wo = nodes(incident, k_in), nodes(outgoing, k_out)
@@ -133,9 +138,9 @@ class Projection:
 
     def albedo_error(self, outgoing: Partition) -> np.ndarray:
         """Estimated quadrature error of each incident cell's albedo, relative to it. ``(n_in,)``"""
-        P = outgoing.projected_solid_angle
+        P = np.broadcast_to(outgoing.projected_solid_angle, self.values.shape)
         with np.errstate(invalid="ignore", divide="ignore"):
-            return (self.error @ P) / np.abs(self.values @ P)
+            return np.sum(self.error * P, axis=1) / np.abs(np.sum(self.values * P, axis=1))
 
 
 def project_converged(
@@ -171,6 +176,8 @@ def project_converged(
     :data:`MAX_EVALUATIONS`).
     """
     f = _function(model)
+    if outgoing.scheme == "rgl":
+        return _converged_lobes(f, outgoing, threads, rtol, floor, errors)
     collimated = isinstance(incident, Directions)
     k_in = 1 if collimated else _even(nodes_per_side(incident, GRID))
     k_out = _even(nodes_per_side(outgoing, GRID))
@@ -208,6 +215,27 @@ def project_converged(
     return Projection(values, error, converged, spent, len(again), rule, (k_in, k_out))
 
 
+def _project_lobes(f, receiver, k: int, threads: int = 0) -> np.ndarray:
+    """Cell averages on the rgl layout, ``k x k`` Gauss-Legendre nodes per cell, incident nodes on threads."""
+    with ThreadPoolExecutor(resolve_threads(threads)) as pool:
+        return np.stack(list(pool.map(lambda i: receiver.project(f, i, k), range(receiver.incident.n))))
+
+
+def _converged_lobes(f, receiver, threads, rtol, floor, errors) -> Projection:
+    """:func:`project_converged` on the rgl layout: the cells follow the lobe and their rule follows the kinks of
+    the integrand (:meth:`gonio.lobe.RGLReceiver.cell_rule`), so that rules of :data:`LOBE_NODES` and twice as many
+    nodes suffice; the error of the finer is taken as the difference of the two (an upper bound for a rule this
+    fast to converge)."""
+    coarse = _project_lobes(f, receiver, LOBE_NODES, threads)
+    values = _project_lobes(f, receiver, 2 * LOBE_NODES, threads)
+    error = np.abs(values - coarse)
+    tol = _tolerance(values, receiver, rtol, floor)
+    if errors is not None:
+        tol = np.maximum(tol, NOISE * np.nan_to_num(errors))
+    spent = receiver.incident.n * receiver.n * 5 * LOBE_NODES**2
+    return Projection(values, error, bool(np.all(error <= tol * (1 + 1e-9))), spent, 0, None, (1, 2 * LOBE_NODES))
+
+
 def _merged(first: Rule | None, better: Rule, coarse: np.ndarray, replaced: np.ndarray, n_out: int) -> Rule:
     """The boxes of the pairs the first look resolved, but for those ``replaced`` by ``better``, and ``better``'s."""
     if first is None:
@@ -232,6 +260,8 @@ def reproject(projection: Projection, model, incident: Partition, outgoing: Part
     the one the quadrature was adapted to. ``-> (n_in, n_out)``
     """
     values = project(model, incident, outgoing, *projection.grid, threads, relative=relative)
+    if outgoing.scheme == "rgl":
+        return values
     rule = projection.rule
     if rule is not None and len(rule.pair):
         refinement = _Refinement(_function(model), incident, outgoing, relative, None, threads)
@@ -271,9 +301,10 @@ def _even(k: int) -> int:
 
 def _tolerance(values: np.ndarray, outgoing: Partition, rtol: float, floor: float) -> np.ndarray:
     """Per pair: ``rtol`` of its value, or ``floor`` of its incident cell's albedo spread over ``P_j``."""
-    P = outgoing.projected_solid_angle
-    albedo = np.abs(values) @ P
-    return np.maximum(rtol * np.abs(values), floor * albedo[:, None] / P[None, :])
+    P = np.broadcast_to(outgoing.projected_solid_angle, values.shape)  # (n_in, n_out) on the rgl layout
+    albedo = np.sum(np.abs(values) * P, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.maximum(rtol * np.abs(values), floor * albedo[:, None] / P)
 
 
 def _mirror(w: np.ndarray) -> np.ndarray:

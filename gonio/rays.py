@@ -83,16 +83,30 @@ def primary_rays(
     return _place(tile, uniform_origins((1.0, 1.0), n, rng), directions, margin), -directions
 
 
-def sobol_rays(tile: Tile, incident: Partition, cell: int, points: np.ndarray, margin: float = FINITE_MARGIN):
-    """Rays from quasi-random ``points`` in [0, 1)^4 (origin, then direction in the cell), as :func:`primary_rays`.
+def sobol_dimensions(incident: Partition) -> int:
+    """Coordinates of a quasi-random ray: origin (2), and the direction in its cell (2; none if collimated).
 
-    A collimated (``directions``) cell uses only the first two coordinates.
-    Rays are put in spatial order of their origins, for coherent traversal.
+    Collimated incidence from every azimuth (the isotropic rgl nodes) takes one for the azimuth.
+    """
+    if isinstance(incident, Directions):
+        return 3 if getattr(incident, "isotropic", False) else 2
+    return 4
+
+
+def sobol_rays(tile: Tile, incident: Partition, cell: int, points: np.ndarray, margin: float = FINITE_MARGIN):
+    """Rays from quasi-random ``points`` in [0, 1)^d (origin, then direction), as :func:`primary_rays`.
+
+    ``d``: :func:`sobol_dimensions`. Rays are put in spatial order of their origins, for coherent traversal.
     """
     g = ORIGIN_GRID
     ix, iy = (points[:, 0] * g).astype(np.int64), (points[:, 1] * g).astype(np.int64)
     points = points[np.argsort(iy * g + np.where(iy % 2 == 1, g - 1 - ix, ix), kind="stable")]
-    if isinstance(incident, Directions):
+    if isinstance(incident, Directions) and points.shape[1] == 3:  # one elevation, every azimuth
+        theta, phi = incident.theta_center[cell], 2 * np.pi * points[:, 2]
+        directions = np.stack(
+            [np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.full(len(phi), np.cos(theta))], -1
+        )
+    elif isinstance(incident, Directions):
         directions = np.repeat(incident.centers[cell][None, :], len(points), axis=0)
     else:
         directions = incident.at(np.full(len(points), cell), points[:, 2:4])

@@ -86,3 +86,39 @@ def rtrace_floor(xml: Path | str, sun: np.ndarray, views: np.ndarray, work: Path
         ).stdout.decode()
         out[name] = np.array([float(line.split()[1]) for line in answer.splitlines() if line.strip()])
     return out["bsdf"] / out["white"]
+
+
+def mitsuba_sphere(bsdf: dict, light_deg: float, size: int = 160, spp: int = 64, seed: int = 0) -> np.ndarray:
+    """Mitsuba 3's render of a unit sphere of material ``bsdf`` (a plugin dict), as a BRDF viewer shows one.
+
+    ``scalar_rgb``, an orthographic camera on +z framing the sphere, the ``direct`` integrator and one
+    directional light of irradiance 1 at ``light_deg`` from the view (turned about y, toward +x);
+    ``spp`` samples per pixel from the ``independent`` sampler of ``seed``, so that two materials are
+    drawn from the same pixel samples. Returns the ``(size, size, 3)`` radiance.
+    """
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    t = np.radians(light_deg)
+    scene = mi.load_dict(
+        {
+            "type": "scene",
+            "integrator": {"type": "direct"},
+            "sensor": {
+                "type": "orthographic",
+                "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 3], target=[0, 0, 0], up=[0, 1, 0])
+                @ mi.ScalarTransform4f().scale([1.05, 1.05, 1.0]),
+                "film": {"type": "hdrfilm", "width": size, "height": size, "rfilter": {"type": "box"}},
+                "sampler": {"type": "independent", "sample_count": spp, "seed": seed},
+            },
+            "sphere": {"type": "sphere", "bsdf": bsdf},
+            "light": {"type": "directional", "direction": [-np.sin(t), 0.0, -np.cos(t)], "irradiance": 1.0},
+        }
+    )
+    return np.array(mi.render(scene, spp=spp), dtype=float)
+
+
+def relative_l2(image: np.ndarray, reference: np.ndarray) -> float:
+    """``||image - reference|| / ||reference||`` over the pixels lit in either (a relative L2 of the render)."""
+    lit = (image.sum(axis=-1) > 0) | (reference.sum(axis=-1) > 0)
+    return float(np.sqrt(np.sum((image[lit] - reference[lit]) ** 2) / np.sum(reference[lit] ** 2)))

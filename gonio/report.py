@@ -154,7 +154,7 @@ def report_html(
     """The page of ``table`` (and of its ``comparison`` with a model or table, if given); the lobes of the
     cells holding the directions ``incident`` (unit vectors), else those of :func:`chosen_cells`; ``against``
     names the model or table compared with."""
-    from .plot import albedo_panel, brdf_panels  # matplotlib's pyplot-free figures, only here
+    from .plot import SPHERE_LIGHTS, albedo_panel, brdf_panels, sphere_panels  # matplotlib, only here
 
     done = table.stats["done"].astype(bool)
     n_in = table.incident.n
@@ -183,6 +183,19 @@ def report_html(
     )
     panels = [*energy_panels(table, channel), albedo_panel(table, comparison, channel)]
     parts.append(panel_images(panels, "energy books and albedo"))
+    parts.append("<h2>The material on a sphere</h2>")
+    lights = ", ".join(f"{a:g}" for a in SPHERE_LIGHTS)
+    reading = (
+        "the RGL format's readers' reconstruction, as Mitsuba 3 draws its export"
+        if table.lobe_layout
+        else "interpolated linearly between cells"
+    )
+    parts.append(
+        f"<p class='note'>A unit sphere seen from above under one directional light at {lights} deg from the view, "
+        f"each pixel f cos(theta_i) from the table's point value ({reading}); the table's x axis runs left to "
+        "right. With a model: its sphere, and the difference in units of its peak.</p>"
+    )
+    parts.append(panel_images(sphere_panels(table, comparison, channel), "the table on a sphere"))
     parts.append("<h2>Lobes</h2>")
     parts.append(
         "<p class='note'>The outgoing hemisphere of each incident cell, its relative Monte Carlo error (or the model "
@@ -320,7 +333,7 @@ def _surface_advice(table: BRDFTable, rel_s: np.ndarray, channel: int) -> str:
     if generator not in RANDOM and generator not in MEASURED:  # deterministic: the surface error is the MC one
         return f"The surface is deterministic ({generator}): its surface error is its Monte Carlo error."
     done = table.stats["done"].astype(bool)
-    part = relative_error(table.brdf, table.surface_part(), table.outgoing.projected_solid_angle)[done, channel]
+    part = relative_error(table.brdf, table.surface_part(), table.P_out)[done, channel]
     how = (
         f"surface.realisations = {4 * int(surface.get('realisations', 1))}"
         if generator in RANDOM

@@ -110,7 +110,8 @@ class Run:
         check_memory(scene)
         sim = scene.simulation
         self.scene = scene
-        self.incident, self.outgoing = scene.incident_partition(), scene.receiver_partition()
+        self.heightfield = scene.heightfield()
+        self.incident, self.outgoing = scene.incident_partition(), scene.receiver_partition(self.heightfield)
         self.optics = Optics.from_effects(scene.effects)
         self.realisations = int(scene.surface.get("realisations", 1))
         self.table = table = BRDFTable.empty(
@@ -127,7 +128,6 @@ class Run:
         self.output = None if output is None else Path(output)
         if self.output is not None:
             _check_output(self.output, scene, resume, overwrite)
-        self.heightfield = scene.heightfield()
         bins = self.outgoing.n * len(self.optics.channels) * (2 if self.optics.transmission else 1)
         self.pieces = Pieces.of(scene, self.heightfield, bins)
         if sim.get("target_error_kind") == "surface" and not self.pieces.estimable:
@@ -179,7 +179,7 @@ class Run:
         target = sim.get("target_error")
         return CellJob(
             self.incident,
-            self.outgoing,
+            self.outgoing.cells(i),
             i,
             _share(sim["rays_per_cell"], N, realisation),
             sim["max_bounces"],
@@ -210,9 +210,8 @@ class Run:
             self.folded[i] += 1
             if self.folded[i] == self.realisations:
                 moments = self.sums.pop(i)
-                _store(
-                    self.table, i, moments.estimate(self.outgoing.projected_solid_angle, self.pieces.estimator), moments
-                )
+                P = self.outgoing.cells(i).projected_solid_angle
+                _store(self.table, i, moments.estimate(P, self.pieces.estimator), moments)
                 if self.writer is not None:
                     self.writer.write_cell(self.table, i)
                 finished = True

@@ -24,6 +24,7 @@ from .binning import KLEMS_BASES, Partition, make_partition
 from .effects import MATERIALS
 from .errors import GonioError
 from .heightfield import BOUNDARIES, Heightfield
+from .lobe import PHI_NODES, RESOLUTION, THETA_NODES, LobeDistribution, RGLIncident, RGLReceiver
 from .realisations import RANDOM, realisation_seed
 
 # -- value checks: each returns the clean value or raises ValueError("must be ...")
@@ -216,13 +217,13 @@ _PLANNED = {
 }
 _SECTIONS = {
     "incident": {
-        "scheme": (_choice("shirley-chiu", "uniform", "klems", "directions"), "shirley-chiu"),
+        "scheme": (_choice("shirley-chiu", "uniform", "klems", "directions", "rgl"), "shirley-chiu"),
         "resolution": (_resolution, None),
         "directions": (_direction_list, None),
         "theta": (_theta_range, None),
     },
     "receiver": {
-        "scheme": (_choice("shirley-chiu", "uniform", "klems"), "shirley-chiu"),
+        "scheme": (_choice("shirley-chiu", "uniform", "klems", "rgl"), "shirley-chiu"),
         "resolution": (_resolution, None),
     },
     "simulation": {
@@ -318,13 +319,32 @@ SOBOL_REPLICATES = 16  # independent scrambles per cell: randomised QMC error ba
 
 
 def _check_symmetry(effects: dict, incident: dict) -> None:
-    """The isotropic reduction tabulates rings of incidence: a uniform incident partition with one azimuth."""
-    if effects["symmetry"] != "isotropic":
+    """The isotropic reduction tabulates one azimuth of incidence: rings (uniform, one azimuth) or rgl nodes.
+
+    An rgl incident side takes its default azimuths from the symmetry: 1 (isotropic) or 17.
+    """
+    isotropic = effects["symmetry"] == "isotropic"
+    if incident["scheme"] == "rgl":
+        res = incident.get("resolution")
+        n_theta, n_phi = (res, None) if isinstance(res, int) else (res[0], res[1]) if res is not None else (None, None)
+        n_phi = (1 if isotropic else PHI_NODES) if n_phi is None else n_phi
+        incident["resolution"] = [THETA_NODES if n_theta is None else n_theta, n_phi]
+        if isotropic != (n_phi == 1):
+            raise GonioError(
+                f"[incident] scheme = 'rgl' with resolution = {incident['resolution']}: one azimuth is the isotropic "
+                "table (effects.symmetry = 'isotropic'), a full table takes 3 or more azimuths over [-180, 180] deg"
+            )
+        try:
+            RGLIncident(*incident["resolution"])
+        except GonioError as err:
+            raise GonioError(f"scene key incident.resolution = {incident['resolution']!r}: {err}") from None
+        return
+    if not isotropic:
         return
     if incident["scheme"] != "uniform" or list(incident["resolution"])[1] != 1:
         raise GonioError(
             "symmetry = 'isotropic' needs [incident] scheme = 'uniform' with resolution = [n_theta, 1] "
-            "(rings of incidence; the azimuth of incidence is sampled over the whole ring)"
+            "(rings of incidence; the azimuth of incidence is sampled over the whole ring) or scheme = 'rgl'"
         )
 
 
@@ -433,6 +453,18 @@ def _check_effects(effects: dict) -> None:
 
 def _check_partition(name: str, section: dict) -> None:
     scheme = section["scheme"]
+    if scheme == "rgl":
+        res = section.get("resolution")
+        if name == "receiver":
+            section.setdefault("resolution", RESOLUTION)
+            if not isinstance(section["resolution"], int) or section["resolution"] < 3:
+                raise GonioError(
+                    f"scene key receiver.resolution = {section['resolution']!r}: rgl needs one integer N >= 3 "
+                    "(N x N sample nodes per incident node)"
+                )
+        elif res is not None and not isinstance(res, (int, list)):
+            raise GonioError(f"scene key incident.resolution = {res!r}: rgl needs n_theta or [n_theta, n_phi]")
+        return
     if scheme == "directions":
         if "theta" in section:
             raise GonioError(f"scene key {name}.theta selects cells; with scheme = 'directions' list the directions")
@@ -489,6 +521,16 @@ class Scene:
         checked = {name: _check_table(name, raw.get(name, {}), spec) for name, spec in _SECTIONS.items()}
         for name in ("incident", "receiver"):
             _check_partition(name, checked[name])
+        if checked["receiver"]["scheme"] == "rgl" and checked["incident"]["scheme"] != "rgl":
+            raise GonioError(
+                f"[receiver] scheme = 'rgl' follows the lobe of each rgl incident node; [incident] scheme is "
+                f"{checked['incident']['scheme']!r} (set it to 'rgl')"
+            )
+        if checked["receiver"]["scheme"] == "rgl" and checked["effects"]["transmission"]:
+            raise GonioError(
+                "[receiver] scheme = 'rgl' follows the reflected lobe and the RGL format holds reflection only; "
+                "with effects.transmission = true use another receiver (shirley-chiu, uniform or klems)"
+            )
         _check_effects(checked["effects"])
         _check_symmetry(checked["effects"], checked["incident"])
         _check_budget(checked["simulation"])
@@ -560,6 +602,8 @@ class Scene:
         return _GENERATORS[generator](**s)
 
     def incident_partition(self) -> Partition:
+        if self.incident["scheme"] == "rgl":
+            return RGLIncident(*self.incident["resolution"])
         return _partition(self.incident)
 
     def incident_cells(self) -> np.ndarray:
@@ -573,7 +617,12 @@ class Scene:
             raise GonioError(f"incident.theta = {list(self.incident['theta'])} holds no incident cell centre")
         return cells
 
-    def receiver_partition(self) -> Partition:
+    def receiver_partition(self, heightfield: Heightfield | None = None) -> Partition:
+        """The outgoing cells; rgl cells follow the lobe of the surface (``heightfield``; by default realisation 0)."""
+        if self.receiver["scheme"] == "rgl":
+            hf = self.heightfield() if heightfield is None else heightfield
+            distribution = LobeDistribution.of_surface(hf, self.effects["symmetry"] == "isotropic")
+            return RGLReceiver(self.incident_partition(), distribution, self.receiver["resolution"])
         return _partition(self.receiver)
 
 

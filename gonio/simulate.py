@@ -35,11 +35,11 @@ from functools import cached_property
 
 import numpy as np
 
-from .binning import Directions, Partition
+from .binning import Partition
 from .effects import Optics
 from .estimate import Estimates, Moments, Tally, relative_error
 from .mesh import build_tile
-from .rays import primary_rays, sobol_rays, stream_of, substream
+from .rays import primary_rays, sobol_dimensions, sobol_rays, stream_of, substream
 from .realisations import Pieces
 from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene
 from .tracer import Tracer
@@ -220,7 +220,7 @@ class CellJob:
                 return
             generator = np.random.default_rng(0)
             if self.sampler == "sobol":
-                dims = 2 if isinstance(self.incident, Directions) else 4
+                dims = sobol_dimensions(self.incident)
                 o, d = sobol_rays(tracer.tile, self.incident, self.cell, generator.random((64, dims)), self.margin)
             else:
                 o, d = primary_rays(tracer.tile, self.incident, self.cell, 64, generator, self.margin)
@@ -267,7 +267,7 @@ class CellJob:
         from scipy.stats import qmc  # here: scipy.stats takes ~1 s to import, the Sobol sampler alone needs it
 
         R, n = SOBOL_REPLICATES, self.rays // SOBOL_REPLICATES
-        dims = 2 if isinstance(self.incident, Directions) else 4
+        dims = sobol_dimensions(self.incident)
 
         def replicate(r: int) -> tuple[Tally, int]:
             if stop is not None and stop.is_set():
@@ -396,7 +396,7 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
     hf = scene.heightfield()
     tracer = Tracer(build_tile(hf))
     setup = time.perf_counter() - began
-    incident, outgoing = scene.incident_partition(), scene.receiver_partition()
+    incident, outgoing = scene.incident_partition(), scene.receiver_partition(hf)
     optics = Optics.from_effects(scene.effects)
     pieces = Pieces.of(scene, hf, outgoing.n * len(optics.channels) * (2 if optics.transmission else 1))
     rays = min(rays, scene.simulation["rays_per_cell"])
@@ -407,7 +407,17 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
     rng = np.random.default_rng(0)
     jobs = [
         CellJob(
-            incident, outgoing, c, rays, bounces, stream_of(rng), margin, optics, pieces=pieces, target_kind="surface"
+            incident,
+            outgoing.cells(c),
+            c,
+            rays,
+            bounces,
+            stream_of(rng),
+            margin,
+            optics,
+            pieces=pieces,
+            target_kind="surface",
+            relative=scene.effects["symmetry"] == "isotropic",
         )
         for c in cells
     ]

@@ -163,8 +163,7 @@ def target_line(table: BRDFTable, scene: Scene) -> str:
     )
     if kind != "surface":
         return line
-    P = table.outgoing.projected_solid_angle
-    floor = relative_error(table.brdf, table.surface_part(), P)[done].max(axis=1)
+    floor = relative_error(table.brdf, table.surface_part(), table.P_out)[done].max(axis=1)
     short = (worst > target) & (floor > target)
     if short.any():
         line += (

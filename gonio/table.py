@@ -241,7 +241,7 @@ class BRDFTable:
     def _foreign(cls, brdf, channels, incident, outgoing, symmetry, notes) -> BRDFTable:
         """A table of values from another tool: no error bars (nan), every cell done, energy as reflected alone."""
         n_in, C = incident.n, len(channels)
-        albedo = np.einsum("ijc,j->ic", brdf, outgoing.projected_solid_angle)
+        albedo = np.einsum("ijc,j->ic", brdf, outgoing.projected_solid_angle)  # foreign tables: fixed cells
         energy = {term: np.zeros((n_in, C)) for term in ENERGY_TERMS}
         energy["reflected"], energy["absorbed"] = albedo, 1.0 - albedo  # absorbed: what is not reflected
         energy["by_bounce"] = albedo[:, None, :]
@@ -260,9 +260,20 @@ class BRDFTable:
 
     # -- derived quantities ---------------------------------------------------
 
+    @property
+    def P_out(self) -> np.ndarray:
+        """``P_j`` of the outgoing cells of every incident cell, ``(n_in, n_out)``: one row repeated, but on
+        the rgl layout, whose cells follow each incident node's lobe."""
+        P = self.outgoing.projected_solid_angle
+        return P if P.ndim == 2 else np.broadcast_to(P, (self.incident.n, len(P)))
+
+    def outgoing_cells(self, i: int) -> Partition:
+        """The outgoing cells of incident cell ``i`` (:meth:`gonio.binning.Partition.cells`)."""
+        return self.outgoing.cells(i)
+
     def albedo(self) -> np.ndarray:
         """Directional-hemispherical reflectance of each incident cell: ``sum_j f_ij P_j``. ``(n_in, n_channels)``"""
-        return np.einsum("ijc,j->ic", self.brdf, self.outgoing.projected_solid_angle)
+        return np.einsum("ijc,ij->ic", self.brdf, self.P_out)
 
     def albedo_stderr(self, error: str = "mc") -> np.ndarray:
         """Standard error of :meth:`albedo`. ``(n_in, n_channels)``
@@ -293,7 +304,7 @@ class BRDFTable:
             binomial = np.where(rays > 0, np.sqrt(np.clip(a * (1 - a), 0, None) / rays), np.inf)
         if self.btdf is not None:
             return binomial
-        bins = np.sqrt(np.einsum("ijc,j->ic", self.stderr**2, self.outgoing.projected_solid_angle**2))
+        bins = np.sqrt(np.einsum("ijc,ij->ic", self.stderr**2, self.P_out**2))
         return np.fmin(bins, binomial)
 
     @property
@@ -323,7 +334,7 @@ class BRDFTable:
 
     def relative_error(self, mass: float = 0.9, error: str = "mc") -> np.ndarray:
         """:func:`gonio.estimate.relative_error` of every incident cell, of one kind of error. ``(n_in, n_channels)``"""
-        return relative_error(self.brdf, self.errors(error), self.outgoing.projected_solid_angle, mass)
+        return relative_error(self.brdf, self.errors(error), self.P_out, mass)
 
     def surface_part(self) -> np.ndarray:
         """The surface error with the Monte Carlo part taken out: what more rays cannot lower. ``(n_in, n_out, C)``"""
@@ -331,7 +342,7 @@ class BRDFTable:
 
     def rays_per_bin(self) -> np.ndarray:
         """Rays that reached each bin, ``f_ij P_j x rays_i`` (exact for unit weights). ``(n_in, n_out, C)``"""
-        return self.brdf * self.outgoing.projected_solid_angle[None, :, None] * self.stats["rays"][:, None, None]
+        return self.brdf * self.P_out[:, :, None] * self.stats["rays"][:, None, None]
 
     def reciprocity_error(self, min_rays: int = 20) -> Reciprocity:
         """Compare f_ij with f_ji; needs equal incident and outgoing partitions.
@@ -354,7 +365,12 @@ class BRDFTable:
             **{k: test[k] for k in ("chi2", "dof", "p_value", "max_abs_z")},
         )
 
-    def eval(self, wi: np.ndarray, wo: np.ndarray, interpolation: str = "nearest") -> np.ndarray:
+    @property
+    def lobe_layout(self) -> bool:
+        """Whether the outgoing cells follow each incident node's lobe (the rgl layout, :mod:`gonio.lobe`)."""
+        return self.outgoing.scheme == "rgl"
+
+    def eval(self, wi: np.ndarray, wo: np.ndarray, interpolation: str | None = None) -> np.ndarray:
         """f_r(wi, wo) in 1/sr: the value of the cells that hold wi and wo, or interpolated between them.
 
         ``interpolation="nearest"``: piecewise constant over the cells (the
@@ -363,9 +379,14 @@ class BRDFTable:
         mean over every pair of cells is the table's value there
         (:mod:`gonio.interpolation`). ``"linear-outgoing"``: the same over
         the outgoing directions, the incident cell's own row: continuous in
-        wo, and the albedo at every wi is its cell's. Directions below the horizon (z < 0)
-        give 0; zero-length or non-finite directions, and incident cells not
-        simulated, give nan.
+        wo, and the albedo at every wi is its cell's. On the rgl layout
+        ``"linear"`` is the reconstruction of the RGL format's readers
+        (Mitsuba's ``measured``: :meth:`gonio.lobe.RGLReceiver.reconstruct`),
+        between incident nodes too, and ``"linear-outgoing"`` the same from
+        the nearest node alone. By default (None): ``"linear"`` on the rgl
+        layout, ``"nearest"`` on the others. Directions below the horizon
+        (z < 0) give 0; zero-length or non-finite directions, and incident
+        cells not simulated, give nan.
 
         Parameters
         ----------
@@ -376,17 +397,42 @@ class BRDFTable:
         -------
         (..., n_channels) float
         """
+        return self._lookup(self.brdf, wi, wo, self._interpolation(interpolation))
+
+    def _interpolation(self, interpolation: str | None) -> str:
+        if interpolation is None:
+            return "linear" if self.lobe_layout else "nearest"
         if interpolation not in INTERPOLATIONS:
             raise GonioError(
                 f"interpolation = {interpolation!r}: must be one of {', '.join(map(repr, INTERPOLATIONS))}"
             )
-        return self._lookup(self.brdf, wi, wo, interpolation)
+        return interpolation
 
-    def stderr_at(self, wi: np.ndarray, wo: np.ndarray, error: str = "mc") -> np.ndarray:
-        """The standard error of :meth:`eval` at the same directions, of one kind (:meth:`errors`)."""
-        return self._lookup(self.errors(error), wi, wo)
+    def stderr_at(self, wi: np.ndarray, wo: np.ndarray, error: str = "mc", interpolation: str | None = None):
+        """The standard error of :meth:`eval` at the same directions, of one kind (:meth:`errors`).
 
-    def _lookup(self, values: np.ndarray, wi, wo, interpolation: str = "nearest") -> np.ndarray:
+        On cell layouts the error of the cell that holds the pair; on the rgl layout, that of its
+        reconstruction from the cells it reads (taken as independent). ``-> (..., n_channels)``
+        """
+        interpolation = self._interpolation(interpolation)
+        if not self.lobe_layout:
+            return self._lookup(self.errors(error), wi, wo)
+        return self._lookup(self.errors(error), wi, wo, interpolation, error=True)
+
+    def cells_at(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The incident cell nearest ``wi``, and its outgoing cell that holds ``wo``. ``(..., 3) -> 2 x (...) int``"""
+        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
+        if self.symmetry == "isotropic":
+            phi_i = np.arctan2(wi[..., 1], wi[..., 0])
+            wi, wo = rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
+        i = np.asarray(self.incident.cell_of(wi))
+        j = np.zeros_like(i)
+        for k in np.unique(i):
+            at = i == k
+            j[at] = self.outgoing_cells(int(k)).cell_of(wo[at])
+        return i, j
+
+    def _lookup(self, values: np.ndarray, wi, wo, interpolation: str = "nearest", error: bool = False) -> np.ndarray:
         wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
         valid = np.all(np.isfinite(wi) & np.isfinite(wo), axis=-1)
         valid &= np.any(wi != 0, axis=-1) & np.any(wo != 0, axis=-1)
@@ -395,8 +441,11 @@ class BRDFTable:
             # f((theta_i, phi_i), (theta_o, phi_o)) = f((theta_i, 0), (theta_o, phi_o - phi_i))
             phi_i = np.arctan2(wi[..., 1], wi[..., 0])
             wi, wo = rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
-        i = self.incident.cell_of(np.where(valid[..., None], wi, up))
-        j = self.outgoing.cell_of(np.where(valid[..., None], wo, up))
+        wi, wo = np.where(valid[..., None], wi, up), np.where(valid[..., None], wo, up)
+        if self.lobe_layout:
+            return self._lookup_lobes(values, wi, wo, valid, interpolation, error)
+        i = self.incident.cell_of(wi)
+        j = self.outgoing.cell_of(wo)
         above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
         valid &= self.stats["done"][i] | ~above
         if interpolation != "nearest":
@@ -408,6 +457,31 @@ class BRDFTable:
             inside[use] = linear(done, self.incident, self.outgoing, wi[use], wo[use], interpolation == "linear")
             return np.where(valid[..., None], inside, np.nan)
         return np.where(valid[..., None], np.where(above[..., None], values[i, j], 0.0), np.nan)
+
+    def _lookup_lobes(self, values, wi, wo, valid, interpolation: str, error: bool) -> np.ndarray:
+        """:meth:`_lookup` on the rgl layout: ``wi, wo (..., 3)`` in the table's frame, ``valid (...)``."""
+        shape = wi.shape[:-1]
+        wi = wi.reshape(-1, 3) / np.linalg.norm(wi.reshape(-1, 3), axis=-1, keepdims=True)
+        wo = wo.reshape(-1, 3) / np.linalg.norm(wo.reshape(-1, 3), axis=-1, keepdims=True)
+        valid = valid.reshape(-1).copy()
+        rec, done = self.outgoing, self.stats["done"]
+        if interpolation == "nearest":
+            i, j = self.cells_at(wi, wo)
+            out = np.where((wi[:, 2:] >= 0) & (wo[:, 2:] >= 0), values[i, j], 0.0)
+            valid &= done[i]
+        else:
+            nodes = None
+            if interpolation == "linear-outgoing":  # the nearest node's own reconstruction, at its elevation
+                nodes = np.asarray(self.incident.cell_of(wi))
+                theta = self.incident.theta_center[nodes]
+                phi = np.arctan2(wi[:, 1], wi[:, 0]) if rec.fold else self.incident.phi_center[nodes]
+                wi = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1)
+            weights, cells, *_ = rec.reading(wi, wo, nodes)
+            valid &= np.all(done[cells] | (weights == 0), axis=1)
+            table = np.where(done[:, None, None], values, 0.0)
+            read = rec.reconstruct_error if error else rec.reconstruct
+            out = read(table, wi, wo, nodes)
+        return np.where(valid[:, None], out, np.nan).reshape(*shape, values.shape[-1])
 
     # -- files ------------------------------------------------------------------
 
@@ -447,12 +521,13 @@ class BRDFTable:
             return f[name][()] if name in f else None
 
         surface_energy = f.get("energy_stderr_surface")
+        incident = _read_partition(f["incident"])
         return cls(
             brdf=f["brdf"][()],
             stderr=f["stderr"][()],
             channels=channels,
-            incident=_read_partition(f["incident"]),
-            outgoing=_read_partition(f["outgoing"]),
+            incident=incident,
+            outgoing=_read_partition(f["outgoing"], incident),
             energy=energy,
             stats={name: f["stats"][name][()] for name in f["stats"]},
             scene=str(f.attrs["scene"]),
@@ -473,9 +548,17 @@ class BRDFTable:
         )
 
 
-def _read_partition(group: h5py.Group) -> Partition:
+def _read_partition(group: h5py.Group, incident: Partition | None = None) -> Partition:
+    """The cells stored in ``group``; an rgl receiver's need their ``incident`` nodes."""
     scheme = group.attrs["scheme"]
     scheme = scheme.decode() if isinstance(scheme, bytes) else str(scheme)
+    if scheme == "rgl":
+        from .lobe import RGLIncident, RGLReceiver
+
+        resolution = [int(v) for v in np.atleast_1d(group.attrs["resolution"])]
+        if incident is None:
+            return RGLIncident(*resolution)
+        return RGLReceiver.from_arrays(incident, resolution[0], {k: group[k][()] for k in group})
     if scheme == "directions":
         return Directions(group["theta_center"][()], group["phi_center"][()])
     if scheme == "klems":

@@ -383,7 +383,7 @@ def test_the_side_on_the_command_line_and_in_reading(klems_table, tmp_path, caps
     assert "'Reflection Front': the surface seen from -z" in capsys.readouterr().out
     assert "Reflection Back" not in out.read_text()
     np.testing.assert_allclose(gonio.BRDFTable.from_klems_xml(out).brdf, klems_table.brdf, rtol=1e-6)
-    with pytest.raises(GonioError, match="no luminous .* 'Reflection Back' block .* it has 'Reflection Front'"):
+    with pytest.raises(GonioError, match=r"no luminous .* 'Reflection Back' block .* it has 'Reflection Front'"):
         gonio.BRDFTable.from_klems_xml(out, side="interior")
     assert main(["export", str(table), "--format", "rgl", "-o", str(tmp_path / "x.bsdf"), "--side", "exterior"]) == 2
     err = capsys.readouterr().err.strip()

@@ -34,6 +34,7 @@ def test_default_scene_runs_only_what_it_asks_for():
         "quasi-Monte Carlo": False,
         "transmission": False,
         "isotropic symmetry": False,
+        "rgl layout": False,
         "realisations": False,
         "surface error": True,
     }

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from gonio import export
+from gonio.vec import rotate_z
 
 from .conftest import run
 
@@ -37,6 +38,11 @@ def judge(table, path, rng, samples=20_000):
         wo[:, 2] = np.abs(wo[:, 2])
         wo /= np.linalg.norm(wo, axis=1, keepdims=True)
         f = table.eval(np.broadcast_to(wi, wo.shape), wo, "linear-outgoing")[:, 0]
+        if theta == 0 and table.symmetry == "isotropic":  # azimuths from the incidence mean nothing at the pole:
+            turns = np.linspace(0, 2 * np.pi, 32, endpoint=False)  # the file holds the lookup averaged over them
+            f = np.mean(
+                [table.eval(np.broadcast_to(wi, wo.shape), rotate_z(wo, t), "linear-outgoing")[:, 0] for t in turns], 0
+            )
         lobe = (f > 0.2 * f.max()) & (wo[:, 2] > np.cos(np.radians(85)))  # f cos vanishes at the horizon
         mitsuba = np.array([bsdf.eval(context, si, mi.Vector3f(*w))[1] / w[2] for w in wo[lobe]])
         l2 = np.sqrt(np.sum((mitsuba - f[lobe]) ** 2) / np.sum(f[lobe] ** 2))
