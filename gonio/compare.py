@@ -42,7 +42,8 @@ from .klems_xml import CIE_XYZ_OF_RGB
 from .projection import GRID, project, project_converged
 from .projection import nodes as nodes  # re-exported: compare is where users met the projection
 from .projection import nodes_per_side as nodes_per_side
-from .table import BRDFTable, chi_square
+from .reciprocity import chi_square
+from .table import BRDFTable
 from .vec import principal_axes, unit
 
 

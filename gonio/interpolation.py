@@ -185,7 +185,7 @@ def _linear(brdf, incident, outgoing, wi, wo, both):
         extra = rows.ndim - 1
         co = np.maximum(so.cells, 0).reshape(so.cells.shape[:1] + (1,) * extra + (3, 3))
         values = table[:, np.maximum(rows, 0)[..., None, None], co]
-        first = table[:, np.maximum(rows, 0)][..., so.first_ring] if so.rings else None
+        first = table[:, :, so.first_ring][:, np.maximum(rows, 0)] if so.rings else None  # the first ring alone
         return _value(so.widened(extra), values, first)
 
     if not (both and isinstance(incident, (ShirleyChiu, Rings))):  # collimated: the nearest direction

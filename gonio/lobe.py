@@ -24,150 +24,47 @@ with no resampling and read back as a renderer reads it.
   owns the square about it (half and quarter squares on the border): its
   *cell*. A table entry is then, as on every layout, the projected-solid-
   angle average of f_r over the cell (DESIGN §3), with the cell's projected
-  solid angle ``P_j = int cos(theta_o) |d wo / d s| ds`` integrated by
-  Gauss-Legendre rules in the sample square. With ``symmetry =
+  solid angle ``P_j = int cos(theta_o) dwo`` integrated over half vectors
+  (:meth:`RGLReceiver.cell_rule`). With ``symmetry =
   "isotropic"`` the lobe is mirror symmetric about the plane of incidence,
   and the cells of the two halves are folded onto one (``v <-> 1 - v``):
   each holds the rays of both, ``N x (N + 1) / 2`` cells for odd N.
 
-**The point value** (:meth:`RGLReceiver.reconstruct`, what
-``BRDFTable.eval`` gives on this layout) is the format's own: f cos(theta_o)
-at a direction is ``V(s) D(m) / (4 sigma(wi))``, with ``s`` the sample of
-its half vector (the warp inverted), ``V`` bilinear between the sample
-nodes, and ``D``, ``sigma`` the layout's distribution and its projected area
-bilinear on their grids; between incident nodes every table is interpolated
-linearly in the nodes' (phi_i, theta_i), as Mitsuba does. Each node holds
-``V = f_j cos(theta_o) 4 sigma(wi) / D(m)`` of its cell's average: D carries
-the fast variation of the lobe exactly, and V, which for a microfacet
-material is its smooth masking and Fresnel factor, is what is interpolated.
-
-References
-----------
-- Dupuy, J. and Jakob, W. (2018). An adaptive parameterization for efficient
-  material acquisition and rendering. ACM Transactions on Graphics 37(6).
-- Heitz, E. (2014). Understanding the masking-shadowing function in
-  microfacet-based BRDFs. JCGT 3(2). (``int D <w.m> dm = cos(theta) (1 + Lambda(w))``.)
+The point value read from such a table, what ``BRDFTable.eval`` gives on
+this layout, is the format's own (:mod:`gonio.pointvalue`); the format's
+coordinates, distribution and sample square are :mod:`gonio.rgl_space`
+(with the references).
 """
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+import math
 from functools import cached_property
 
+import numba
 import numpy as np
-from numpy.polynomial.legendre import leggauss
 
 from .binning import Directions, Partition
 from .errors import GonioError
 from .microfacet import Beckmann
-from .vec import dot
+from .rgl_space import (
+    QUADRATURE,
+    LobeDistribution,
+    SampleGrid,
+    direction,
+    gauss,
+    incidence_coordinates,
+    theta2u,
+    u2phi,
+    u2theta,
+)
+from .warp import invert_one
 
 THETA_NODES = 25  # incident elevations, uniform in theta from 0 to THETA_MAX
 THETA_MAX = np.radians(89.5)
 PHI_NODES = 17  # incident azimuths over [-pi, pi], both ends included
 RESOLUTION = 33  # sample nodes per side of a receiver grid
-GRID = 64  # nodes per side of the grids of D, its projected area and the warp's density
-UNIFORM = 0.05  # share of a uniform distribution of normals in the warp's density: every direction gets samples
-FLOOR = 1e-3  # ... and in the D the point values are reconstructed with (V = f cos 4 sigma / D stays bounded)
-ALPHA_FLOOR = 0.01  # the roughest lobe the grids follow: narrower ones are followed as this
-QUADRATURE = 5  # Gauss-Legendre nodes on each piece of a cell (cell_rule), for its solid angles and averages
-
-
-def theta2u(theta):
-    """RGL's coordinate of an elevation: ``sqrt(theta / (pi / 2))``."""
-    return np.sqrt(np.asarray(theta) * (2 / np.pi))
-
-
-def u2theta(u):
-    return np.square(u) * (np.pi / 2)
-
-
-def phi2u(phi):
-    """RGL's coordinate of an azimuth: ``(phi + pi) / (2 pi)``."""
-    return (np.asarray(phi) + np.pi) / (2 * np.pi)
-
-
-def u2phi(u):
-    return (2 * np.asarray(u) - 1) * np.pi
-
-
-def elevation(d: np.ndarray) -> np.ndarray:
-    """theta of unit directions ``(..., 3)``, as Mitsuba computes it: ``2 asin(|d - z| / 2)`` (stable near the pole)."""
-    return 2 * np.arcsin(np.minimum(0.5 * np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (d[..., 2] - 1) ** 2), 1.0))
-
-
-def _direction(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    theta, phi = u2theta(u), u2phi(v)
-    s = np.sin(theta)
-    return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], -1)
-
-
-@dataclass(frozen=True)
-class LobeDistribution:
-    """The distribution of normals a receiver follows: ``(1 - UNIFORM) D_Beckmann + UNIFORM / pi``.
-
-    ``beckmann``: the moment-matched Beckmann distribution of the surface's
-    facet slopes (:func:`gonio.surface.surface_stats`), rough at least
-    :data:`ALPHA_FLOOR`; isotropic (the RMS of both axes) for an isotropic
-    table, whose outgoing azimuths are relative to the incidence.
-    """
-
-    beckmann: Beckmann
-
-    @classmethod
-    def of_surface(cls, heightfield, isotropic: bool) -> LobeDistribution:
-        from .surface import surface_stats  # the mesh's statistics, needed once when a layout is made
-
-        stats = surface_stats(heightfield)
-        ax, ay = (max(a, ALPHA_FLOOR) for a in stats.alpha_principal)
-        if isotropic:
-            mean = float(np.sqrt((ax * ax + ay * ay) / 2))
-            return cls(Beckmann(mean, mean))
-        return cls(Beckmann(ax, ay, np.radians(stats.rotation_deg)))
-
-    def D(self, m: np.ndarray) -> np.ndarray:
-        """The D of the reconstruction (the file's ``ndf``): ``(1 - FLOOR) D_Beckmann + FLOOR / pi``."""
-        return (1 - FLOOR) * self.beckmann.D(m) + FLOOR / np.pi * (m[..., 2] > 0)
-
-    def sigma(self, w: np.ndarray) -> np.ndarray:
-        """The projected area ``int D(m) <w.m> dm`` of the normals seen from ``w``: Smith's ``cos(1 + Lambda)``."""
-        cos = np.maximum(w[..., 2], 0.0)
-        with np.errstate(invalid="ignore", over="ignore"):
-            beckmann = np.where(cos > 1e-12, cos * (1 + self.beckmann.Lambda(w)), 0.0)
-        if np.any(cos <= 1e-12):  # the horizon: the limit of cos (1 + Lambda), the mean |slope| across it
-            grazing = np.stack([w[..., 0], w[..., 1], np.full(cos.shape, 1e-9)], -1)
-            beckmann = np.where(cos > 1e-12, beckmann, 1e-9 * (1 + self.beckmann.Lambda(grazing)))
-        return (1 - FLOOR) * beckmann + FLOOR * (1 + cos) / 2
-
-    def grids(self) -> tuple[np.ndarray, np.ndarray]:
-        """``ndf`` on the half-vector grid and ``sigma`` on the incidence grid, ``(GRID, GRID)`` float32 each.
-
-        Rows are v (azimuth), columns u (elevation), as the RGL format lays them out.
-        """
-        u = np.linspace(0.0, 1.0, GRID)
-        U, V = np.meshgrid(u, u)
-        w = _direction(U, V)
-        return self.D(w).astype(np.float32), self.sigma(w).astype(np.float32)
-
-    def vndf(self, wi: np.ndarray) -> np.ndarray:
-        """The warp's density for incidence ``wi``, on the half-vector grid: ``D(m) <wi.m> G1(wo)``. ``(GRID, GRID)``
-
-        With the Jacobian ``2 pi^2 u sin(theta_m)`` of (u, v), since the warp is a
-        density in them. The uniform part is neither masked nor cut at the
-        horizon: every direction keeps a share, and the density does not
-        vanish where the horizon crosses the grid (the warp would there
-        stretch a sliver of samples over a band of directions).
-        """
-        u = np.linspace(0.0, 1.0, GRID)
-        U, V = np.meshgrid(u, u)
-        m = _direction(U, V)
-        cos_h = dot(m, wi)
-        wo = 2 * cos_h[..., None] * m - wi
-        up = (wo[..., 2] > 0) & (cos_h > 0)
-        seen = (1 - UNIFORM) * self.beckmann.D(m) * np.where(up, self.beckmann.G1(np.where(up[..., None], wo, m)), 0.0)
-        density = (seen + UNIFORM / np.pi) * np.maximum(cos_h, 0.0)
-        return (density * 2 * np.pi**2 * U * np.sin(u2theta(U))).astype(np.float32)
 
 
 class RGLIncident(Directions):
@@ -213,121 +110,56 @@ class RGLIncident(Directions):
         return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.full(n, np.cos(theta))], -1)
 
 
-def _gauss(k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Legendre nodes and weights on [0, 1]."""
-    x, w = leggauss(k)
-    return 0.5 * (x + 1), 0.5 * w
+@numba.njit(nogil=True, cache=True)
+def _cells_of(wo, wi, fold, density, conditional, marginal, N, out):
+    """:meth:`LobeCells.cell_of`: :func:`half_vectors`, the warp inverted (:func:`gonio.warp.invert_one`) and
+    :meth:`SampleGrid.cell_of`, per direction."""
+    phi_i = math.atan2(wi[1], wi[0])
+    first = N // 2 if fold else 0
+    for r in range(len(wo)):
+        hx, hy, hz = wi[0] + wo[r, 0], wi[1] + wo[r, 1], wi[2] + wo[r, 2]
+        norm = math.sqrt(hx * hx + hy * hy + hz * hz)
+        if norm > 0:
+            hx, hy, hz = hx / norm, hy / norm, hz / norm
+        theta = 2 * math.asin(min(0.5 * math.sqrt(hx * hx + hy * hy + (hz - 1) ** 2), 1.0))
+        phi = math.atan2(hy, hx)
+        if fold:
+            phi -= phi_i
+        v = (phi + math.pi) / (2 * math.pi)
+        v -= math.floor(v)
+        sx, sy = invert_one(density, conditional, marginal, math.sqrt(theta * (2 / math.pi)), v)
+        a = min(max(round(sx * (N - 1)), 0), N - 1)  # round half to even, as np.rint
+        b = min(max(round(sy * (N - 1)), 0), N - 1)
+        if fold:
+            b = max(b, N - 1 - b)
+        out[r] = (b - first) * N + a
 
 
-def half_vectors(wi: np.ndarray, wo: np.ndarray, relative: bool) -> np.ndarray:
-    """RGL's (u, v) of the half vectors of ``wi, wo (m, 3)``, v from wi's azimuth if ``relative``. ``(m, 2)``"""
-    h = wi + wo
-    h = h / np.linalg.norm(h, axis=-1, keepdims=True)
-    phi = np.arctan2(h[:, 1], h[:, 0])
-    if relative:
-        phi = phi - np.arctan2(wi[:, 1], wi[:, 0])
-    v = phi2u(phi)
-    return np.stack([theta2u(elevation(h)), v - np.floor(v)], -1)
-
-
-def incidence_coordinates(wi: np.ndarray) -> np.ndarray:
-    """RGL's (u, v) of incident directions ``(m, 3)``, on the grid of sigma (absolute azimuth, as Mitsuba reads it)."""
-    v = phi2u(np.arctan2(wi[:, 1], wi[:, 0]))
-    return np.stack([theta2u(elevation(wi)), v - np.floor(v)], -1)
-
-
-@dataclass(frozen=True)
-class SampleGrid:
-    """The ``N x N`` nodes of the sample square and the cells about them; ``fold``: only rows with v >= 1/2.
-
-    Cell ``k`` is the node in row ``first_row + k // N`` (v), column ``k % N`` (u). Folded, a cell off the
-    middle row also holds its mirror image ``v -> 1 - v`` (:attr:`twinned`).
-    """
-
-    N: int
-    fold: bool
-
-    @property
-    def first_row(self) -> int:
-        return self.N // 2 if self.fold else 0
-
-    @property
-    def n(self) -> int:
-        return (self.N - self.first_row) * self.N
-
-    def rows(self) -> np.ndarray:
-        return self.first_row + np.arange(self.n) // self.N
-
-    def columns(self) -> np.ndarray:
-        return np.arange(self.n) % self.N
-
-    def twinned(self) -> np.ndarray:
-        """``(n,) bool``: cells that hold their mirror image too (folded, off the middle row)."""
-        return self.fold & (2 * self.rows() != self.N - 1)
-
-    def nodes(self) -> np.ndarray:
-        """The sample of each cell's node, ``(n, 2)`` (x, y)."""
-        return np.stack([self.columns(), self.rows()], -1) / (self.N - 1)
-
-    def cell_of(self, s: np.ndarray) -> np.ndarray:
-        """The cell that holds each sample ``s (m, 2)``: its nearest node (the mirror's when folded). ``(m,) int``"""
-        a = np.clip(np.rint(s[:, 0] * (self.N - 1)), 0, self.N - 1).astype(np.int64)
-        b = np.clip(np.rint(s[:, 1] * (self.N - 1)), 0, self.N - 1).astype(np.int64)
-        if self.fold:
-            b = np.maximum(b, self.N - 1 - b)
-        return (b - self.first_row) * self.N + a
-
-    def pool(self, values: np.ndarray, turning: np.ndarray | None = None) -> np.ndarray:
-        """Per-cell ``values (n_in, n, ...)`` summed over the cells whose nodes are one direction, per cell.
-
-        The first column (the pole of the half vectors) is one group; unfolded, so are the first and
-        last rows of each other column (v = 0 and v = 1, one azimuth). ``turning (n_in,) bool``: incident
-        nodes whose data cannot depend on the azimuth (normal incidence on an isotropic table, whose
-        azimuths from the incidence mean nothing there): each column one group.
-        """
-        out = np.array(values, float)
-        pole = self.columns() == 0
-        out[:, pole] = out[:, pole].sum(axis=1, keepdims=True)
-        if turning is not None and turning.any():
-            columns = self.columns()
-            sums = np.stack([out[turning][:, columns == c].sum(axis=1) for c in range(self.N)], 1)
-            out[turning] = sums[:, columns]
-        if not self.fold:
-            rows, N = self.rows(), self.N
-            first, last = (rows == 0) & ~pole, (rows == N - 1) & ~pole
-            both = out[:, first] + out[:, last]
-            out[:, first], out[:, last] = both, both
-        return out
-
-    def unfold(self, values: np.ndarray) -> np.ndarray:
-        """Per-cell ``values (..., n)`` on the whole grid, mirrored where folded. ``-> (..., N, N)`` (rows v)"""
-        N, first = self.N, self.first_row
-        grid = np.zeros((*values.shape[:-1], N, N))
-        grid[..., first:, :] = values.reshape(*values.shape[:-1], N - first, N)
-        if self.fold:
-            grid[..., :first, :] = grid[..., N - 1 : N - 1 - first : -1, :]
-        return grid
-
-    def quadrature(self, k: int = QUADRATURE, split: int = 1, cells=None) -> tuple[np.ndarray, np.ndarray]:
-        """Gauss-Legendre points in the cells' squares and their areas. ``(m, q, 2), (m, q)``, ``q = (split k)^2``
-
-        Each square is cut into ``split x split`` parts of ``k x k`` nodes; ``cells``: those cells only (all by
-        default). A folded cell off the middle row is its half above v = 1/2 (its mirror is the other half).
-        """
-        N = self.N
-        h = 1.0 / (N - 1)
-        cells = np.arange(self.n) if cells is None else np.asarray(cells)
-        a, b = self.columns()[cells], self.rows()[cells]
-        lo = np.stack([np.maximum((a - 0.5) * h, 0.0), np.maximum((b - 0.5) * h, 0.0)], -1)
-        hi = np.stack([np.minimum((a + 0.5) * h, 1.0), np.minimum((b + 0.5) * h, 1.0)], -1)
-        if self.fold:
-            lo[:, 1] = np.where(2 * b == N - 1, lo[:, 1], np.maximum(lo[:, 1], 0.5))
-        x, w = _gauss(k)
-        x = ((np.arange(split)[:, None] + x[None]) / split).ravel()
-        w = np.tile(w / split, split)
-        X, Y = np.meshgrid(x, x)
-        s = lo[:, None, :] + (hi - lo)[:, None, :] * np.stack([X.ravel(), Y.ravel()], -1)[None]
-        return s, np.prod(hi - lo, axis=-1)[:, None] * np.outer(w, w).ravel()[None]
+@numba.njit(nogil=True, cache=True)
+def _rule_sums(cells, u, v, weight, wi, ndf, sums):
+    """Per cell: ``int cos(theta_o) dwo``, ``int dwo``, ``int D(m) dwo`` above the horizon (RGLReceiver._rule)."""
+    G = ndf.shape[0]
+    for r in range(len(cells)):
+        theta, phi = u[r] * u[r] * (math.pi / 2), (2 * v[r] - 1) * math.pi
+        s_t = math.sin(theta)
+        mx, my, mz = s_t * math.cos(phi), s_t * math.sin(phi), math.cos(theta)
+        cos_h = mx * wi[0] + my * wi[1] + mz * wi[2]
+        if cos_h <= 0:
+            continue
+        wo_z = 2 * cos_h * mz - wi[2]
+        if wo_z <= 0:
+            continue
+        dwo = weight[r] * 4 * cos_h * 2 * math.pi * math.pi * u[r] * s_t
+        x, y = min(max(u[r], 0.0), 1.0) * (G - 1), min(max(v[r], 0.0), 1.0) * (G - 1)  # D, bilinear on its grid
+        px, py = min(int(x), G - 2), min(int(y), G - 2)
+        fx, fy = x - px, y - py
+        D = (ndf[py, px] * (1 - fx) + ndf[py, px + 1] * fx) * (1 - fy) + (
+            ndf[py + 1, px] * (1 - fx) + ndf[py + 1, px + 1] * fx
+        ) * fy
+        c = cells[r]
+        sums[0, c] += dwo * wo_z
+        sums[1, c] += dwo
+        sums[2, c] += dwo * D
 
 
 def _warped(warp, i: int, wi: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -338,7 +170,7 @@ def _warped(warp, i: int, wi: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np
     wi reach no direction: their Jacobian is 0.
     """
     uv, pdf = warp.sample(s, i)
-    m = _direction(uv[:, 0], uv[:, 1])
+    m = direction(uv[:, 0], uv[:, 1])
     cos_h = m @ wi
     wo = 2 * cos_h[:, None] * m - wi
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -362,7 +194,7 @@ class RGLReceiver(Partition):
         ``int cos(theta_o) dwo`` and ``int dwo`` of each cell above the horizon (folded: both halves).
     reference : (n_in, n) float
         ``int D(m) / (4 sigma(wi)) dwo`` over each cell above the horizon: the energy the layout's own
-        lobe puts there, by which :meth:`node_values` divides the table's.
+        lobe puts there, by which :func:`gonio.pointvalue.node_values` divides the table's.
     theta_center, phi_center : (n_in, n) float
         The direction of each cell's node (theta beyond 90 deg where it lies below the horizon).
     """
@@ -428,18 +260,16 @@ class RGLReceiver(Partition):
         twice = np.where(self.grid.twinned(), 2.0, 1.0)
         nodes = self.grid.nodes()
 
+        ndf = np.ascontiguousarray(self.ndf, np.float64)
+
         def node(i: int) -> tuple:
-            cells, uv, wo, weight = self.cell_rule(i)
-            up = wo[:, 2] > 0
-
-            def per_cell(values):
-                return twice * np.bincount(cells, weights=weight * values, minlength=self.n)
-
+            sums = np.zeros((3, self.n))
+            _rule_sums(*self._rule(i), self.node_directions[i], ndf, sums)  # compiled: both threads at work
             _, at_node, _ = _warped(self.warp, i, self.node_directions[i], nodes)
             return (
-                per_cell(np.maximum(wo[:, 2], 0.0)),
-                per_cell(up),
-                per_cell(bilinear(self.ndf, uv) * up) / (4 * sigma[i]),
+                twice * sums[0],
+                twice * sums[1],
+                twice * sums[2] / (4 * sigma[i]),
                 np.arccos(np.clip(at_node[:, 2], -1, 1)),
                 np.mod(np.arctan2(at_node[:, 1], at_node[:, 0]), 2 * np.pi),
             )
@@ -448,10 +278,11 @@ class RGLReceiver(Partition):
             rows = list(pool.map(node, range(self.incident.n)))
         return {name: np.stack([r[k] for r in rows]) for k, name in enumerate(self.GEOMETRY)}
 
-    def cell_rule(self, i: int, k: int = QUADRATURE) -> tuple[np.ndarray, ...]:
-        """A quadrature of node ``i``'s cells over half vectors: ``cells (M,), uv (M, 2), wo (M, 3), weight (M,)``.
+    def _rule(self, i: int, k: int = QUADRATURE) -> tuple[np.ndarray, ...]:
+        """A quadrature of node ``i``'s cells over half vectors: ``cells (M,), u (M,), v (M,), weight (M,)``, ``sum
+        weight |d wo / du dv| h`` over a cell's points being ``int h dwo`` over it (:meth:`cell_rule`).
 
-        ``sum weight h`` over a cell's points is ``int h dwo`` over the cell (its kept half, folded). In
+        In
         the sample square the integrand carries the warp's Jacobian, which has kinks wherever the
         bilinear density does; over (u, v) it is smooth, ``|d wo / du dv| = 4 (wi.m) 2 pi^2 u sin(theta_m)``.
         The warp's marginal takes a row of the sample square to a band of v, and its conditional a
@@ -461,7 +292,7 @@ class RGLReceiver(Partition):
         """
         grid, N, h = self.grid, self.N, 1.0 / (self.N - 1)
         G = self.vndf.shape[1]
-        x, w = _gauss(k)
+        x, w = gauss(k)
         rows = np.arange(grid.first_row, N)
         y_lo, y_hi = np.maximum((rows - 0.5) * h, 0.0), np.minimum((rows + 0.5) * h, 1.0)
         if self.fold:
@@ -504,11 +335,18 @@ class RGLReceiver(Partition):
         weight = wv[:, None, None, None] * (hi - lo)[..., None] * w
         Vv = np.broadcast_to(v[:, None, None, None], U.shape)
         cells = np.broadcast_to((row[:, None] * N + columns[None, :])[..., None, None], U.shape)
-        m = _direction(U.ravel(), Vv.ravel())
+        return cells.ravel(), np.ascontiguousarray(U.ravel()), np.ascontiguousarray(Vv.ravel()), weight.ravel()
+
+    def cell_rule(self, i: int, k: int = QUADRATURE) -> tuple[np.ndarray, ...]:
+        """:meth:`_rule` with the outgoing directions: ``cells (M,), uv (M, 2), wo (M, 3), weight (M,)``, ``sum
+        weight h`` over a cell's points being ``int h dwo`` over it (its kept half, folded)."""
+        cells, U, V, weight = self._rule(i, k)
+        wi = self.node_directions[i]
+        m = direction(U, V)
         cos_h = m @ wi
         wo = 2 * cos_h[:, None] * m - wi
-        dwo = np.where(cos_h > 0, 4 * cos_h * 2 * np.pi**2 * U.ravel() * np.sin(u2theta(U.ravel())), 0.0)
-        return cells.ravel(), np.stack([U.ravel(), Vv.ravel()], -1), wo, weight.ravel() * dwo
+        dwo = np.where(cos_h > 0, 4 * cos_h * 2 * np.pi**2 * U * np.sin(u2theta(U)), 0.0)
+        return cells, np.stack([U, V], -1), wo, weight * dwo
 
     projected_solid_angle = property(lambda self: self._geometry["projected_solid_angle"])
     solid_angle = property(lambda self: self._geometry["solid_angle"])
@@ -552,75 +390,6 @@ class RGLReceiver(Partition):
         with np.errstate(invalid="ignore", divide="ignore"):
             out = np.where(norm > 0, total / norm, 0.0)  # a cell wholly below the horizon holds 0
         return out.reshape(self.n, *values.shape[1:])
-
-    # -- the point value ----------------------------------------------------------------
-
-    def node_values(self, values: np.ndarray, variance: bool = False) -> np.ndarray:
-        """What the file holds at each sample node, ``V = f cos(theta_o) 4 sigma(wi) / D(m)``. ``(n_in, C, N, N)``
-
-        ``values (n_in, n, C)``: the table's cell averages f_j. V is taken constant over each cell:
-        then the cell's energy ``f_j P_j`` is V times the energy :attr:`reference` that the layout's own
-        lobe ``D / (4 sigma)`` puts there, and ``V_j = f_j P_j / reference_j``. Only V, the slowly
-        varying part of the lobe (its masking and Fresnel factors, for a microfacet material), is
-        averaged over the cell, so the curvature of D within a cell biases nothing. Nodes that are one
-        direction share one value, from their cells' energies together: the first column of the
-        sample square, which is the pole of the half vectors (m = z at every v), and, unfolded, the
-        first and last rows (v = 0 and 1, both the azimuth 180 deg). At normal incidence on an
-        isotropic table every column is one value: azimuths from the incidence mean nothing there
-        (readers may take the incidence's azimuth to be anything; Mitsuba 3.9's depends on memory it
-        leaves unset). ``variance``: the values are variances of f_j, and the result is that of V
-        (cells independent).
-        """
-        P = self.projected_solid_angle[..., None]
-        turning = self.fold & (self.incident.theta_center == 0)
-        energy = self.grid.pool(values * P**2 if variance else values * P, turning)
-        reference = self.grid.pool(self.reference, turning)[..., None]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            V = np.where(reference > 0, energy / (reference**2 if variance else reference), 0.0)
-        return self.grid.unfold(np.moveaxis(np.nan_to_num(V), -1, 1))
-
-    def reconstruct(self, values: np.ndarray, wi: np.ndarray, wo: np.ndarray, nodes=None) -> np.ndarray:
-        """f_r(wi, wo) from the cells' ``values (n_in, n, C)`` as the RGL format's readers find it. ``(m, C)``
-
-        ``wi, wo (m, 3)``: unit directions in the table's frame; 0 unless both are above the horizon.
-        Between incident nodes each table is interpolated in (phi_i, theta_i) as Mitsuba does; given
-        ``nodes (m,)``, each pair reads its own node alone.
-        """
-        return self.combine(self.node_values(values), wi, wo, nodes)
-
-    def reconstruct_error(self, errors: np.ndarray, wi: np.ndarray, wo: np.ndarray, nodes=None) -> np.ndarray:
-        """The standard error of :meth:`reconstruct` from the cells' errors ``(n_in, n, C)``, as independent."""
-        return np.sqrt(self.combine(self.node_values(errors**2, variance=True), wi, wo, nodes, square=True))
-
-    def combine(self, V: np.ndarray, wi: np.ndarray, wo: np.ndarray, nodes=None, square: bool = False) -> np.ndarray:
-        """f_r from node values ``V (n_in, C, N, N)`` (:meth:`node_values`); ``square``: of variances. ``(m, C)``"""
-        from .warp import bilinear
-
-        weights, cells, s, scale, up, wo = self.reading(wi, wo, nodes)
-        out = np.stack([bilinear(V[:, c], s, cells, weights, square) for c in range(V.shape[1])], -1)
-        factor = scale / np.where(up, wo[:, 2], 1.0)
-        return np.where(up[:, None], out * (factor**2 if square else factor)[:, None], 0.0)
-
-    def reading(self, wi, wo, nodes=None):
-        """Where the readers find each pair: incident slices and weights, samples, ``D / (4 sigma)``, both up.
-
-        ``-> weights (m, K), cells (m, K), s (m, 2), scale (m,), up (m,) bool, wo (m, 3)``
-        """
-        from .warp import bilinear, parameter_weights
-
-        wi, wo = np.asarray(wi, float).reshape(-1, 3), np.asarray(wo, float).reshape(-1, 3)
-        inc = self.incident
-        if nodes is None:
-            params = np.stack([np.arctan2(wi[:, 1], wi[:, 0]), elevation(wi)], -1)
-            slices, weights = parameter_weights([inc.phi_nodes, inc.theta_nodes], params)
-            cells = inc.file_cells().ravel()[slices]
-        else:
-            cells, weights = np.asarray(nodes, np.int64).reshape(-1, 1), np.ones((len(wi), 1))
-        uv = half_vectors(wi, wo, self.fold)
-        s, _ = self.warp.invert(uv, cells, weights)
-        scale = bilinear(self.ndf, uv) / (4 * bilinear(self.sigma, incidence_coordinates(wi)))
-        up = (wi[:, 2] > 0) & (wo[:, 2] > 0)
-        return weights, cells, s, scale, up, wo
 
     # -- storage --------------------------------------------------------------------
 
@@ -672,10 +441,14 @@ class LobeCells(Partition):
         self.phi_lo = self.phi_hi = self.phi_center
 
     def cell_of(self, w):
+        """The cell of each direction ``(..., 3) -> (...) int``: its half vector with :attr:`wi`, through the warp
+        back to the sample square, and the nearest node there (:meth:`SampleGrid.cell_of`), in one compiled loop."""
         w = np.asarray(w, float)
-        flat = w.reshape(-1, 3)
-        s, _ = self.warp.invert(half_vectors(np.broadcast_to(self.wi, flat.shape), flat, self.grid.fold))
-        return self.grid.cell_of(s).reshape(w.shape[:-1])
+        flat = np.ascontiguousarray(w.reshape(-1, 3))
+        out = np.empty(len(flat), np.int64)
+        g = self.grid
+        _cells_of(flat, self.wi, g.fold, self.warp.density, self.warp.conditional, self.warp.marginal, g.N, out)
+        return out.reshape(w.shape[:-1])
 
     def same_as(self, other) -> bool:
         return (

@@ -342,22 +342,21 @@ def sphere_panels(table, comparison=None, channel: int = 0, lights=SPHERE_LIGHTS
     (``comparison``), the model's sphere and the difference beside each. Another table is not drawn."""
     how = table._interpolation(None)
     how = "linear" if how == "nearest" else how  # a renderer's smooth reading, not the cells' steps
-    reading = "as RGL readers see it" if table.lobe_layout else "linear between cells"
     model = comparison.model if comparison is not None and hasattr(comparison.model, "eval") else None
     panels = []
     for light in lights:
         mine = sphere_image(lambda wi, wo: table.eval(wi, wo, how)[:, channel], light, size)
         top = float(np.nanmax(mine)) if np.isfinite(mine).any() else 1.0
-        title = f"table on a sphere, light at {light:g} deg ({reading})"
+        title = f"table, light at {light:g} deg"
         panels.append(Panel(lambda fig, ax, im=mine, t=title, v=top: _show_sphere(fig, ax, im, t, v)))
         if model is None:
             continue
         theirs = sphere_image(lambda wi, wo: model.eval(wi, wo), light, size)
         peak = float(np.nanmax(theirs)) or 1.0
         l2 = float(np.sqrt(np.nansum((mine - theirs) ** 2) / np.nansum(theirs**2)))
-        panels.append(Panel(lambda fig, ax, im=theirs, v=peak: _show_sphere(fig, ax, im, "model on the sphere", v)))
+        panels.append(Panel(lambda fig, ax, im=theirs, v=peak: _show_sphere(fig, ax, im, "model", v)))
         diff = (mine - theirs) / peak
-        title = f"table - model, of the model's peak (relative L2 {l2:.3g})"
+        title = f"table - model, of its peak ({l2:.2%} rel. L2)"
         panels.append(Panel(lambda fig, ax, im=diff, t=title: _show_sphere(fig, ax, im, t, None, symmetric=True)))
     return panels
 

@@ -25,7 +25,7 @@ pbrt-v4's ``MeasuredBxDF``:
 - ``luminance``: the density sampling follows, over the sample space.
 
 A table on the rgl layout (:mod:`gonio.lobe`) is written as it is: its
-nodes, warps, D and node values (:meth:`gonio.lobe.RGLReceiver.node_values`).
+nodes, warps, D and node values (:func:`gonio.pointvalue.node_values`).
 Any other table is read onto that layout first: 25 x 17 incident nodes (one
 azimuth for an isotropic table), samples warped by the Beckmann
 distribution of the lobe nearest normal incidence
@@ -54,8 +54,10 @@ import numpy as np
 
 from .errors import GonioError
 from .klems_xml import CIE_XYZ_OF_RGB
-from .lobe import ALPHA_FLOOR, LobeDistribution, RGLIncident, RGLReceiver, incidence_coordinates
+from .lobe import RGLIncident, RGLReceiver
 from .microfacet import Beckmann
+from .pointvalue import node_values
+from .rgl_space import ALPHA_FLOOR, LobeDistribution, incidence_coordinates
 from .warp import bilinear
 
 _DTYPES = {np.dtype(np.uint8): 1, np.dtype(np.float32): 10}
@@ -134,7 +136,7 @@ def rgl_fields(table, name: str = "gonio") -> tuple[dict, list[str]]:
     kind, mix, wavelengths = channels_of(table)
     if table.lobe_layout:
         receiver = table.outgoing
-        V = receiver.node_values(table.brdf)
+        V = node_values(receiver, table.brdf)
         how = "written as it is"
     else:
         receiver = resampling_layout(table)

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
 
 import numpy as np
 import tomli_w
@@ -24,191 +23,84 @@ from .binning import KLEMS_BASES, Partition, make_partition
 from .effects import MATERIALS
 from .errors import GonioError
 from .heightfield import BOUNDARIES, Heightfield
-from .lobe import PHI_NODES, RESOLUTION, THETA_NODES, LobeDistribution, RGLIncident, RGLReceiver
+from .keys import (
+    boolean,
+    channel_list,
+    choice,
+    degrees,
+    direction_list,
+    facet_angle,
+    grid_size,
+    integer,
+    ior,
+    one_or_pair,
+    positive,
+    positive_or_pair,
+    real,
+    reflectance,
+    resolution_value,
+    string,
+    theta_range,
+)
+from .lobe import PHI_NODES, RESOLUTION, THETA_NODES, RGLIncident, RGLReceiver
 from .realisations import RANDOM, realisation_seed
+from .rgl_space import LobeDistribution
 
-# -- value checks: each returns the clean value or raises ValueError("must be ...")
-
-
-def _int(lo: int, hi: int | None = None) -> Callable[[Any], int]:
-    def check(v):
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
-            rng = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
-            raise ValueError(f"must be an integer {rng}")
-        return v
-
-    return check
-
-
-def _float(lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False) -> Callable[[Any], float]:
-    def check(v):
-        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-        ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-        if not ok:
-            left, right = "(" if lo_open else "[", ")" if hi_open else "]"
-            raise ValueError(f"must be a number in {left}{lo}, {hi}{right}")
-        return float(v)
-
-    return check
-
-
-def _one_or_pair(check: Callable, what: str) -> Callable:
-    def check_pair(v):
-        if isinstance(v, list):
-            if len(v) != 2:
-                raise ValueError(f"must be {what} or a pair [x, y] of them")
-            return [check(x) for x in v]
-        return check(v)
-
-    return check_pair
-
-
-def _choice(*allowed: str) -> Callable[[Any], str]:
-    def check(v):
-        if v not in allowed:
-            raise ValueError(f"must be one of {', '.join(map(repr, allowed))}")
-        return v
-
-    return check
-
-
-def _string(v):
-    if not isinstance(v, str) or not v:
-        raise ValueError("must be a non-empty string")
-    return v
-
-
-def _direction_list(v):
-    ok = isinstance(v, list) and len(v) > 0
-    ok = ok and all(
-        isinstance(p, list)
-        and len(p) == 2
-        and all(not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) for x in p)
-        for p in v
-    )
-    if not ok or any(not 0 <= p[0] < 90 for p in v):
-        raise ValueError("must be a non-empty list of [theta_deg, phi_deg] pairs with 0 <= theta < 90")
-    return [[float(x) for x in p] for p in v]
-
-
-def _number(v) -> bool:
-    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-
-
-def _ior(v):
-    """A positive number, a list of numbers (one per channel, or [n, k]), or [n, k] pairs (conductors)."""
-    if _number(v) and v > 0:
-        return float(v)
-    if isinstance(v, list) and v and all(_number(x) and x >= 0 for x in v) and v[0] > 0:
-        return [float(x) for x in v]
-    pairs = isinstance(v, list) and v and all(isinstance(p, list) and len(p) == 2 for p in v)
-    if pairs and all(_number(n) and n > 0 and _number(k) and k >= 0 for n, k in v):
-        return [[float(n), float(k)] for n, k in v]
-    raise ValueError("must be a positive number, a list of them (one per channel), or [n, k] pairs")
-
-
-def _boolean(v):
-    if not isinstance(v, bool):
-        raise ValueError("must be true or false")
-    return v
-
-
-def _albedo(v):
-    """A reflectance in [0, 1], or a list of them (one per channel)."""
-    if _number(v) and 0 <= v <= 1:
-        return float(v)
-    if isinstance(v, list) and v and all(_number(x) and 0 <= x <= 1 for x in v):
-        return [float(x) for x in v]
-    raise ValueError("must be a reflectance in [0, 1] or a list of them (one per channel)")
-
-
-def _theta_range(v):
-    """[lo, hi] in degrees, 0 <= lo < hi <= 90."""
-    ok = isinstance(v, list) and len(v) == 2 and all(_number(x) for x in v)
-    if not ok or not 0 <= v[0] < v[1] <= 90:
-        raise ValueError("must be [lo, hi] in degrees with 0 <= lo < hi <= 90")
-    return [float(x) for x in v]
-
-
-def _channels(v):
-    """ "rgb" or a list of distinct wavelengths in nm."""
-    if v == "rgb":
-        return v
-    ok = isinstance(v, list) and 0 < len(v) <= 1000 and all(_number(x) and 100 <= x <= 100_000 for x in v)
-    if not ok or len(set(v)) != len(v):
-        raise ValueError('must be "rgb" or a list of distinct wavelengths in nm (100 to 100000)')
-    return [float(x) for x in v]
-
-
-_positive = _float(0.0, lo_open=True)
-_positive_or_pair = _one_or_pair(_positive, "a positive number")
-_cells_per_side = _one_or_pair(_int(1, 1 << 16), "a positive integer")
-
-
-def _resolution(v):
-    """N, [n_theta, n_phi], or a Klems basis' name (checked against the scheme later)."""
-    return v if isinstance(v, str) else _cells_per_side(v)
-
-
-_grid = _one_or_pair(_int(2, 1 << 16), "an integer >= 2")
-_degrees = _float(-360.0, 360.0)
-_facet_angle = _one_or_pair(_float(0.0, 90.0, hi_open=True), "degrees in [0, 90)")
-
-_GRID = {"resolution": (_grid, 512), "size": (_positive_or_pair, 1.0)}
+_GRID = {"resolution": (grid_size, 512), "size": (positive_or_pair, 1.0)}
 _MEASURED = {
-    "path": (_string, None),
-    "height_scale": (_float(), 1.0),
-    "pixel_size": (_positive_or_pair, None),
-    "size": (_positive_or_pair, None),
+    "path": (string, None),
+    "height_scale": (real(), 1.0),
+    "pixel_size": (positive_or_pair, None),
+    "size": (positive_or_pair, None),
 }
 # key -> (check, default); a default of None means the key is optional.
 _SURFACE = {
-    "flat": {"resolution": (_grid, 2), "size": (_positive_or_pair, 1.0)},
+    "flat": {"resolution": (grid_size, 2), "size": (positive_or_pair, 1.0)},
     "gaussian": {
         **_GRID,
-        "correlation_length": (_positive_or_pair, 0.015625),
-        "alpha": (_positive_or_pair, None),
-        "rms_height": (_float(0.0), None),
-        "rotation": (_degrees, 0.0),
-        "seed": (_int(0), 0),
-        "realisations": (_int(1, 1 << 16), 1),
+        "correlation_length": (positive_or_pair, 0.015625),
+        "alpha": (positive_or_pair, None),
+        "rms_height": (real(0.0), None),
+        "rotation": (degrees, 0.0),
+        "seed": (integer(0), 0),
+        "realisations": (integer(1, 1 << 16), 1),
     },
     "brushed": {
         **_GRID,
-        "correlation_length": (_positive, 0.015625),
-        "along_length": (_positive, 0.25),
-        "alpha": (_positive, 0.2),
-        "noise_alpha": (_float(0.0), 0.0),
-        "noise_correlation_length": (_positive, None),
-        "seed": (_int(0), 0),
-        "rotation": (_degrees, 0.0),
-        "realisations": (_int(1, 1 << 16), 1),
+        "correlation_length": (positive, 0.015625),
+        "along_length": (positive, 0.25),
+        "alpha": (positive, 0.2),
+        "noise_alpha": (real(0.0), 0.0),
+        "noise_correlation_length": (positive, None),
+        "seed": (integer(0), 0),
+        "rotation": (degrees, 0.0),
+        "realisations": (integer(1, 1 << 16), 1),
     },
     "v_grooves": {
-        "facet_angle": (_facet_angle, 45.0),
-        "grooves": (_int(1, 1 << 15), 1),
-        "resolution": (_grid, None),
-        "size": (_positive_or_pair, 1.0),
-        "orientation": (_choice("x", "y"), "x"),
+        "facet_angle": (facet_angle, 45.0),
+        "grooves": (integer(1, 1 << 15), 1),
+        "resolution": (grid_size, None),
+        "size": (positive_or_pair, 1.0),
+        "orientation": (choice("x", "y"), "x"),
     },
     "sinusoid": {
-        "amplitude": (_one_or_pair(_float(0.0), "a non-negative number"), 0.01),
-        "cycles": (_one_or_pair(_int(0, 1 << 15), "a non-negative integer"), 4),
-        "resolution": (_grid, 256),
-        "size": (_positive_or_pair, 1.0),
+        "amplitude": (one_or_pair(real(0.0), "a non-negative number"), 0.01),
+        "cycles": (one_or_pair(integer(0, 1 << 15), "a non-negative integer"), 4),
+        "resolution": (grid_size, 256),
+        "size": (positive_or_pair, 1.0),
     },
     "fbm": {
         **_GRID,
-        "hurst": (_float(0.0, 1.0, lo_open=True), 0.8),
-        "alpha": (_positive, None),
-        "rms_height": (_float(0.0), None),
-        "long_cutoff": (_positive, None),
-        "short_cutoff": (_positive, None),
-        "seed": (_int(0), 0),
-        "realisations": (_int(1, 1 << 16), 1),
+        "hurst": (real(0.0, 1.0, lo_open=True), 0.8),
+        "alpha": (positive, None),
+        "rms_height": (real(0.0), None),
+        "long_cutoff": (positive, None),
+        "short_cutoff": (positive, None),
+        "seed": (integer(0), 0),
+        "realisations": (integer(1, 1 << 16), 1),
     },
     "image": dict(_MEASURED),
-    "file": {**_MEASURED, "dataset": (_string, None)},
+    "file": {**_MEASURED, "dataset": (string, None)},
 }
 _MEASURED_GENERATORS = ("image", "file")
 FINITE_MARGIN = 0.25  # default share of each side of a finite patch kept free of launched rays
@@ -217,34 +109,34 @@ _PLANNED = {
 }
 _SECTIONS = {
     "incident": {
-        "scheme": (_choice("shirley-chiu", "uniform", "klems", "directions", "rgl"), "shirley-chiu"),
-        "resolution": (_resolution, None),
-        "directions": (_direction_list, None),
-        "theta": (_theta_range, None),
+        "scheme": (choice("shirley-chiu", "uniform", "klems", "directions", "rgl"), "shirley-chiu"),
+        "resolution": (resolution_value, None),
+        "directions": (direction_list, None),
+        "theta": (theta_range, None),
     },
     "receiver": {
-        "scheme": (_choice("shirley-chiu", "uniform", "klems", "rgl"), "shirley-chiu"),
-        "resolution": (_resolution, None),
+        "scheme": (choice("shirley-chiu", "uniform", "klems", "rgl"), "shirley-chiu"),
+        "resolution": (resolution_value, None),
     },
     "simulation": {
-        "rays_per_cell": (_int(1, 10**10), 100_000),
-        "max_bounces": (_int(1, 1000), 1),
-        "seed": (_int(0), 0),
-        "threads": (_int(0, 4096), 0),
-        "target_error": (_float(0.0, 1.0, lo_open=True, hi_open=True), None),
-        "max_rays_per_cell": (_int(1, 10**11), None),
-        "sampler": (_choice("random", "sobol"), "random"),
-        "target_error_kind": (_choice("mc", "surface"), None),  # default "mc"
+        "rays_per_cell": (integer(1, 10**10), 100_000),
+        "max_bounces": (integer(1, 1000), 1),
+        "seed": (integer(0), 0),
+        "threads": (integer(0, 4096), 0),
+        "target_error": (real(0.0, 1.0, lo_open=True, hi_open=True), None),
+        "max_rays_per_cell": (integer(1, 10**11), None),
+        "sampler": (choice("random", "sobol"), "random"),
+        "target_error_kind": (choice("mc", "surface"), None),  # default "mc"
     },
     "effects": {
-        "fresnel": (_choice("none", "schlick", "dielectric", "conductor"), "none"),
-        "ior": (_ior, None),
-        "material": (_choice(*MATERIALS), None),
-        "channels": (_channels, None),
-        "facet": (_choice("mirror", "lambertian"), "mirror"),
-        "symmetry": (_choice("none", "isotropic"), "none"),
-        "transmission": (_boolean, False),
-        "albedo": (_albedo, None),
+        "fresnel": (choice("none", "schlick", "dielectric", "conductor"), "none"),
+        "ior": (ior, None),
+        "material": (choice(*MATERIALS), None),
+        "channels": (channel_list, None),
+        "facet": (choice("mirror", "lambertian"), "mirror"),
+        "symmetry": (choice("none", "isotropic"), "none"),
+        "transmission": (boolean, False),
+        "albedo": (reflectance, None),
     },
 }
 _DEFAULT_RESOLUTION = {"incident": 8, "receiver": 32}
@@ -293,9 +185,9 @@ def _check_surface(raw: Mapping, base_dir: Path) -> dict:
             f"realisations apply to the random generators {', '.join(map(repr, RANDOM))}"
         )
     if generator in _MEASURED_GENERATORS:
-        spec["boundary"] = (_choice(*BOUNDARIES), "periodic")
+        spec["boundary"] = (choice(*BOUNDARIES), "periodic")
         if raw.get("boundary") == "finite":
-            spec["margin"] = (_float(0.0, 0.5, hi_open=True), FINITE_MARGIN)
+            spec["margin"] = (real(0.0, 0.5, hi_open=True), FINITE_MARGIN)
     elif raw.get("boundary", "periodic") != "periodic":
         raise GonioError(
             f"scene key surface.boundary = {raw['boundary']!r}: a {generator!r} surface is periodic by "

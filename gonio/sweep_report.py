@@ -208,7 +208,7 @@ def _beckmann_width(table: BRDFTable, alpha: float) -> float:
         wi = table.incident.quadrature(8)[i]
     except NotImplementedError:  # a collimated direction
         wi = table.incident.centers[i][None]
-    wo = table.outgoing.centers
+    wo = table.outgoing_cells(i).centers
     row = np.mean([model.eval(np.broadcast_to(w, wo.shape), wo) for w in wi], axis=0)
     u, v, _ = lobe_moments(table, values=row)
     return float(np.sqrt(u * v))

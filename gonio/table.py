@@ -10,7 +10,6 @@ Files are written cell by cell through :mod:`gonio.checkpoint`, kill-safe and re
 from __future__ import annotations
 
 import json
-import math
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -18,12 +17,11 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from scipy.special import chdtrc
 
 from .binning import Directions, Partition, make_partition
 from .errors import GonioError
 from .estimate import GROUPS, relative_error
-from .vec import rotate_z
+from .reciprocity import Reciprocity, reciprocity
 
 FORMAT = "gonio.brdf"
 FORMAT_VERSION = 1
@@ -59,40 +57,6 @@ def cells_done(path: Path | str) -> np.ndarray:
     """``/stats/done`` of a table or partial file, read without loading the rest. ``-> (n_in,) bool``"""
     with _reading(Path(path)) as f:
         return f["stats/done"][()].astype(bool)
-
-
-def chi_square(z: np.ndarray, fitted: int = 0) -> dict:
-    """Goodness of fit of standard scores ``z``: chi2, dof (less ``fitted`` parameters), chi2/dof, p-value, max |z|."""
-    chi2, dof = float(np.sum(z**2)), max(int(z.size) - fitted, 0)
-    return {
-        "chi2": chi2,
-        "dof": dof,
-        "chi2_per_dof": chi2 / dof if dof else math.nan,
-        "p_value": float(chdtrc(dof, chi2)) if dof else math.nan,  # chi-square survival
-        "max_abs_z": float(np.abs(z).max(initial=0.0)),
-    }
-
-
-@dataclass(frozen=True)
-class Reciprocity:
-    """How far ``f_ij`` is from ``f_ji``, absolutely and in units of the error bars.
-
-    Attributes
-    ----------
-    relative : float
-        ``||f - f^T|| / ||f||`` over all bins (Frobenius norm).
-    chi2, dof, p_value : float, int, float
-        ``sum z^2`` with ``z = (f_ij - f_ji) / sqrt(s_ij^2 + s_ji^2)`` over pairs
-        i < j where both bins were reached, and its chi-square p-value.
-    max_abs_z : float
-        Largest ``|z|``.
-    """
-
-    relative: float
-    chi2: float
-    dof: int
-    p_value: float
-    max_abs_z: float
 
 
 @dataclass
@@ -345,25 +309,8 @@ class BRDFTable:
         return self.brdf * self.P_out[:, :, None] * self.stats["rays"][:, None, None]
 
     def reciprocity_error(self, min_rays: int = 20) -> Reciprocity:
-        """Compare f_ij with f_ji; needs equal incident and outgoing partitions.
-
-        The chi-square uses the pairs of bins that at least ``min_rays`` rays
-        reached on both sides (``f_ij P_j x rays_i``), where the error bars
-        are close to Gaussian.
-        """
-        if not self.incident.same_as(self.outgoing) or isinstance(self.incident, Directions):
-            raise GonioError("reciprocity needs the same partition on the incident and outgoing side")
-        f, s = self.brdf, self.stderr
-        ft, st = f.transpose(1, 0, 2), s.transpose(1, 0, 2)
-        upper = np.triu(np.ones(f.shape[:2], bool), k=1)[..., None]
-        var = s**2 + st**2
-        reached = self.rays_per_bin()
-        use = upper & (var > 0) & (reached >= min_rays) & (reached.transpose(1, 0, 2) >= min_rays)
-        test = chi_square((f - ft)[use] / np.sqrt(var[use]))
-        return Reciprocity(
-            relative=float(np.linalg.norm(f - ft) / np.linalg.norm(f)),
-            **{k: test[k] for k in ("chi2", "dof", "p_value", "max_abs_z")},
-        )
+        """f_ij against f_ji in units of the error bars (:func:`gonio.reciprocity.reciprocity`)."""
+        return reciprocity(self, min_rays)
 
     @property
     def lobe_layout(self) -> bool:
@@ -381,7 +328,7 @@ class BRDFTable:
         the outgoing directions, the incident cell's own row: continuous in
         wo, and the albedo at every wi is its cell's. On the rgl layout
         ``"linear"`` is the reconstruction of the RGL format's readers
-        (Mitsuba's ``measured``: :meth:`gonio.lobe.RGLReceiver.reconstruct`),
+        (Mitsuba's ``measured``: :func:`gonio.pointvalue.reconstruct`),
         between incident nodes too, and ``"linear-outgoing"`` the same from
         the nearest node alone. By default (None): ``"linear"`` on the rgl
         layout, ``"nearest"`` on the others. Directions below the horizon
@@ -420,68 +367,15 @@ class BRDFTable:
         return self._lookup(self.errors(error), wi, wo, interpolation, error=True)
 
     def cells_at(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The incident cell nearest ``wi``, and its outgoing cell that holds ``wo``. ``(..., 3) -> 2 x (...) int``"""
-        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
-        if self.symmetry == "isotropic":
-            phi_i = np.arctan2(wi[..., 1], wi[..., 0])
-            wi, wo = rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
-        i = np.asarray(self.incident.cell_of(wi))
-        j = np.zeros_like(i)
-        for k in np.unique(i):
-            at = i == k
-            j[at] = self.outgoing_cells(int(k)).cell_of(wo[at])
-        return i, j
+        """The incident cell nearest ``wi``, and its outgoing cell that holds ``wo`` (:func:`gonio.lookup.cells_at`)."""
+        from .lookup import cells_at
+
+        return cells_at(self, wi, wo)
 
     def _lookup(self, values: np.ndarray, wi, wo, interpolation: str = "nearest", error: bool = False) -> np.ndarray:
-        wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
-        valid = np.all(np.isfinite(wi) & np.isfinite(wo), axis=-1)
-        valid &= np.any(wi != 0, axis=-1) & np.any(wo != 0, axis=-1)
-        up = np.array([0.0, 0.0, 1.0])
-        if self.symmetry == "isotropic":
-            # f((theta_i, phi_i), (theta_o, phi_o)) = f((theta_i, 0), (theta_o, phi_o - phi_i))
-            phi_i = np.arctan2(wi[..., 1], wi[..., 0])
-            wi, wo = rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
-        wi, wo = np.where(valid[..., None], wi, up), np.where(valid[..., None], wo, up)
-        if self.lobe_layout:
-            return self._lookup_lobes(values, wi, wo, valid, interpolation, error)
-        i = self.incident.cell_of(wi)
-        j = self.outgoing.cell_of(wo)
-        above = (wi[..., 2] >= 0) & (wo[..., 2] >= 0)
-        valid &= self.stats["done"][i] | ~above
-        if interpolation != "nearest":
-            from .interpolation import linear
+        from .lookup import lookup
 
-            use = valid & above
-            done = np.where(self.stats["done"][:, None, None], values, np.nan)  # cells not simulated: nan
-            inside = np.zeros(wi.shape[:-1] + values.shape[-1:])
-            inside[use] = linear(done, self.incident, self.outgoing, wi[use], wo[use], interpolation == "linear")
-            return np.where(valid[..., None], inside, np.nan)
-        return np.where(valid[..., None], np.where(above[..., None], values[i, j], 0.0), np.nan)
-
-    def _lookup_lobes(self, values, wi, wo, valid, interpolation: str, error: bool) -> np.ndarray:
-        """:meth:`_lookup` on the rgl layout: ``wi, wo (..., 3)`` in the table's frame, ``valid (...)``."""
-        shape = wi.shape[:-1]
-        wi = wi.reshape(-1, 3) / np.linalg.norm(wi.reshape(-1, 3), axis=-1, keepdims=True)
-        wo = wo.reshape(-1, 3) / np.linalg.norm(wo.reshape(-1, 3), axis=-1, keepdims=True)
-        valid = valid.reshape(-1).copy()
-        rec, done = self.outgoing, self.stats["done"]
-        if interpolation == "nearest":
-            i, j = self.cells_at(wi, wo)
-            out = np.where((wi[:, 2:] >= 0) & (wo[:, 2:] >= 0), values[i, j], 0.0)
-            valid &= done[i]
-        else:
-            nodes = None
-            if interpolation == "linear-outgoing":  # the nearest node's own reconstruction, at its elevation
-                nodes = np.asarray(self.incident.cell_of(wi))
-                theta = self.incident.theta_center[nodes]
-                phi = np.arctan2(wi[:, 1], wi[:, 0]) if rec.fold else self.incident.phi_center[nodes]
-                wi = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1)
-            weights, cells, *_ = rec.reading(wi, wo, nodes)
-            valid &= np.all(done[cells] | (weights == 0), axis=1)
-            table = np.where(done[:, None, None], values, 0.0)
-            read = rec.reconstruct_error if error else rec.reconstruct
-            out = read(table, wi, wo, nodes)
-        return np.where(valid[:, None], out, np.nan).reshape(*shape, values.shape[-1])
+        return lookup(self, values, wi, wo, interpolation, error)
 
     # -- files ------------------------------------------------------------------
 

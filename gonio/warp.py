@@ -145,6 +145,25 @@ def _at(table, slices, weights, r, i, j):
 
 
 @numba.njit(nogil=True, cache=True, inline="always")
+def _patch(x, y, H, W):
+    """The bilinear patch of a point of the unit square (clamped to it) on an ``H x W`` grid, and where in it."""
+    x, y = min(max(x, 0.0), 1.0) * (W - 1), min(max(y, 0.0), 1.0) * (H - 1)
+    px, py = min(int(x), W - 2), min(int(y), H - 2)
+    return px, py, x - px, y - py
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _corners(table, slices, weights, r, i, j):
+    """The four values about patch (i, j), weighted over the point's slices: v00, v10 (j + 1), v01 (i + 1), v11."""
+    return (
+        _at(table, slices, weights, r, i, j),
+        _at(table, slices, weights, r, i, j + 1),
+        _at(table, slices, weights, r, i + 1, j),
+        _at(table, slices, weights, r, i + 1, j + 1),
+    )
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
 def _at1(table, slices, weights, r, i):
     total = 0.0
     for k in range(slices.shape[1]):
@@ -166,17 +185,30 @@ def _segment(sample, inv_width, v0, v1):
 
 
 @numba.njit(nogil=True, cache=True)
+def invert_one(density, conditional, marginal, ux, uy):
+    """The sample of the point (ux, uy) in slice 0 of a warp (:meth:`Warp.invert` of one point, no weights)."""
+    H, W = density.shape[1], density.shape[2]
+    px, py, fx, fy = _patch(ux, uy, H, W)
+    c0 = density[0, py, px] + (density[0, py + 1, px] - density[0, py, px]) * fy
+    c1 = density[0, py, px + 1] + (density[0, py + 1, px + 1] - density[0, py, px + 1]) * fy
+    sx = fx * (c0 + (c1 - c0) * 0.5 * fx) / (W - 1)
+    if px > 0:
+        a, b = conditional[0, py, px - 1], conditional[0, py + 1, px - 1]
+        sx += a + (b - a) * fy
+    r0, r1 = conditional[0, py, W - 2], conditional[0, py + 1, W - 2]
+    sx /= r0 + (r1 - r0) * fy
+    sy = fy * (r0 + (r1 - r0) * 0.5 * fy) / (H - 1)
+    if py > 0:
+        sy += marginal[0, py - 1]
+    return sx, sy
+
+
+@numba.njit(nogil=True, cache=True)
 def _invert(density, conditional, marginal, u, slices, weights, out, pdf):
     H, W = density.shape[1], density.shape[2]
     for r in range(len(u)):
-        x = min(max(u[r, 0], 0.0), 1.0) * (W - 1)
-        y = min(max(u[r, 1], 0.0), 1.0) * (H - 1)
-        px, py = min(int(x), W - 2), min(int(y), H - 2)
-        fx, fy = x - px, y - py
-        v00 = _at(density, slices, weights, r, py, px)
-        v10 = _at(density, slices, weights, r, py, px + 1)
-        v01 = _at(density, slices, weights, r, py + 1, px)
-        v11 = _at(density, slices, weights, r, py + 1, px + 1)
+        px, py, fx, fy = _patch(u[r, 0], u[r, 1], H, W)
+        v00, v10, v01, v11 = _corners(density, slices, weights, r, py, px)
         c0, c1 = v00 + (v01 - v00) * fy, v10 + (v11 - v10) * fy
         pdf[r] = c0 + (c1 - c0) * fx
         sx = fx * (c0 + (c1 - c0) * 0.5 * fx) / (W - 1)  # invert_segment
@@ -228,10 +260,7 @@ def _sample(density, conditional, marginal, s, slices, weights, out, pdf):
             a = _at(conditional, slices, weights, r, row, col - 1)
             b = _at(conditional, slices, weights, r, row + 1, col - 1)
             sx -= a + (b - a) * ty
-        v00 = _at(density, slices, weights, r, row, col)
-        v10 = _at(density, slices, weights, r, row, col + 1)
-        v01 = _at(density, slices, weights, r, row + 1, col)
-        v11 = _at(density, slices, weights, r, row + 1, col + 1)
+        v00, v10, v01, v11 = _corners(density, slices, weights, r, row, col)
         c0, c1 = v00 + (v01 - v00) * ty, v10 + (v11 - v10) * ty
         tx = _segment(sx, W - 1.0, c0, c1)
         out[r, 0], out[r, 1] = (col + tx) / (W - 1), (row + ty) / (H - 1)
@@ -242,14 +271,8 @@ def _sample(density, conditional, marginal, s, slices, weights, out, pdf):
 def _bilinear(values, s, slices, weights, square, out):
     H, W = values.shape[1], values.shape[2]
     for r in range(len(s)):
-        x = min(max(s[r, 0], 0.0), 1.0) * (W - 1)
-        y = min(max(s[r, 1], 0.0), 1.0) * (H - 1)
-        px, py = min(int(x), W - 2), min(int(y), H - 2)
-        fx, fy = x - px, y - py
-        v00 = _at(values, slices, weights, r, py, px)
-        v10 = _at(values, slices, weights, r, py, px + 1)
-        v01 = _at(values, slices, weights, r, py + 1, px)
-        v11 = _at(values, slices, weights, r, py + 1, px + 1)
+        px, py, fx, fy = _patch(s[r, 0], s[r, 1], H, W)
+        v00, v10, v01, v11 = _corners(values, slices, weights, r, py, px)
         if square:
             gx, gy = 1 - fx, 1 - fy
             out[r] = v00 * (gx * gy) ** 2 + v10 * (fx * gy) ** 2 + v01 * (gx * fy) ** 2 + v11 * (fx * fy) ** 2

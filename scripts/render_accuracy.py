@@ -144,7 +144,7 @@ def renders(table: gonio.BRDFTable, name: str, reference: dict, keep: bool = Fal
         out.append(relative_l2(mine, theirs))
         images.append((light, mine, theirs))
     if keep:
-        _spheres(images, f"render_accuracy_{name}", out)
+        _spheres(images, name, out)
     return out
 
 
@@ -196,8 +196,8 @@ def grid_rows(grid: dict) -> list[dict]:
                 "render_error": round(max(render), 4),
                 **{f"render_{a:g}": round(e, 4) for a, e in zip(LIGHTS, render, strict=True)},
             }
-            if layout != "rgl":
-                row["eval_error_linear"] = round(max(point_error(table, truth(), "linear")), 4)
+            linear = max(point_error(table, truth(), "linear")) if layout != "rgl" else None  # rgl: eval is that
+            row["eval_error_linear"] = None if linear is None else round(linear, 4)
             rows.append(row)
             print(row, flush=True)
     return rows
@@ -257,23 +257,35 @@ def brushed(quick: bool) -> dict:
 
 
 def default_scene_at_equal_cost() -> list[dict]:
-    """The default scene's worst lobe-bin surface error, on its own cells and on the rgl layout at equal rays."""
+    """The default scene's worst lobe-bin surface error and its render, on its own cells and on the rgl layout
+    (full, and isotropic: its surface is) at equal total rays."""
     default = gonio.Scene.default().to_dict()
     total = 64 * default["simulation"]["rays_per_cell"]
-    new = json.loads(json.dumps(default))
-    new["incident"], new["receiver"] = {"scheme": "rgl"}, {"scheme": "rgl"}
-    new["simulation"]["rays_per_cell"] = total // 385
+    full, isotropic = json.loads(json.dumps(default)), json.loads(json.dumps(default))
+    full["incident"], full["receiver"] = {"scheme": "rgl"}, {"scheme": "rgl"}
+    full["simulation"]["rays_per_cell"] = total // 385
+    isotropic["incident"], isotropic["receiver"] = {"scheme": "rgl"}, {"scheme": "rgl"}
+    isotropic["effects"]["symmetry"] = "isotropic"
+    isotropic["simulation"]["rays_per_cell"] = total // 25
+    reference = {"type": "roughconductor", "distribution": "beckmann", "alpha": ALPHA, "material": "none"}
     rows = []
-    for name, raw in (("old", default), ("rgl", new)):
+    for name, raw, what in (
+        ("old", default, "shirley-chiu 8 x 32 (the default)"),
+        ("rgl", full, "rgl, 25 x 17 nodes x 33 x 33"),
+        ("rgl_isotropic", isotropic, "rgl, isotropic, 25 nodes x 33 x 17"),
+    ):
         table, seconds = simulate(f"render_accuracy_default_{name}", raw)
         worst = table.relative_error(error="surface")[:, 0]
+        render = renders(table, f"render_accuracy_default_{name}", reference)
         rows.append(
             {
-                "layout": "shirley-chiu 8 x 32" if name == "old" else "rgl 25 x 17 x 33 x 33",
+                "layout": what,
                 "rays": int(table.stats["rays"].sum()),
+                "bins": table.incident.n * table.outgoing.n,
                 "seconds": round(seconds, 1),
                 "worst_lobe_bin_surface_error": round(float(np.nanmax(worst)), 4),
                 "median_over_cells": round(float(np.nanmedian(worst)), 4),
+                "render": round(max(render), 4),
             }
         )
     return rows
@@ -319,7 +331,7 @@ def main() -> None:
         "cells": lambda r: f"{r['incident_cells']} x {r['outgoing_cells']}",
         "s": lambda r: r["seconds"],
         "eval (largest; linear)": lambda r: (
-            f"{r['eval_error']:.2%}" + (f"; {r['eval_error_linear']:.2%}" if "eval_error_linear" in r else "")
+            f"{r['eval_error']:.2%}" + (f"; {r['eval_error_linear']:.2%}" if r["eval_error_linear"] is not None else "")
         ),
         "eval at 0/30/45/60": lambda r: " / ".join(f"{r[f'eval_{t:g}']:.1%}" for t in THETAS),
         "render (largest)": lambda r: f"{r['render_error']:.2%}",
@@ -377,7 +389,10 @@ def main() -> None:
         "## The default scene at equal cost",
         "",
         "The worst surface error among each cell's lobe bins (those holding 90% of its energy), largest over the",
-        "incident cells and their median, with the same total rays on the default cells and on the rgl layout:",
+        "incident cells and their median, with the same total rays on the default cells and on the rgl layout, and",
+        "Mitsuba's sphere of each against roughconductor (the largest of the three lights). At equal rays the rgl",
+        "layout's bins hold fewer rays each where it has more of them (the full layout: 385 incident nodes for 64",
+        "cells), but none of its lobe's bins is starved, and what a renderer draws is another matter:",
         "",
         markdown_table(
             default,
@@ -387,6 +402,8 @@ def main() -> None:
                 "s": lambda r: r["seconds"],
                 "worst (largest)": lambda r: f"{r['worst_lobe_bin_surface_error']:.1%}",
                 "worst (median)": lambda r: f"{r['median_over_cells']:.1%}",
+                "bins": lambda r: f"{r['bins']:,}",
+                "render": lambda r: f"{r['render']:.1%}",
             },
         ),
     ]

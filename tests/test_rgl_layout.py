@@ -10,8 +10,9 @@ import pytest
 import gonio
 from gonio import GonioError, export, models
 from gonio.cli import main
-from gonio.lobe import LobeDistribution, RGLIncident, RGLReceiver
+from gonio.lobe import RGLIncident, RGLReceiver
 from gonio.microfacet import Beckmann
+from gonio.rgl_space import LobeDistribution
 from gonio.table import BRDFTable
 from gonio.warp import Warp, bilinear, parameter_weights
 
@@ -92,6 +93,16 @@ def analytic_table(brdf, incident, receiver):
     return table
 
 
+def sphere_errors(path, alpha) -> list[float]:
+    """Mitsuba's sphere of the file against its roughconductor (Beckmann ``alpha = (u, v)``, F = 1), lights 0/50/75."""
+    from gonio.renderers import mitsuba_sphere, relative_l2
+
+    reference = {"type": "roughconductor", "distribution": "beckmann", "alpha_u": alpha[0], "alpha_v": alpha[1]}
+    reference["material"] = "none"
+    measured = {"type": "measured", "filename": str(path)}
+    return [relative_l2(mitsuba_sphere(measured, a, 80, 8), mitsuba_sphere(reference, a, 80, 8)) for a in (0, 50, 75)]
+
+
 def mitsuba_eval(path, wi, wo):
     mi.set_variant("scalar_rgb")
     bsdf = mi.load_dict({"type": "measured", "filename": str(path)})
@@ -110,8 +121,6 @@ def test_a_lobe_on_the_layout_is_read_by_mitsuba_as_by_gonio(alpha, nodes, bound
     (Mitsuba 3.9 leaves an isotropic file's symmetry reduction unset), and within a few per cent of the model at
     theta_o <= 85 deg (the interpolation between incident nodes, 45 deg apart in azimuth on the small anisotropic
     layout); Mitsuba's sphere within 1% of its roughconductor."""
-    from gonio.renderers import mitsuba_sphere, relative_l2
-
     brdf = models.MicrofacetBRDF(models.Beckmann(*alpha))
     incident = RGLIncident(*nodes)
     receiver = RGLReceiver(incident, LobeDistribution(Beckmann(*alpha)), 25)
@@ -130,15 +139,7 @@ def test_a_lobe_on_the_layout_is_read_by_mitsuba_as_by_gonio(alpha, nodes, bound
     lobe = wo[:, 2] > np.cos(np.radians(85))
     f, g = table.eval(wi[lobe], wo[lobe])[:, 0], brdf.eval(wi[lobe], wo[lobe])
     point = float(np.sqrt(np.sum((f - g) ** 2) / np.sum(g**2)))
-    reference = {"type": "roughconductor", "distribution": "beckmann", "alpha_u": alpha[0], "alpha_v": alpha[1]}
-    reference["material"] = "none"
-    renders = [
-        relative_l2(
-            mitsuba_sphere({"type": "measured", "filename": str(path)}, light, 80, 8),
-            mitsuba_sphere(reference, light, 80, 8),
-        )
-        for light in (0, 50, 75)
-    ]
+    renders = sphere_errors(path, alpha)
     figure(
         f"layout, alpha {alpha}", f"eval {point:.4f} from the model; spheres " + ", ".join(f"{r:.4f}" for r in renders)
     )
@@ -149,7 +150,6 @@ def test_a_lobe_on_the_layout_is_read_by_mitsuba_as_by_gonio(alpha, nodes, bound
 def test_a_simulated_isotropic_table_is_its_material_in_mitsuba(tmp_path, figure):
     """A Gaussian surface of alpha 0.3 on the rgl layout: Mitsuba's sphere within 5% of roughconductor of the
     surfaces' alpha; the table's error as reported covers its point values' distance from Beckmann-Smith."""
-    from gonio.renderers import mitsuba_sphere, relative_l2
     from gonio.surface import surface_stats
 
     surface = {
@@ -173,14 +173,7 @@ def test_a_simulated_isotropic_table_is_its_material_in_mitsuba(tmp_path, figure
     assert table.outgoing.n == 17 * 9  # the folded halves
     np.testing.assert_allclose(table.energy_closure(), 0.0, atol=1e-12)
     path = export(table, tmp_path / "iso.bsdf", "rgl").path
-    reference = {"type": "roughconductor", "distribution": "beckmann", "alpha": alpha, "material": "none"}
-    renders = [
-        relative_l2(
-            mitsuba_sphere({"type": "measured", "filename": str(path)}, light, 80, 8),
-            mitsuba_sphere(reference, light, 80, 8),
-        )
-        for light in (0, 50, 75)
-    ]
+    renders = sphere_errors(path, (alpha, alpha))
     figure(
         "simulated isotropic rgl table", f"mean alpha {alpha:.4f}; spheres " + ", ".join(f"{r:.4f}" for r in renders)
     )
