@@ -331,3 +331,33 @@ def test_compare_and_fit_on_the_rgl_layout_find_the_surfaces_roughness(figure):
     )
     assert abs(fitted.params["alpha"] - alpha) < 3 * fitted.stderr["alpha"] + 0.005
     assert c.overall["quadrature_error"] < 2e-3  # of the albedo, an upper bound (the coarse rule against the fine)
+
+
+def test_the_commands_that_show_a_table_take_the_rgl_layout(tmp_path, capsys):
+    """info, plan, plot (with its lit sphere), report (its sphere section) and a page over two rgl tables."""
+    raw = {
+        "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 1 / 8, "alpha": 0.3},
+        "incident": {"scheme": "rgl", "resolution": [5, 1]},
+        "receiver": {"scheme": "rgl", "resolution": 9},
+        "simulation": {"rays_per_cell": 20_000},
+        "effects": {"symmetry": "isotropic"},
+    }
+    paths = []
+    for k, alpha in enumerate((0.2, 0.3)):
+        raw["surface"]["alpha"] = alpha
+        paths.append(str(run(raw).save(tmp_path / f"t{k}.h5")))
+    assert main(["info", paths[0], "--json"]) == 0
+    assert '"scheme": "rgl"' in capsys.readouterr().out
+    assert (
+        main(
+            ["plot", paths[1], "--model", "beckmann", "--alpha", "0.3", "--light", "75", "-o", str(tmp_path / "f.png")]
+        )
+        == 0
+    )
+    assert (tmp_path / "f.png").stat().st_size > 10_000
+    assert main(["report", paths[1], "--model", "beckmann", "--alpha", "0.3", "-o", str(tmp_path / "r.html")]) == 0
+    page = (tmp_path / "r.html").read_text()
+    sphere = page[page.index("The material on a sphere") : page.index("<h2>Lobes")]
+    assert sphere.count("data:image/png") == 9  # table, model and difference under each of 3 lights
+    assert main(["report", *paths, "-o", str(tmp_path / "sweep.html")]) == 0
+    assert "surface.alpha" in (tmp_path / "sweep.html").read_text()
