@@ -20,12 +20,13 @@ import numpy as np
 from .checkpoint import partial_path
 from .errors import GonioError, Interrupted
 from .files import beside, write_atomically
-from .plan import make_plan, resolve_threads
+from .plan import make_plan
 from .run import simulate, simulate_many, written_for
 from .scene import Scene
 from .simulate import BATCH, calibrate
 from .summary import json_text, print_run, table_info
 from .table import BRDFTable, cells_done
+from .threads import resolve_threads
 
 DEFAULT_OUTPUT = Path("outputs/default.h5")
 

@@ -253,7 +253,7 @@ class RGLReceiver(Partition):
         """Solid angles, reference energies and node directions of every node's cells, node by node on threads."""
         from concurrent.futures import ThreadPoolExecutor
 
-        from .plan import resolve_threads
+        from .threads import resolve_threads
         from .warp import bilinear
 
         sigma = bilinear(self.sigma, incidence_coordinates(self.incident.centers))

@@ -25,6 +25,7 @@ from .estimate import GROUPS
 from .heightfield import Heightfield
 from .realisations import BLOCK_BUDGET, MAX_BLOCKS, Pieces, surface_warnings
 from .scene import Scene, ray_cap
+from .threads import resolve_threads
 
 BYTES_PER_FACET = 230  # mesh, facet planes, Embree's copy and BVH: peak RSS of a 4096^2 run over its 33.5 M facets
 BYTES_PER_SAMPLE = 96  # making a heightfield: the height and the FFT arrays of the Gaussian generator
@@ -263,7 +264,7 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: P
     threads = resolve_threads(sim["threads"])
     N = int(scene.surface.get("realisations", 1))
     if pieces is None:
-        pieces = Pieces.of(scene, hf, outgoing.n * C * (2 if optics.transmission else 1))
+        pieces = Pieces.of(scene.surface, hf, outgoing.n * C * (2 if optics.transmission else 1))
     names = [str(c) for c in optics.channels]
     bounces, sobol, iso = sim["max_bounces"], sim["sampler"] == "sobol", eff["symmetry"] == "isotropic"
     kind = sim.get("target_error_kind", "mc")
@@ -363,15 +364,5 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: P
         realisations=N,
         target=None if target is None else {"value": target, "kind": kind},
         surface=surface,
-        warnings=surface_warnings(scene, hf, pieces),
+        warnings=surface_warnings(scene.surface, hf, pieces),
     )
-
-
-def resolve_threads(threads: int) -> int:
-    """``threads = 0`` means every core this process may use."""
-    if threads > 0:
-        return threads
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1

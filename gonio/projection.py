@@ -47,7 +47,7 @@ import numpy as np
 
 from .binning import Directions, Partition
 from .cellmap import smooth_coordinates
-from .plan import resolve_threads
+from .threads import resolve_threads
 from .vec import rotate_z
 
 GRID = 48  # node spacing of the projection: as a Shirley-Chiu grid of this size

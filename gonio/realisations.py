@@ -33,15 +33,12 @@ material itself: its surface error is its Monte Carlo error.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .heightfield import Heightfield, forward_slopes
-
-if TYPE_CHECKING:
-    from .scene import Scene
 
 RANDOM = ("gaussian", "brushed", "fbm")  # generators that draw a random surface from surface.seed
 MEASURED = ("image", "file")
@@ -101,9 +98,9 @@ class Pieces:
     correlation_length: tuple[float, float]
 
     @classmethod
-    def of(cls, scene: Scene, hf: Heightfield, bins: int) -> Pieces:
-        """The pieces of ``scene``'s surface, whose realisation 0 is ``hf``; ``bins``: outgoing bins x channels."""
-        generator = scene.surface["generator"]
+    def of(cls, surface: Mapping, hf: Heightfield, bins: int) -> Pieces:
+        """The pieces of a scene's ``[surface]``, whose realisation 0 is ``hf``; ``bins``: outgoing bins x channels."""
+        generator = surface["generator"]
         kind = "random" if generator in RANDOM else "measured" if generator in MEASURED else "deterministic"
         lengths = correlation_lengths(hf.height - hf.height.mean(), hf.spacing, hf.periodic)
         if kind == "deterministic":
@@ -113,7 +110,7 @@ class Pieces:
             while blocks[0] * blocks[1] * bins > BLOCK_BUDGET and max(blocks) > 1:  # halve the longer side
                 k = int(blocks[1] > blocks[0])
                 blocks = tuple(max(1, b // 2) if a == k else b for a, b in enumerate(blocks))
-        return cls(kind, int(scene.surface.get("realisations", 1)), blocks, hf.size, lengths)
+        return cls(kind, int(surface.get("realisations", 1)), blocks, hf.size, lengths)
 
     @property
     def per_realisation(self) -> int:
@@ -238,8 +235,8 @@ def asked_lengths(surface) -> dict[str, tuple[float, float]]:
     return {}
 
 
-def surface_warnings(scene: Scene, hf: Heightfield, pieces: Pieces) -> list[str]:
-    """What is wrong with a surface that cannot be what its scene asks, each naming its numbers; [] if sound.
+def surface_warnings(surface: Mapping, hf: Heightfield, pieces: Pieces) -> list[str]:
+    """What is wrong with a scene's ``[surface]`` that cannot be what it asks, each naming its numbers; [] if sound.
 
     - a generated surface's correlation length under :data:`MIN_SAMPLES` samples;
     - the mesh's alpha more than :data:`ALPHA_TOLERANCE` from the one asked;
@@ -247,7 +244,6 @@ def surface_warnings(scene: Scene, hf: Heightfield, pieces: Pieces) -> list[str]
     ``hf``: realisation 0.
     """
     out = []
-    surface = scene.surface
     asked = asked_lengths(surface)
     for key, lengths in asked.items():
         samples = min(lengths) / min(hf.spacing)

@@ -44,12 +44,13 @@ from .errors import GonioError, GonioWarning, Interrupted
 from .estimate import Estimates, Moments
 from .files import check_directory
 from .mesh import build_tile
-from .plan import check_memory, make_plan, resolve_threads
+from .plan import check_memory, make_plan
 from .rays import child
 from .realisations import Pieces
 from .scene import FINITE_MARGIN, Scene, ray_cap
 from .simulate import BATCH, Cancelled, CellJob, CellResult
 from .table import BRDFTable
+from .threads import resolve_threads
 from .tracer import Tracer
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
@@ -129,7 +130,7 @@ class Run:
         if self.output is not None:
             _check_output(self.output, scene, resume, overwrite)
         bins = self.outgoing.n * len(self.optics.channels) * (2 if self.optics.transmission else 1)
-        self.pieces = Pieces.of(scene, self.heightfield, bins)
+        self.pieces = Pieces.of(scene.surface, self.heightfield, bins)
         if sim.get("target_error_kind") == "surface" and not self.pieces.estimable:
             raise GonioError(
                 f"target_error_kind = 'surface' needs a surface error, and this surface has none: "

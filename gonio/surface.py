@@ -37,8 +37,8 @@ from .binning import Partition, ShirleyChiu
 from .heightfield import Heightfield, seam_jump
 from .mesh import Tile, build_tile
 from .microfacet import GGX, Beckmann
-from .plan import resolve_threads
 from .realisations import correlation_lengths
+from .threads import resolve_threads
 from .tracer import Tracer
 from .vec import principal_axes, spherical
 

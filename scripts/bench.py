@@ -59,10 +59,11 @@ from embreex.mesh_construction import TriangleMesh
 
 import gonio
 from gonio.mesh import build_tile
-from gonio.plan import proc_bytes, resolve_threads
+from gonio.plan import proc_bytes
 from gonio.rays import primary_rays
 from gonio.run import reuse_freed_memory
 from gonio.simulate import trace_cell
+from gonio.threads import resolve_threads
 from gonio.tracer import Tracer
 
 OUT = Path(__file__).resolve().parent.parent / "outputs"
