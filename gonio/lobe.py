@@ -59,7 +59,8 @@ from .rgl_space import (
     u2phi,
     u2theta,
 )
-from .warp import invert_one
+from .vec import spherical
+from .warp import Warp, bilinear, invert_one
 
 THETA_NODES = 25  # incident elevations, uniform in theta from 0 to THETA_MAX
 THETA_MAX = np.radians(89.5)
@@ -106,8 +107,7 @@ class RGLIncident(Directions):
         if not self.isotropic:
             return super().sample(cell, n, rng)
         phi = rng.random(n) * (2 * np.pi)  # the isotropic reduction: each ray from an azimuth of its own
-        theta = self.theta_center[cell]
-        return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.full(n, np.cos(theta))], -1)
+        return spherical(np.full(n, self.theta_center[cell]), phi)
 
 
 @numba.njit(nogil=True, cache=True)
@@ -162,22 +162,16 @@ def _rule_sums(cells, u, v, weight, wi, ndf, sums):
         sums[2, c] += dwo * D
 
 
-def _warped(warp, i: int, wi: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Samples ``s (m, 2)`` of slice ``i`` of ``warp`` for incidence ``wi``: (u, v), wo, ``|d wo / d s|``.
+def _reflected(wi: np.ndarray, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The outgoing directions of half vectors (u, v) for incidence ``wi``, and ``|d wo / du dv|``. ``(m, 3), (m,)``
 
-    The warp takes s to (u, v), and so to a half vector m; ``wo = 2 (wi.m) m - wi``, with
-    ``d wo = 4 (wi.m) d m`` and ``d m = 2 pi^2 u sin(theta_m) du dv``. Half vectors that face away from
-    wi reach no direction: their Jacobian is 0.
+    ``wo = 2 (wi.m) m - wi``, with ``d wo = 4 (wi.m) d m`` and ``d m = 2 pi^2 u sin(theta_m) du dv``. Half
+    vectors that face away from wi reach no direction: their Jacobian is 0.
     """
-    uv, pdf = warp.sample(s, i)
-    m = direction(uv[:, 0], uv[:, 1])
+    m = direction(u, v)
     cos_h = m @ wi
     wo = 2 * cos_h[:, None] * m - wi
-    with np.errstate(divide="ignore", invalid="ignore"):
-        jacobian = np.where(
-            (cos_h > 0) & (pdf > 0), 4 * cos_h * 2 * np.pi**2 * uv[:, 0] * np.sin(u2theta(uv[:, 0])) / pdf, 0.0
-        )
-    return uv, wo, jacobian
+    return wo, np.where(cos_h > 0, 4 * cos_h * 2 * np.pi**2 * u * np.sin(u2theta(u)), 0.0)
 
 
 class RGLReceiver(Partition):
@@ -223,20 +217,28 @@ class RGLReceiver(Partition):
     @property
     def node_directions(self) -> np.ndarray:
         """``(n_in, 3)``: each incident node's direction in the receiver's frame (azimuth 0 when isotropic)."""
-        theta = self.incident.theta_center
         if not self.fold:
             return self.incident.centers
-        return np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], -1)
+        return spherical(self.incident.theta_center, 0.0)
 
     # -- the grids, computed once -------------------------------------------------------
 
     @cached_property
     def ndf(self) -> np.ndarray:
-        return self.distribution.grids()[0]
+        return self._grids[0]
 
     @cached_property
     def sigma(self) -> np.ndarray:
-        return self.distribution.grids()[1]
+        return self._grids[1]
+
+    @cached_property
+    def _grids(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.distribution.grids()
+
+    @cached_property
+    def node_sigma(self) -> np.ndarray:
+        """``(n_in,)``: sigma at each incident node, as the readers find it (bilinear on its grid)."""
+        return bilinear(self.sigma, incidence_coordinates(self.incident.centers))
 
     @cached_property
     def vndf(self) -> np.ndarray:
@@ -244,8 +246,6 @@ class RGLReceiver(Partition):
 
     @cached_property
     def warp(self):
-        from .warp import Warp
-
         return Warp.of(self.vndf)
 
     @cached_property
@@ -254,9 +254,8 @@ class RGLReceiver(Partition):
         from concurrent.futures import ThreadPoolExecutor
 
         from .threads import resolve_threads
-        from .warp import bilinear
 
-        sigma = bilinear(self.sigma, incidence_coordinates(self.incident.centers))
+        sigma = self.node_sigma
         twice = np.where(self.grid.twinned(), 2.0, 1.0)
         nodes = self.grid.nodes()
 
@@ -265,7 +264,7 @@ class RGLReceiver(Partition):
         def node(i: int) -> tuple:
             sums = np.zeros((3, self.n))
             _rule_sums(*self._rule(i), self.node_directions[i], ndf, sums)  # compiled: both threads at work
-            _, at_node, _ = _warped(self.warp, i, self.node_directions[i], nodes)
+            _, at_node, _ = self.warped(i, nodes)
             return (
                 twice * sums[0],
                 twice * sums[1],
@@ -341,11 +340,7 @@ class RGLReceiver(Partition):
         """:meth:`_rule` with the outgoing directions: ``cells (M,), uv (M, 2), wo (M, 3), weight (M,)``, ``sum
         weight h`` over a cell's points being ``int h dwo`` over it (its kept half, folded)."""
         cells, U, V, weight = self._rule(i, k)
-        wi = self.node_directions[i]
-        m = direction(U, V)
-        cos_h = m @ wi
-        wo = 2 * cos_h[:, None] * m - wi
-        dwo = np.where(cos_h > 0, 4 * cos_h * 2 * np.pi**2 * U * np.sin(u2theta(U)), 0.0)
+        wo, dwo = _reflected(self.node_directions[i], U, V)
         return cells, np.stack([U, V], -1), wo, weight * dwo
 
     projected_solid_angle = property(lambda self: self._geometry["projected_solid_angle"])
@@ -353,11 +348,6 @@ class RGLReceiver(Partition):
     reference = property(lambda self: self._geometry["reference"])
     theta_center = property(lambda self: self._geometry["theta_center"])
     phi_center = property(lambda self: self._geometry["phi_center"])
-
-    @cached_property
-    def node_half_vectors(self) -> np.ndarray:
-        """(u, v) of every cell's node, per incident node. ``(n_in, n, 2)``"""
-        return np.stack([self.warp.sample(self.grid.nodes(), i)[0] for i in range(self.incident.n)])
 
     # -- cells --------------------------------------------------------------------------
 
@@ -368,9 +358,16 @@ class RGLReceiver(Partition):
     def cell_of(self, w):
         raise GonioError("rgl cells belong to an incident node: use cells(i).cell_of(wo)")
 
+    def warped(self, i: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Samples ``s (m, 2)`` of node ``i`` carried by its warp: their (u, v), wo, and ``|d wo / d s|``."""
+        uv, pdf = self.warp.sample(s, i)
+        wo, dwo = _reflected(self.node_directions[i], uv[:, 0], uv[:, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return uv, wo, np.where(pdf > 0, dwo / pdf, 0.0)
+
     def directions(self, i: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Outgoing directions of samples ``s (m, 2)`` of node ``i`` and ``|d wo / d s|`` there (:func:`_warped`)."""
-        _, wo, J = _warped(self.warp, i, self.node_directions[i], s)
+        """Outgoing directions of samples ``s (m, 2)`` of node ``i`` and ``|d wo / d s|`` there (:meth:`warped`)."""
+        _, wo, J = self.warped(i, s)
         return wo, J
 
     def project(self, f, i: int, k: int = QUADRATURE) -> np.ndarray:
@@ -429,8 +426,6 @@ class LobeCells(Partition):
     scheme = "rgl"
 
     def __init__(self, receiver: RGLReceiver, i: int):
-        from .warp import Warp
-
         w = receiver.warp
         self.warp = Warp(w.density[i : i + 1], w.conditional[i : i + 1], w.marginal[i : i + 1])
         self.grid, self.i, self.resolution = receiver.grid, i, receiver.resolution

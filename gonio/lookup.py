@@ -15,16 +15,22 @@ from __future__ import annotations
 import numpy as np
 
 from .interpolation import linear
-from .pointvalue import reading, reconstruct, reconstruct_error
-from .vec import rotate_z
+from .pointvalue import incident_slices, reconstruct, reconstruct_error
+from .vec import rotate_z, spherical
+
+
+def _turned(table, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An isotropic table's directions turned to its incidence's azimuth 0:
+    f((theta_i, phi_i), (theta_o, phi_o)) = f((theta_i, 0), (theta_o, phi_o - phi_i)); others as they are."""
+    if table.symmetry != "isotropic":
+        return wi, wo
+    phi_i = np.arctan2(wi[..., 1], wi[..., 0])
+    return rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
 
 
 def cells_at(table, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The incident cell nearest ``wi``, and its outgoing cell that holds ``wo``. ``(..., 3) -> 2 x (...) int``"""
-    wi, wo = np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float))
-    if table.symmetry == "isotropic":
-        phi_i = np.arctan2(wi[..., 1], wi[..., 0])
-        wi, wo = rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
+    wi, wo = _turned(table, *np.broadcast_arrays(np.asarray(wi, dtype=float), np.asarray(wo, dtype=float)))
     i = np.asarray(table.incident.cell_of(wi))
     j = np.zeros_like(i)
     for k in np.unique(i):
@@ -42,10 +48,7 @@ def lookup(table, values: np.ndarray, wi, wo, interpolation: str = "nearest", er
     valid = np.all(np.isfinite(wi) & np.isfinite(wo), axis=-1)
     valid &= np.any(wi != 0, axis=-1) & np.any(wo != 0, axis=-1)
     up = np.array([0.0, 0.0, 1.0])
-    if table.symmetry == "isotropic":
-        # f((theta_i, phi_i), (theta_o, phi_o)) = f((theta_i, 0), (theta_o, phi_o - phi_i))
-        phi_i = np.arctan2(wi[..., 1], wi[..., 0])
-        wi, wo = rotate_z(wi, -phi_i), rotate_z(wo, -phi_i)
+    wi, wo = _turned(table, wi, wo)
     wi, wo = np.where(valid[..., None], wi, up), np.where(valid[..., None], wo, up)
     if table.lobe_layout:
         return _lookup_lobes(table, values, wi, wo, valid, interpolation, error)
@@ -79,8 +82,8 @@ def _lookup_lobes(table, values, wi, wo, valid, interpolation: str, error: bool)
             nodes = np.asarray(table.incident.cell_of(wi))
             theta = table.incident.theta_center[nodes]
             phi = np.arctan2(wi[:, 1], wi[:, 0]) if rec.fold else table.incident.phi_center[nodes]
-            wi = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1)
-        weights, cells, *_ = reading(rec, wi, wo, nodes)
+            wi = spherical(theta, phi)
+        cells, weights = incident_slices(rec, wi, nodes)
         valid &= np.all(done[cells] | (weights == 0), axis=1)
         filled = np.where(done[:, None, None], values, 0.0)
         out = (reconstruct_error if error else reconstruct)(rec, filled, wi, wo, nodes)

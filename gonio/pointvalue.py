@@ -76,15 +76,20 @@ def reading(receiver, wi, wo, nodes=None):
     ``-> weights (m, K), cells (m, K), s (m, 2), scale (m,), up (m,) bool, wo (m, 3)``
     """
     wi, wo = np.asarray(wi, float).reshape(-1, 3), np.asarray(wo, float).reshape(-1, 3)
-    inc = receiver.incident
-    if nodes is None:
-        params = np.stack([np.arctan2(wi[:, 1], wi[:, 0]), elevation(wi)], -1)
-        slices, weights = parameter_weights([inc.phi_nodes, inc.theta_nodes], params)
-        cells = inc.file_cells().ravel()[slices]
-    else:
-        cells, weights = np.asarray(nodes, np.int64).reshape(-1, 1), np.ones((len(wi), 1))
+    cells, weights = incident_slices(receiver, wi, nodes)
     uv = half_vectors(wi, wo, receiver.fold)
     s, _ = receiver.warp.invert(uv, cells, weights)
     scale = bilinear(receiver.ndf, uv) / (4 * bilinear(receiver.sigma, incidence_coordinates(wi)))
     up = (wi[:, 2] > 0) & (wo[:, 2] > 0)
     return weights, cells, s, scale, up, wo
+
+
+def incident_slices(receiver, wi: np.ndarray, nodes=None) -> tuple[np.ndarray, np.ndarray]:
+    """The incident nodes each ``wi (m, 3)`` reads and their weights, as Mitsuba interpolates in (phi_i, theta_i);
+    given ``nodes (m,)``, each its own alone. ``-> cells (m, K) int, weights (m, K)``"""
+    if nodes is not None:
+        return np.asarray(nodes, np.int64).reshape(-1, 1), np.ones((len(wi), 1))
+    inc = receiver.incident
+    params = np.stack([np.arctan2(wi[:, 1], wi[:, 0]), elevation(wi)], -1)
+    slices, weights = parameter_weights([inc.phi_nodes, inc.theta_nodes], params)
+    return inc.file_cells().ravel()[slices], weights

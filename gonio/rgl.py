@@ -57,7 +57,7 @@ from .klems_xml import CIE_XYZ_OF_RGB
 from .lobe import RGLIncident, RGLReceiver
 from .microfacet import Beckmann
 from .pointvalue import node_values
-from .rgl_space import ALPHA_FLOOR, LobeDistribution, incidence_coordinates
+from .rgl_space import ALPHA_FLOOR, LobeDistribution
 from .warp import bilinear
 
 _DTYPES = {np.dtype(np.uint8): 1, np.dtype(np.float32): 10}
@@ -117,14 +117,12 @@ def resampling_layout(table) -> RGLReceiver:
 def sampled_values(table, receiver: RGLReceiver) -> np.ndarray:
     """Node values ``V = f cos(theta_o) 4 sigma / D`` of ``table`` read at every sample node. ``(n_in, C, N, N)``"""
     nodes = receiver.grid.nodes()
-    sigma = bilinear(receiver.sigma, incidence_coordinates(receiver.incident.centers))
     V = np.zeros((receiver.incident.n, len(table.channels), receiver.n))
     for i, wi in enumerate(receiver.node_directions):
-        uv, _ = receiver.warp.sample(nodes, i)
-        wo, _ = receiver.directions(i, nodes)
+        uv, wo, _ = receiver.warped(i, nodes)
         f = table.eval(np.broadcast_to(wi, wo.shape), wo, "linear-outgoing")
         cos = np.maximum(wo[:, 2], 0.0)
-        V[i] = (np.nan_to_num(f) * (cos * 4 * sigma[i] / bilinear(receiver.ndf, uv))[:, None]).T
+        V[i] = (np.nan_to_num(f) * (cos * 4 * receiver.node_sigma[i] / bilinear(receiver.ndf, uv))[:, None]).T
     V = receiver.grid.unfold(V)
     if receiver.fold:  # normal incidence on an isotropic table: no azimuth from the incidence (node_values)
         V[receiver.incident.theta_center == 0] = V[receiver.incident.theta_center == 0].mean(axis=-2, keepdims=True)
@@ -147,11 +145,9 @@ def rgl_fields(table, name: str = "gonio") -> tuple[dict, list[str]]:
     values = np.einsum("oc,icab->ioab", mix, V)
     luminous = (CIE_XYZ_OF_RGB[1] if kind == "rgb" else np.full(mix.shape[0], 1 / mix.shape[0])) @ mix
     per_sample = np.zeros((incident.n, receiver.n))  # d(f cos dwo) / ds per unit V: D / (4 sigma) |dwo / ds|
-    sigma = bilinear(receiver.sigma, incidence_coordinates(incident.centers))
     for i in range(incident.n):
-        _, jacobian = receiver.directions(i, receiver.grid.nodes())
-        uv, _ = receiver.warp.sample(receiver.grid.nodes(), i)
-        per_sample[i] = jacobian * bilinear(receiver.ndf, uv) / (4 * sigma[i])
+        uv, _, jacobian = receiver.warped(i, receiver.grid.nodes())
+        per_sample[i] = jacobian * bilinear(receiver.ndf, uv) / (4 * receiver.node_sigma[i])
     luminance = np.maximum(np.einsum("c,icab->iab", luminous, V) * receiver.grid.unfold(per_sample), 0.0)
     luminance += 1e-6 * luminance.max(axis=(1, 2), keepdims=True) + 1e-30  # no slice or patch without density
     fields = {

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.polynomial.legendre import leggauss
 
 from .microfacet import Beckmann
-from .vec import dot
+from .vec import dot, spherical
 
 GRID = 64  # nodes per side of the grids of D, its projected area and the warp's density
 UNIFORM = 0.05  # share of a uniform distribution of normals in the warp's density: every direction gets samples
@@ -60,9 +60,8 @@ def elevation(d: np.ndarray) -> np.ndarray:
 
 
 def direction(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    theta, phi = u2theta(u), u2phi(v)
-    s = np.sin(theta)
-    return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], -1)
+    """The direction of RGL coordinates (u, v). ``(...), (...) -> (..., 3)``"""
+    return spherical(u2theta(u), u2phi(v))
 
 
 def gauss(k: int) -> tuple[np.ndarray, np.ndarray]:
