@@ -38,16 +38,21 @@ def partial_path(path: Path | str) -> Path:
     return path.with_name(path.name + ".partial")
 
 
-def _compact(src: h5py.File, dst: h5py.File) -> None:
-    """Copy a partial file into ``dst`` with the §7 storage: per-incident-cell chunks, gzip."""
+def _compact(src: h5py.File, dst: h5py.File, table: BRDFTable | None = None) -> None:
+    """Copy a partial file into ``dst`` with the §7 storage: per-incident-cell chunks, gzip.
+
+    ``table``: a table whose estimates were pooled once every cell was in
+    (:func:`gonio.pooling.pool`): its per-cell arrays replace the partial
+    file's, whose own values are kept under ``/unpooled``.
+    """
     dst.attrs.update(src.attrs)
+    replaced = {} if table is None or not table.pooling else _per_cell(table)
+    if replaced:
+        dst.attrs["pooling"] = json.dumps(table.pooling)
     for name in ("channels", "incident", "outgoing"):
         src.copy(src[name], dst, name=name)
 
-    def copy(name, obj):
-        if not isinstance(obj, h5py.Dataset) or name.startswith(("channels", "incident", "outgoing", "accumulated")):
-            return
-        values = obj[()]
+    def store(name, values):
         # Per-cell rows of /brdf and by_bounce are chunked one incident cell each; small books stay plain.
         extra = {}
         if values.ndim >= 3:
@@ -56,7 +61,14 @@ def _compact(src: h5py.File, dst: h5py.File) -> None:
             extra = dict(chunks=chunks, compression="gzip", compression_opts=4, shuffle=True)
         dst.create_dataset(name, data=values, **extra)
 
+    def copy(name, obj):
+        if not isinstance(obj, h5py.Dataset) or name.startswith(("channels", "incident", "outgoing", "accumulated")):
+            return
+        store(name, replaced.pop(name) if name in replaced else obj[()])
+
     src.visititems(copy)
+    for name, values in replaced.items():  # what pooling added: the unpooled estimates, the images per bin
+        store(name, values)
 
 
 class TableWriter:
@@ -153,8 +165,12 @@ class TableWriter:
         slot = int(f["accumulated/folded"][i]) % 2
         return self.moments.from_vector(f["accumulated/sums"][slot, i])
 
-    def finish(self, complete: bool = True) -> None:
+    def finish(self, complete: bool = True, pooled: BRDFTable | None = None) -> None:
         """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file.
+
+        ``pooled``: the table, pooled over the material's symmetries once
+        complete: its estimates go to the final file (:func:`_compact`); the
+        partial file keeps the estimates of each cell pair alone to the end.
 
         The copy is at most the partial file's size; without room for it the
         copy is not begun (HDF5 may crash closing a file whose writes failed),
@@ -166,7 +182,7 @@ class TableWriter:
         room(staging, self.tmp.stat().st_size, kept)
         try:
             with h5py.File(self.tmp, "r") as src, h5py.File(staging, "w") as dst:
-                _compact(src, dst)
+                _compact(src, dst, pooled)
                 dst.attrs["complete"] = bool(complete)
             os.replace(staging, self.path)
         except OSError as err:
@@ -204,6 +220,8 @@ def _layout(f: h5py.File, table: BRDFTable, per_cell: dict, moments) -> None:
     f.attrs["symmetry"] = table.symmetry
     f.attrs["warnings"] = json.dumps(table.warnings)
     f.attrs["surface_error"] = json.dumps(table.surface_error)
+    if table.pooling:
+        f.attrs["pooling"] = json.dumps(table.pooling)
     # Every dataset contiguous and written in full now: later writes change no metadata.
     for name, values in per_cell.items():
         f.create_dataset(name, data=np.zeros_like(values))
@@ -284,4 +302,7 @@ def _per_cell(table: BRDFTable) -> dict[str, np.ndarray]:
     out |= {name: values for name, values in optional.items() if values is not None}
     out |= {f"energy/{term}": values for term, values in table.energy.items()}
     out |= {f"energy_stderr_surface/{term}": values for term, values in table.energy_stderr_surface.items()}
+    out |= {f"unpooled/{name}": values for name, values in table.unpooled.items()}
+    if table.images is not None:
+        out["pooling/images"] = table.images
     return out

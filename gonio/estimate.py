@@ -85,22 +85,25 @@ class Tally:
         self.launched += np.bincount(piece, minlength=len(self.launched))
 
     def add(self, fate: str, rays: np.ndarray, w: np.ndarray | None, piece: np.ndarray) -> None:
-        """Rays that end as ``fate`` (one of :data:`FATES`)."""
-        _add_rows(self.fates[fate], piece.take(rays), None if w is None else w.take(rays, axis=0))
+        """Rays ``rays`` (indices into ``piece`` and ``w``) that end as ``fate`` (one of :data:`FATES`)."""
+        if len(rays):
+            _add_rows(self.fates[fate], rays, piece, w)
 
     def absorb(self, lost: np.ndarray, piece: np.ndarray) -> None:
         """Power ``lost (k, C)`` that rays of pieces ``piece (k,)`` left in the facets they hit."""
-        _add_rows(self.fates["absorbed"], piece, lost)
+        _add_rows(self.fates["absorbed"], np.arange(len(piece)), piece, lost)
 
     def escape(self, bounce: int, cells, rays, w, piece, primary=None) -> None:
-        """Rays leaving upward into outgoing ``cells``; ``primary``: the launched ray each is a copy of."""
-        p = piece.take(rays)
-        we = None if w is None else w.take(rays, axis=0)
-        _add_rows(self.by_bounce[:, bounce - 1], p, we)
+        """Rays ``rays`` leaving upward into outgoing ``cells``; ``primary``: the launched ray each is a copy of."""
         if primary is not None:
+            p = piece.take(rays)
+            we = None if w is None else w.take(rays, axis=0)
+            _add_rows(self.by_bounce[:, bounce - 1], np.arange(len(rays)), p, we)
             self._pending["bins"].append((primary.take(rays), p, cells, we))
+        elif w is None:
+            _escape_counts(self.bins, self.squares, self.by_bounce, bounce - 1, rays, piece, cells)
         else:
-            _score(self.bins, self.squares, p, cells, we)
+            _escape_weights(self.bins, self.squares, self.by_bounce, bounce - 1, rays, piece, cells, w)
 
     def sink(self, cells, rays, w, piece, primary) -> None:
         """Rays that left through the bottom of the substrate, binned on the lower hemisphere."""
@@ -144,25 +147,51 @@ def _score(bins, squares, piece, cell, w) -> None:
 
 
 @numba.njit(nogil=True, cache=True)
-def _rows_weights(target, piece, w):
-    for r in range(len(piece)):
-        for c in range(w.shape[1]):
-            target[piece[r], c] += w[r, c]
+def _escape_counts(bins, squares, by_bounce, b, rays, piece, cell):
+    for r in range(len(rays)):
+        p, j = piece[rays[r]], cell[r]
+        for c in range(bins.shape[2]):
+            bins[p, j, c] += 1.0
+            squares[j, c] += 1.0
+            by_bounce[p, b, c] += 1.0
 
 
 @numba.njit(nogil=True, cache=True)
-def _rows_counts(target, piece):
-    for r in range(len(piece)):
+def _escape_weights(bins, squares, by_bounce, b, rays, piece, cell, w):
+    for r in range(len(rays)):
+        k = rays[r]
+        p, j = piece[k], cell[r]
+        for c in range(w.shape[1]):
+            bins[p, j, c] += w[k, c]
+            squares[j, c] += w[k, c] * w[k, c]
+            by_bounce[p, b, c] += w[k, c]
+
+
+@numba.njit(nogil=True, cache=True)
+def _rows_weights(target, rays, piece, w):
+    for r in range(len(rays)):
+        k = rays[r]
+        for c in range(w.shape[1]):
+            target[piece[k], c] += w[k, c]
+
+
+@numba.njit(nogil=True, cache=True)
+def _rows_counts(target, rays, piece):
+    for r in range(len(rays)):
+        p = piece[rays[r]]
         for c in range(target.shape[1]):
-            target[piece[r], c] += 1.0
+            target[p, c] += 1.0
 
 
-def _add_rows(target: np.ndarray, piece: np.ndarray, w: np.ndarray | None) -> None:
-    """In place: ``target[piece[r]] += w[r]`` (``w`` None: 1). ``target (pieces, C)``, possibly a strided view."""
+def _add_rows(target: np.ndarray, rays: np.ndarray, piece: np.ndarray, w: np.ndarray | None) -> None:
+    """In place: ``target[piece[k]] += w[k]`` for each k in ``rays`` (``w`` None: 1).
+
+    ``target (pieces, C)``, possibly a strided view; ``piece (n,)``, ``w (n, C)``.
+    """
     if w is None:
-        _rows_counts(target, piece)
+        _rows_counts(target, rays, piece)
     else:
-        _rows_weights(target, piece, np.ascontiguousarray(w))
+        _rows_weights(target, rays, piece, np.ascontiguousarray(w))
 
 
 QUANTITIES = ("brdf", "btdf", "reflected", "transmitted", *FATES, "by_bounce")

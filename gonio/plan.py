@@ -23,6 +23,7 @@ from .effects import Optics
 from .errors import GonioError
 from .estimate import GROUPS
 from .heightfield import Heightfield
+from .pooling import POOLED_SCHEMES, images_of
 from .realisations import BLOCK_BUDGET, MAX_BLOCKS, Pieces, surface_warnings
 from .scene import Scene, ray_cap
 from .threads import resolve_threads
@@ -238,6 +239,18 @@ class Plan:
         return out
 
 
+def _unpooled(scene: Scene) -> str:
+    """Why a scene's bins are not pooled over images (:mod:`gonio.pooling`)."""
+    schemes = {scene.incident["scheme"], scene.receiver["scheme"]} - set(POOLED_SCHEMES)
+    if scene.effects["pool"] == "none":
+        return "off (pool = 'none'): each bin from its own cell pair"
+    if scene.surface["generator"] in ("image", "file"):
+        return "a measured surface, whose process has no known symmetry: each bin from its own cell pair"
+    if schemes:
+        return f"{', '.join(sorted(schemes))} cells are not pooled: each bin from its own cell pair"
+    return "no symmetry of the surface's process maps these cells onto cells: each bin from its own cell pair"
+
+
 def _stage(name: str, on: bool, detail_on, detail_off: str) -> Stage:
     """A stage whose detail, when on, is computed (it may need keys that only an enabled stage has)."""
     return Stage(name, bool(on), detail_on() if on else detail_off)
@@ -266,6 +279,7 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: P
     if pieces is None:
         pieces = Pieces.of(scene.surface, hf, outgoing.n * C * (2 if optics.transmission else 1))
     names = [str(c) for c in optics.channels]
+    images = images_of(scene.surface, eff, incident, outgoing, hf.periodic)
     bounces, sobol, iso = sim["max_bounces"], sim["sampler"] == "sobol", eff["symmetry"] == "isotropic"
     kind = sim.get("target_error_kind", "mc")
     of = "surface" if kind == "surface" else "Monte Carlo"
@@ -331,6 +345,15 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: P
                 else "rings of incidence, outgoing azimuth phi_o - phi_i (a 3-D table)"
             ),
             "the full 4-D table",
+        ),
+        _stage(
+            "symmetries of the material",
+            images is not None,
+            lambda: (
+                f"{', '.join(images.names)}: each bin from up to {images.size} images of its cell pair; "
+                f"surface error from the spread of the {GROUPS} groups of pieces"
+            ),
+            _unpooled(scene),
         ),
         _stage(
             "rgl layout",

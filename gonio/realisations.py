@@ -36,6 +36,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 
 from .heightfield import Heightfield, forward_slopes
@@ -135,14 +136,14 @@ class Pieces:
         """Block sides in correlation lengths (nan where the correlation length is not known)."""
         return tuple(L / k / l for L, k, l in zip(self.size, self.blocks, self.correlation_length, strict=True))
 
-    def piece_of(self, x: np.ndarray, y: np.ndarray, period: tuple[float, float]) -> np.ndarray:
-        """Block index ``iy * kx + ix`` of points ``(x, y)`` of a tile of ``period`` (normalised units). ``(n,)``"""
+    def first_met(self, o: np.ndarray, hit: np.ndarray, point: np.ndarray, period) -> np.ndarray:
+        """The piece each primary ray belongs to: that of its first hit ``point[k]`` for the rays ``hit[k]``,
+        that of its origin ``o`` for the rest. ``o (n, >=2)``, ``point (len(hit), >=2)``; ``(n,)`` block indices."""
         kx, ky = self.blocks
-        if kx * ky == 1:
-            return np.zeros(len(x), np.int64)
-        ix = np.clip((x * (kx / period[0])).astype(np.int64), 0, kx - 1)
-        iy = np.clip((y * (ky / period[1])).astype(np.int64), 0, ky - 1)
-        return iy * kx + ix
+        piece = np.zeros(len(o), np.int64)
+        if kx * ky > 1:
+            _blocks_of(piece, o, hit, point, kx / period[0], ky / period[1], kx, ky)
+        return piece
 
     def needed(self) -> int:
         """Realisations that would make :data:`MIN_PIECES` pieces."""
@@ -274,3 +275,19 @@ def surface_warnings(surface: Mapping, hf: Heightfield, pieces: Pieces) -> list[
 def _per_period(size, lengths) -> str:
     """``Lx / lx x Ly / ly``, with "?" for a length longer than half the period (not measured)."""
     return " x ".join(f"{L / l:.3g}" if np.isfinite(l) else "?" for L, l in zip(size, lengths, strict=True))
+
+
+@numba.njit(nogil=True, cache=True)
+def _block(x, y, sx, sy, kx, ky):
+    ix = min(max(int(x * sx), 0), kx - 1)
+    iy = min(max(int(y * sy), 0), ky - 1)
+    return iy * kx + ix
+
+
+@numba.njit(nogil=True, cache=True)
+def _blocks_of(piece, o, hit, point, sx, sy, kx, ky):
+    """In place: ``piece[r]`` the block of origin r, then of its hit point for the rays that hit."""
+    for r in range(len(o)):
+        piece[r] = _block(o[r, 0], o[r, 1], sx, sy, kx, ky)
+    for k in range(len(hit)):
+        piece[hit[k]] = _block(point[k, 0], point[k, 1], sx, sy, kx, ky)

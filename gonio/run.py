@@ -45,6 +45,7 @@ from .estimate import Estimates, Moments
 from .files import check_directory
 from .mesh import build_tile
 from .plan import check_memory, make_plan
+from .pooling import images_of, pool
 from .rays import child
 from .realisations import Pieces
 from .scene import FINITE_MARGIN, Scene, ray_cap
@@ -131,6 +132,7 @@ class Run:
             _check_output(self.output, scene, resume, overwrite)
         bins = self.outgoing.n * len(self.optics.channels) * (2 if self.optics.transmission else 1)
         self.pieces = Pieces.of(scene.surface, self.heightfield, bins)
+        self.images = images_of(scene.surface, scene.effects, self.incident, self.outgoing, self.heightfield.periodic)
         if sim.get("target_error_kind") == "surface" and not self.pieces.estimable:
             raise GonioError(
                 f"target_error_kind = 'surface' needs a surface error, and this surface has none: "
@@ -221,9 +223,12 @@ class Run:
         return finished
 
     def finish(self) -> None:
+        """Pool the table over the material's symmetries (:mod:`gonio.pooling`), then write it to its name."""
         self.table.complete = True
+        if self.images is not None:
+            pool(self.table, self.images, self.pieces.estimator)
         if self.writer is not None:
-            self.writer.finish()
+            self.writer.finish(pooled=self.table if self.images is not None else None)
 
     def close(self) -> None:
         if self.writer is not None:

@@ -135,6 +135,7 @@ _SECTIONS = {
         "channels": (channel_list, None),
         "facet": (choice("mirror", "lambertian"), "mirror"),
         "symmetry": (choice("none", "isotropic"), "none"),
+        "pool": (choice("auto", "none"), "auto"),  # each bin from all its images under the material's symmetries
         "transmission": (boolean, False),
         "albedo": (reflectance, None),
     },

@@ -332,8 +332,7 @@ def _follow(tracer: Tracer, job: CellJob, o: np.ndarray, d: np.ndarray, tally: T
         tr = tracer.trace(o, d, exclude, inside)
         segments += tr.segments
         if bounce == 0:
-            piece = job.pieces.piece_of(o[:, 0], o[:, 1], tile.period)
-            piece[tr.hit] = job.pieces.piece_of(tr.point[:, 0], tr.point[:, 1], tile.period)
+            piece = job.pieces.first_met(o, tr.hit, tr.point, tile.period)
             tally.launch(piece)
             tally.add("unresolved", tr.escaped, w, piece)  # a downward ray cannot escape; count, never hide
         else:

@@ -138,11 +138,21 @@ def print_run(
         f"Monte Carlo {np.nanmax(rel):.2%} (this surface), surface {of_surface} "
         f"(the material: {table.surface_error.get('note', 'a table without one')})"
     )
+    print(pooling_line(table))
     print(
         f"energy: max |closure - 1| = {np.abs(table.energy_closure()).max():.1e}, "
         f"largest unresolved fraction {table.energy['unresolved'].max():.1e}"
     )
     print(f"wrote {output}")
+
+
+def pooling_line(table) -> str:
+    """One line: which symmetries of the material the table's bins were pooled over, and how many images."""
+    if not table.pooling:
+        return "pooled: no, each bin from its own cell pair"
+    images = table.images
+    spread = f", {int(images.min())}-{int(images.max())} images per bin" if images is not None else ""
+    return f"pooled over {', '.join(table.pooling['symmetries'])} ({table.pooling['elements']} maps{spread})"
 
 
 def _percent(value: float) -> str:
@@ -204,6 +214,7 @@ def table_info(table: BRDFTable) -> dict:
         "max_relative_stderr": float(np.nanmax(rel)) if np.isfinite(rel).any() else None,
         "max_relative_stderr_surface": float(np.nanmax(rel_s)) if np.isfinite(rel_s).any() else None,
         "surface_error": table.surface_error.get("note", "none (a table older than /stderr_surface)"),
+        "pooling": pooling_line(table),
         "warnings": table.warnings,
         "max_energy_closure_error": float(np.abs(table.energy_closure()[done]).max(initial=0.0)),
         "max_unresolved": float(table.energy["unresolved"][done].max(initial=0.0)),

@@ -113,6 +113,9 @@ class BRDFTable:
     batch_rays: np.ndarray | None = None
     warnings: list = field(default_factory=list)
     surface_error: dict = field(default_factory=dict)
+    pooling: dict = field(default_factory=dict)  # the symmetries pooled (gonio.pooling), {} for none
+    images: np.ndarray | None = None  # (n_in, n_out) distinct cell pairs pooled into each bin
+    unpooled: dict = field(default_factory=dict)  # brdf, stderr, ... of each cell pair alone, when pooled
     complete: bool = True
     created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
     version: str = field(default_factory=gonio_version)
@@ -264,6 +267,8 @@ class BRDFTable:
             return self.energy_stderr_surface["reflected"]
         a = self.albedo()
         rays = self.stats["rays"].astype(float)[:, None]
+        if self.pooling:  # the albedo of a pooled table is the mean of its incident cell's images
+            rays = rays * np.asarray(self.pooling["incident_images"], float)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             binomial = np.where(rays > 0, np.sqrt(np.clip(a * (1 - a), 0, None) / rays), np.inf)
         if self.btdf is not None:
@@ -435,6 +440,9 @@ class BRDFTable:
             batch_rays=optional("surface_batches/rays"),
             warnings=json.loads(f.attrs.get("warnings", "[]")),
             surface_error=json.loads(f.attrs.get("surface_error", "{}")),
+            pooling=json.loads(f.attrs.get("pooling", "{}")),
+            images=optional("pooling/images"),
+            unpooled={k: v[()] for k, v in f["unpooled"].items()} if "unpooled" in f else {},
             symmetry=str(f.attrs.get("symmetry", "none")),
             complete=bool(f.attrs["complete"]),
             created=str(f.attrs["created"]),

@@ -34,8 +34,13 @@
    Raw and tracing rates are, as in section 1, the best of ``--repeat``
    turns taken in turn, after a first small call of each.
 
+4. With ``--against COMMIT``: this checkout against an earlier commit on one
+   scene, in fresh processes taken in turn (``scripts/bench_against.py``),
+   and this checkout's segments/s over raw embreex rays/s in the same runs.
+
     python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0]
                             [--sizes 128,256,512,1024,2048] [--ray-counts 10000,30000,100000,300000]
+                            [--against eb6c222]
 
 Writes outputs/bench.md (the tables) and outputs/bench.json.
 """
@@ -326,6 +331,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="best of this many timings")
     ap.add_argument("--sizes", default="128,256,512,1024,2048", help="heightfield sides for section 3")
     ap.add_argument("--ray-counts", default="10000,30000,100000,300000", help="rays per cell for section 2")
+    ap.add_argument("--against", help="an earlier commit to time this checkout against (section 4)")
     ap.add_argument("--one-size", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     threads = resolve_threads(args.threads)
@@ -346,6 +352,10 @@ def main() -> None:
     if before and after:
         report["steal"] = (after[1] - before[1]) / max(after[0] - before[0], 1)
     text = markdown(report)
+    if args.against:
+        script = Path(__file__).with_name("bench_against.py")
+        done = subprocess.run([sys.executable, str(script), "--commit", args.against], capture_output=True, text=True)
+        text += "\n## Against " + args.against + "\n\n" + (done.stdout or done.stderr).strip() + "\n"
     print(text)
     OUT.mkdir(exist_ok=True)
     (OUT / "bench.md").write_text(text)

@@ -37,6 +37,7 @@ def test_default_scene_runs_only_what_it_asks_for():
         "rgl layout": False,
         "realisations": False,
         "surface error": True,
+        "symmetries of the material": True,  # an isotropic Gaussian process: bins pooled over the 8 maps of the square
     }
     assert plan.rays == (64 * 100_000, 64 * 100_000)
     assert plan.facets == 2 * 256 * 256

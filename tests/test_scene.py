@@ -17,7 +17,13 @@ def test_defaults_fill_every_key():
     assert s.incident == {"scheme": "shirley-chiu", "resolution": 8}
     assert s.receiver == {"scheme": "shirley-chiu", "resolution": 32}
     assert s.simulation == {"rays_per_cell": 100000, "max_bounces": 1, "seed": 0, "threads": 0, "sampler": "random"}
-    assert s.effects == {"fresnel": "none", "facet": "mirror", "symmetry": "none", "transmission": False}
+    assert s.effects == {
+        "fresnel": "none",
+        "facet": "mirror",
+        "symmetry": "none",
+        "pool": "auto",
+        "transmission": False,
+    }
 
 
 def test_toml_round_trip():

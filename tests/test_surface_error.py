@@ -157,6 +157,9 @@ def surfaces():
                     "incident": {"resolution": 3},
                     "receiver": {"resolution": 12},
                     "simulation": {"rays_per_cell": 40_000, "seed": seed},
+                    # each bin alone: pooled over its 8 images, the error is small enough to show that a mesh of
+                    # 4 samples per correlation length is not quite Beckmann (20 surfaces: chi2/dof 6.3 of their mean)
+                    "effects": {"pool": "none"},
                 }
             )
         )
@@ -302,6 +305,7 @@ TARGET = {
     "incident": {"resolution": 2},
     "receiver": {"resolution": 8},
     "simulation": {"rays_per_cell": 5000, "target_error": 0.02, "target_error_kind": "surface"},
+    "effects": {"pool": "none"},  # the target applies to each cell pair's own error
 }
 
 

@@ -4,7 +4,7 @@ import h5py
 import numpy as np
 import pytest
 
-from gonio import BRDFTable, GonioError
+from gonio import BRDFTable, GonioError, Scene
 from gonio.vec import spherical
 
 from .conftest import run
@@ -126,6 +126,7 @@ def test_loading_foreign_or_broken_files_fails_cleanly(tmp_path):
 
 
 def test_rays_per_bin_sum_to_the_reflected_rays(table):
+    table = run(Scene.from_toml_text(table.scene).to_dict() | {"effects": {"pool": "none"}})  # each pair's own rays
     reached = table.rays_per_bin()
     np.testing.assert_allclose(reached.sum(axis=1), table.energy["reflected"] * table.stats["rays"][:, None], rtol=1e-9)
     np.testing.assert_allclose(reached, np.round(reached), atol=1e-6)  # whole rays with unit weights
