@@ -21,7 +21,7 @@ from .checkpoint import partial_path
 from .errors import GonioError, Interrupted
 from .files import beside, write_atomically
 from .plan import make_plan
-from .run import simulate, simulate_many, written_for
+from .run import realisation_seconds, simulate, simulate_many, written_for
 from .scene import Scene
 from .simulate import BATCH, calibrate
 from .summary import json_text, print_run, table_info
@@ -41,7 +41,10 @@ def plan(args) -> int:
     scene = scene.replace(rays_per_cell=args.rays, threads=args.threads)
     plan = make_plan(scene, BATCH)
     if not args.no_calibrate:
-        plan.calibrated(calibrate(scene))
+        calibration = calibrate(scene)
+        if scene.simulation.get("target_error_kind") == "surface":  # the advice may trade rays for realisations
+            calibration["realisation_seconds"] = realisation_seconds(scene)
+        plan.calibrated(calibration)
     if args.json:
         print(json_text(plan.to_dict(), indent=2))
         return 0

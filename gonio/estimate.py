@@ -394,22 +394,29 @@ class Estimates:
     btdf_stderr_surface: np.ndarray | None = None
 
 
-def relative_error(brdf: np.ndarray, stderr: np.ndarray, P: np.ndarray, mass: float = 0.9) -> np.ndarray:
-    """Largest relative stderr among the bins that hold ``mass`` of each cell's reflected energy.
+def lobe_bins(brdf: np.ndarray, P: np.ndarray, mass: float = 0.9) -> np.ndarray:
+    """The bins that hold ``mass`` of each cell's reflected energy, taken in order of decreasing ``f_ij P_j``.
 
-    Bins are taken in order of decreasing energy ``f_ij P_j`` until their sum
-    reaches ``mass`` of the cell's total. ``(n_in, n_out, C) -> (n_in, C)``;
-    ``P (n_out,)``, or ``(n_in, n_out)`` where each incident cell has cells of
-    its own (the rgl layout); nan where nothing was reflected.
+    ``(n_in, n_out, C) -> (n_in, n_out, C) bool``; ``P (n_out,)`` or ``(n_in, n_out)``.
     """
     P = np.asarray(P)
     energy = brdf * (P if P.ndim == 2 else P[None])[:, :, None]
     order = np.argsort(-energy, axis=1)
     e = np.take_along_axis(energy, order, axis=1)
-    rel = np.divide(stderr, brdf, out=np.full_like(brdf, np.nan), where=brdf > 0)
-    rel = np.take_along_axis(rel, order, axis=1)
     total = e.sum(axis=1, keepdims=True)
     before = np.cumsum(e, axis=1) - e  # energy in the bins ranked above
-    inside = (before < mass * total) & (e > 0)
-    out = np.where(inside, rel, -np.inf).max(axis=1)
+    inside = np.zeros_like(brdf, bool)
+    np.put_along_axis(inside, order, (before < mass * total) & (e > 0), axis=1)
+    return inside
+
+
+def relative_error(brdf: np.ndarray, stderr: np.ndarray, P: np.ndarray, mass: float = 0.9) -> np.ndarray:
+    """Largest relative stderr among the bins that hold ``mass`` of each cell's reflected energy (:func:`lobe_bins`).
+
+    ``(n_in, n_out, C) -> (n_in, C)``; ``P (n_out,)``, or ``(n_in, n_out)``
+    where each incident cell has cells of its own (the rgl layout); nan
+    where nothing was reflected.
+    """
+    rel = np.divide(stderr, brdf, out=np.full_like(brdf, np.nan), where=brdf > 0)
+    out = np.where(lobe_bins(brdf, P, mass), rel, -np.inf).max(axis=1)
     return np.where(np.isfinite(out), out, np.nan)

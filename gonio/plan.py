@@ -168,46 +168,80 @@ class Plan:
         return self
 
     def _seconds(self, rays: int, realisations: int, area: float = 1.0) -> float:
-        """Time of ``rays`` primary rays on ``realisations`` surfaces of ``area`` times this one's, calibrated."""
+        """Time of ``rays`` primary rays on ``realisations`` surfaces of ``area`` times this one's, calibrated.
+
+        Each realisation pays the setup of its surface, and each unit (an
+        incident cell on a realisation) its own cost apart from its rays.
+        """
         c = self.calibration
-        return realisations * area * c["setup_seconds"] + rays / (c["rays_per_second"] * self.threads)
+        tracing = rays / (c["rays_per_second"] * self.threads)
+        if "realisation_seconds" in c:  # measured whole (gonio.run.realisation_seconds)
+            return realisations * area * c["realisation_seconds"] + tracing
+        units = realisations * self.incident_cells * c.get("unit_seconds", 0.0) / self.threads
+        return realisations * area * c["setup_seconds"] + units + tracing
 
     def _advice(self) -> list[str]:
         """With a surface-error target: whether rays can reach it, and if not, what would (with its time).
 
-        The calibration's two cells tell the surface part of the error one
-        realisation leaves (``surface_floor``) and the Monte Carlo part at
-        the calibration's rays. The surface part falls as 1/sqrt of the
-        surface traced (realisations, or the area of one period at the same
-        sampling); the Monte Carlo part as 1/sqrt(rays).
+        The calibration's two cells tell, per lobe bin, the surface part of
+        the error one realisation leaves and the Monte Carlo part at the
+        calibration's rays; both are those of the pooled table where the
+        scene pools (:func:`gonio.simulate.calibrate`). :meth:`_split` finds
+        the cheapest realisations and rays that bring every bin to the
+        target. A longer period at the same sampling lowers the surface part
+        as more realisations do.
         """
         c, t = self.calibration, self.target
         if t is None or t["kind"] != "surface" or not c.get("surface_floor"):
             return []
         target, N = t["value"], self.realisations
-        floor1 = max(c["surface_floor"])  # one realisation's surface part
-        floor = floor1 / math.sqrt(N)
+        worst = int(np.argmax(c["surface_floor"]))  # the calibration cell with the largest surface part
+        a = c["surface_floor"][worst]  # one realisation's surface part
+        floor = a / math.sqrt(N)
         if floor <= target:
             return [f"target {target:.2%} (surface error): reachable; the surface part is about {floor:.2%}"]
-        rays_c = c["rays"] / len(c["cells"])
-        mc_c = max(
-            math.sqrt(max(e * e - f * f, 0.0)) for e, f in zip(c["surface_error"], c["surface_floor"], strict=True)
-        )
-        need = math.ceil(2 * N * (floor / target) ** 2)  # the surface part to target / sqrt(2) ...
-        rays = max(self.rays[0] // self.incident_cells, math.ceil(rays_c * (mc_c * math.sqrt(2) / target) ** 2))
-        total = rays * self.incident_cells  # ... and the Monte Carlo part too
+        rays, need = self._split(target)
+        total = rays * self.incident_cells * need
         factor = need / N
         res = self.surface.get("resolution")
         grow = math.sqrt(factor)
         return [
             f"target {target:.2%} (surface error): more rays cannot reach it; the surface part alone is about "
             f"{floor:.2%} with {N} realisation{'s' if N > 1 else ''}",
-            f"  surface.realisations = {need} with rays_per_cell = {rays:,} would (about "
-            f"{self._seconds(total, need):,.0f} s)",
+            f"  surface.realisations = {need} with rays_per_cell = {rays * need:,} ({rays:,} per realisation, "
+            f"the cheapest split) would (about {self._seconds(total, need):,.0f} s)",
             f"  or a period {grow:.2f} x as long at the same sampling (surface.size x {grow:.2f}"
             + (f", surface.resolution {res} -> {math.ceil(res * grow)}" if isinstance(res, int) else "")
             + f") with {N} realisation{'s' if N > 1 else ''} (about {self._seconds(total, N, factor):,.0f} s)",
         ]
+
+    def _split(self, target: float) -> tuple[int, int]:
+        """The cheapest (rays per cell per realisation, realisations) that bring every lobe bin to ``target``.
+
+        Bin j of the calibration has relative surface part a_j (one
+        realisation) and Monte Carlo part m_j at the calibration's rays r;
+        N realisations of R rays give it ``sqrt((a_j^2 + m_j^2 r / R) / N)``.
+        The worst bin of a table is where both are large at once, which a
+        calibration of a few cells cannot tell (the largest relative errors
+        of a table are in bins of few rays, whose two parts are estimated
+        from the same rays): the plan takes the worst of each part as if in
+        one bin, an upper bound of the calibration's worst bin (the default
+        scene at 2%: 6.35% predicted, 6.23% found at 16 x 9,085 rays; taking
+        the worst bin's own sum predicted 5.4%). For each R on a grid, N is
+        the least that brings that bound to the target; the time
+        ``N (setup + units + R x per-ray cost)`` picks R.
+        """
+        c = self.calibration
+        a, m = (np.asarray(v, float) for v in c["bin_parts"])
+        a2, m2 = float(np.max(a * a)), float(np.max(m * m))  # the worst of each part, as if in one bin
+        r = c.get("rays_per_cell", c["rays"] / max(len(c["cells"]), 1))
+        best = None
+        for R in np.unique(np.geomspace(1000, 1e8, 121).astype(np.int64)):
+            N = max(1, math.ceil((a2 + m2 * r / R) / target**2))
+            cost = self._seconds(N * R * self.incident_cells, N)
+            if best is None or cost < best[0]:
+                best = (cost, int(R), N)
+        return best[1], best[2]
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -190,6 +190,14 @@ class Images:
             return None
         return cls(tuple(names), np.array(maps_in), np.array(maps_out), np.array(swap))
 
+    def spatial(self) -> Images | None:
+        """These images without reciprocity (those that keep each side on its own side); None if only the identity."""
+        keep = ~self.swap
+        if keep.sum() <= 1:
+            return None
+        names = tuple(n for n in self.names if n != RECIPROCITY)
+        return Images(names, self.incident[keep], self.outgoing[keep], self.swap[keep])
+
     def pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """The image pairs: incident cell ``a (E, n_in, n_out)`` and outgoing cell ``b`` of each element's image."""
         n_in, n_out = self.incident.shape[1], self.outgoing.shape[1]

@@ -29,6 +29,7 @@ import math
 import os
 import signal
 import threading
+import time
 import warnings
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -41,7 +42,7 @@ from tqdm import tqdm
 from .checkpoint import TableWriter, partial_path
 from .effects import Optics
 from .errors import GonioError, GonioWarning, Interrupted
-from .estimate import Estimates, Moments
+from .estimate import Moments
 from .files import check_directory
 from .mesh import build_tile
 from .plan import check_memory, make_plan
@@ -83,19 +84,6 @@ def reuse_freed_memory() -> None:
         return
     mallopt(_M_MMAP_THRESHOLD, 32 << 20)
     mallopt(_M_TRIM_THRESHOLD, 64 << 20)
-
-
-def _store(table: BRDFTable, i: int, e: Estimates, m: Moments) -> None:
-    """Incident cell ``i`` of ``table`` from its estimates and the moments they came from."""
-    table.brdf[i], table.stderr[i], table.stderr_surface[i] = e.brdf, e.stderr, e.stderr_surface
-    if e.btdf is not None:
-        table.btdf[i], table.btdf_stderr[i], table.btdf_stderr_surface[i] = e.btdf, e.btdf_stderr, e.btdf_stderr_surface
-    for term in table.energy:
-        table.energy[term][i] = e.energy[term]
-        table.energy_stderr_surface[term][i] = e.energy_stderr_surface[term]
-    table.batches[:, i], table.batch_rays[:, i] = e.batches, e.batch_rays
-    table.stats["rays"][i], table.stats["segments"][i] = m.rays, m.segments
-    table.stats["seconds"][i], table.stats["done"][i] = m.seconds, True
 
 
 class Run:
@@ -214,7 +202,7 @@ class Run:
             if self.folded[i] == self.realisations:
                 moments = self.sums.pop(i)
                 P = self.outgoing.cells(i).projected_solid_angle
-                _store(self.table, i, moments.estimate(P, self.pieces.estimator), moments)
+                self.table.store(i, moments.estimate(P, self.pieces.estimator), moments)
                 if self.writer is not None:
                     self.writer.write_cell(self.table, i)
                 finished = True
@@ -233,6 +221,26 @@ class Run:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+
+
+def realisation_seconds(scene: Scene, realisations: int = 4, rays: int = 64) -> float:
+    """Wall time one realisation of ``scene`` costs apart from its rays, on the scene's threads.
+
+    The scene run on ``realisations`` surfaces of ``rays`` rays per cell each
+    (after one such run, which loads what a first run loads): its surfaces,
+    meshes and Embree scenes, its units and their sums, the table; over
+    ``realisations``. For :meth:`gonio.plan.Plan.calibrated`, whose advice
+    may trade rays for realisations.
+    """
+    raw = scene.to_dict()
+    raw["surface"]["realisations"] = realisations
+    raw["simulation"] |= {"rays_per_cell": rays * realisations, "target_error": None, "target_error_kind": None}
+    raw["simulation"] = {k: v for k, v in raw["simulation"].items() if v is not None}
+    small = Scene.from_dict(raw)
+    simulate(small)
+    began = time.perf_counter()
+    simulate(small)
+    return (time.perf_counter() - began) / realisations
 
 
 def _share(rays: int, realisations: int, k: int) -> int:

@@ -37,15 +37,18 @@ import numpy as np
 
 from .binning import Partition
 from .effects import Optics
-from .estimate import Estimates, Moments, Tally, relative_error
+from .estimate import Estimates, Moments, Tally, lobe_bins, relative_error
 from .mesh import build_tile
+from .pooling import images_of, pool
 from .rays import primary_rays, sobol_dimensions, sobol_rays, stream_of, substream
 from .realisations import Pieces
 from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene
+from .table import BRDFTable
 from .tracer import Tracer
 from .vec import rotate_z
 
 BATCH = 1 << 18  # rays traced together; bounds memory at ~100 MB per thread
+RINGS = 6  # elevations of incidence a calibration traces at most
 ACHROMATIC = Optics(np.array(["1"]))  # one channel, F = 1
 
 
@@ -236,21 +239,13 @@ class CellJob:
         """The unit's error against its target, and the surface part of it alone (nan for an "mc" target).
 
         Both are relative errors of the bins holding 90% of the reflected
-        (and transmitted) energy, worst channel.
+        (and transmitted) energy, worst channel (:func:`target_errors`).
         """
         e = self._result(moments).estimates
-        P = self.outgoing.projected_solid_angle
         pairs = [(e.brdf, e.stderr, e.stderr_surface)]
         if e.btdf is not None:  # the transmitted lobe counts as much as the reflected one
             pairs.append((e.btdf, e.btdf_stderr, e.btdf_stderr_surface))
-        worst = floor = 0.0
-        for value, mc, surface in pairs:
-            error = mc if self.target_kind == "mc" else surface
-            worst = max(worst, np.nanmax(relative_error(value[None], error[None], P), initial=0.0))
-            if self.target_kind == "surface":
-                part = np.sqrt(np.maximum(surface**2 - mc**2, 0.0))
-                floor = max(floor, np.nanmax(relative_error(value[None], part[None], P), initial=0.0))
-        return float(worst), float(floor) if self.target_kind == "surface" else float("nan")
+        return target_errors(pairs, self.outgoing.projected_solid_angle, self.target_kind)
 
     def _sobol(self, tracer, seed, stop, map) -> CellResult:
         """The unit with randomised quasi-Monte Carlo rays: scrambled Sobol points (scipy.stats.qmc).
@@ -288,6 +283,19 @@ class CellJob:
             total.merge(tally)
         segments = sum(s for _, s in parts)
         return self._result(Moments.of(total, self.rays, segments, self.first_piece, [t for t, _ in parts]))
+
+
+def target_errors(pairs, P: np.ndarray, kind: str) -> tuple[float, float]:
+    """The largest relative error of ``kind`` ("mc" or "surface") over the bins holding 90% of the energy,
+    and the surface part of it alone (nan for "mc"). ``pairs``: (value, mc, surface) ``(n_out, C)`` arrays."""
+    worst = floor = 0.0
+    for value, mc, surface in pairs:
+        error = mc if kind == "mc" else surface
+        worst = max(worst, np.nanmax(relative_error(value[None], error[None], P), initial=0.0))
+        if kind == "surface":
+            part = np.sqrt(np.maximum(surface**2 - mc**2, 0.0))
+            floor = max(floor, np.nanmax(relative_error(value[None], part[None], P), initial=0.0))
+    return float(worst), float(floor) if kind == "surface" else float("nan")
 
 
 def trace_cell(
@@ -383,29 +391,44 @@ def _frame(d: np.ndarray, rays: np.ndarray, phi_i: np.ndarray | None) -> np.ndar
 
 
 def calibrate(scene: Scene, rays: int = 50_000) -> dict:
-    """Time the scene on this machine: build its mesh, trace its most normal and most grazing cell on one thread.
+    """Time the scene on this machine: build its mesh, trace a cell of each elevation on one thread.
 
-    Returns rays, seconds, rays_per_second, segments_per_ray and setup_seconds
+    The cells: one per distinct theta of the incident cells (at most
+    :data:`RINGS`, the most normal and the most grazing among them), each
+    with ``rays`` rays. Returns rays, seconds, rays_per_second, segments_per_ray and setup_seconds
     (surface, mesh and Embree scene), for :meth:`gonio.plan.Plan.calibrated`;
-    and ``surface_floor``: per traced cell, the surface part of the relative
-    error that one realisation leaves however many rays it gets (from the
-    pieces of the calibration's rays; nan where the surface error is unknown).
+    and ``surface_floor``: per calibration cell, the surface part of the
+    relative error that one realisation leaves however many rays it gets
+    (from the pieces of the calibration's rays; nan where the surface error
+    is unknown). Where the table is pooled over the material's symmetries
+    (:mod:`gonio.pooling`), the images of these cells are traced too and
+    the errors are those of the pooled table (reciprocity aside, which could
+    only lower them).
     """
     began = time.perf_counter()
     hf = scene.heightfield()
     tracer = Tracer(build_tile(hf))
     setup = time.perf_counter() - began
+    if setup < 5.0:  # once more, warm: the first build also loads compiled code, which a run pays once
+        began = time.perf_counter()
+        Tracer(build_tile(scene.heightfield()))
+        setup = time.perf_counter() - began
     incident, outgoing = scene.incident_partition(), scene.receiver_partition(hf)
     optics = Optics.from_effects(scene.effects)
     pieces = Pieces.of(scene.surface, hf, outgoing.n * len(optics.channels) * (2 if optics.transmission else 1))
     rays = min(rays, scene.simulation["rays_per_cell"])
     wanted = scene.incident_cells()
     theta = incident.theta_center[wanted]
-    cells = sorted({int(wanted[np.argmin(theta)]), int(wanted[np.argmax(theta)])})
+    rings = np.unique(np.round(theta, 6))  # one cell per elevation, at most RINGS of them, the extremes included
+    rings = rings[np.unique(np.linspace(0, len(rings) - 1, min(RINGS, len(rings))).round().astype(int))]
+    cells = sorted({int(wanted[np.argmin(np.abs(theta - ring))]) for ring in rings})
     margin, bounces = scene.surface.get("margin", FINITE_MARGIN), scene.simulation["max_bounces"]
     rng = np.random.default_rng(0)
-    jobs = [
-        CellJob(
+    images = images_of(scene.surface, scene.effects, incident, outgoing, hf.periodic)
+    images = None if images is None else images.spatial()
+    traced = cells if images is None else sorted({int(k) for c in cells for k in images.incident[:, c]})
+    jobs = {
+        c: CellJob(
             incident,
             outgoing.cells(c),
             c,
@@ -418,19 +441,53 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
             target_kind="surface",
             relative=scene.effects["symmetry"] == "isotropic",
         )
-        for c in cells
-    ]
-    results = [job.run(tracer) for job in jobs]
-    seconds = sum(r.seconds for r in results)  # the batches' own time: not numba's first compilation
-    traced = rays * len(cells)
-    errors = [job._errors(r.moments) for job, r in zip(jobs, results, strict=True)]
+        for c in traced
+    }
+    results = {c: job.run(tracer) for c, job in jobs.items()}
+    seconds = sum(r.seconds for r in results.values())  # the batches' own time: not numba's first compilation
+    if images is None:
+        errors = [jobs[c]._errors(results[c].moments) for c in cells]
+        rows = [(results[c].brdf, results[c].stderr, results[c].stderr_surface) for c in cells]
+    else:  # the cells' images traced too: the errors of the table pooled over them
+        table = BRDFTable.empty(incident, outgoing, optics.channels, bounces, "", optics.transmission)
+        for c, r in results.items():
+            table.store(c, r.estimates, r.moments)
+        pool(table, images, pieces.estimator)
+        P = outgoing.projected_solid_angle
+        rows = [(table.brdf[c], table.stderr[c], table.stderr_surface[c]) for c in cells]
+        errors = [target_errors([row], P, "surface") for row in rows]
+    began = time.perf_counter()  # a unit's own cost, apart from its rays: a unit of a few rays
+    small = CellJob(incident, outgoing.cells(cells[0]), cells[0], 64, bounces, stream_of(rng), margin, optics)
+    small = small.run(tracer).estimates
+    unit = time.perf_counter() - began
+    total = rays * len(traced)
     return {
-        "rays": traced,
+        "rays": total,
+        "rays_per_cell": rays,
         "seconds": seconds,
-        "rays_per_second": traced / seconds,
-        "segments_per_ray": sum(r.segments for r in results) / traced,
+        "rays_per_second": total / seconds,
+        "segments_per_ray": sum(r.segments for r in results.values()) / total,
         "setup_seconds": setup,
         "cells": cells,
-        "surface_error": [total for total, _ in errors] if pieces.estimable else None,
-        "surface_floor": [floor for _, floor in errors] if pieces.estimable else None,
+        "traced_cells": len(traced),
+        "pooled": images is not None,
+        "unit_seconds": unit,
+        "surface_error": [e for e, _ in errors] if pieces.estimable else None,
+        "surface_floor": [f for _, f in errors] if pieces.estimable else None,
+        "bin_parts": _bin_parts(rows, outgoing.projected_solid_angle) if pieces.estimable else None,
     }
+
+
+def _bin_parts(rows, P: np.ndarray) -> list[list[float]]:
+    """Per lobe bin of the calibration cells: the relative surface part and the relative Monte Carlo part.
+
+    ``rows``: (value, mc, surface) ``(n_out, C)`` per cell; returns ``[a, m]``,
+    two lists over the bins holding 90% of each cell's energy.
+    """
+    a, m = [], []
+    for value, mc, surface in rows:
+        lobe = lobe_bins(value[None], P)[0] & (value > 0)
+        part = np.sqrt(np.maximum(surface**2 - mc**2, 0.0))
+        a += (part[lobe] / value[lobe]).tolist()
+        m += (mc[lobe] / value[lobe]).tolist()
+    return [a, m]

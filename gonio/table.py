@@ -156,6 +156,19 @@ class BRDFTable:
             btdf_stderr_surface=per_bin() if transmission else None,
         )
 
+    def store(self, i: int, e, m) -> None:
+        """Incident cell ``i`` from its :class:`gonio.estimate.Estimates` ``e`` and the Moments ``m`` they came from."""
+        self.brdf[i], self.stderr[i], self.stderr_surface[i] = e.brdf, e.stderr, e.stderr_surface
+        if e.btdf is not None:
+            self.btdf[i], self.btdf_stderr[i] = e.btdf, e.btdf_stderr
+            self.btdf_stderr_surface[i] = e.btdf_stderr_surface
+        for term in self.energy:
+            self.energy[term][i] = e.energy[term]
+            self.energy_stderr_surface[term][i] = e.energy_stderr_surface[term]
+        self.batches[:, i], self.batch_rays[:, i] = e.batches, e.batch_rays
+        self.stats["rays"][i], self.stats["segments"][i] = m.rays, m.segments
+        self.stats["seconds"][i], self.stats["done"][i] = m.seconds, True
+
     # -- tables of other tools --------------------------------------------------
 
     @classmethod

@@ -13,7 +13,7 @@ primary rays, measured in the same run, turns seconds into ray equivalents.
 
     python scripts/honest_cost.py [--budgets 4x100000,8x200000,8x400000,16x800000]
 
-Writes outputs/studies/honest_cost.md and .json.
+Writes outputs/studies/honest_cost.md and .csv.
 
 With ``--preset heightfields/brushed_aluminium.toml`` (no truth to compare
 with): the preset's full table, traced once on ``--realisations`` surfaces,
@@ -34,6 +34,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _study import OUT, markdown_table, publish
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
@@ -44,7 +45,6 @@ from gonio.mesh import build_tile
 from gonio.rays import primary_rays
 from gonio.threads import resolve_threads
 
-OUT = Path(__file__).resolve().parent.parent / "outputs" / "studies"
 TARGETS = (0.05, 0.02, 0.01)
 
 
@@ -139,27 +139,27 @@ def main() -> None:
             row[f"{name}_chi2_per_dof"] = round(float(np.nansum(c.chi2[cells]) / np.sum(c.dof[cells])), 3)
         rows.append(row)
         print(row, flush=True)
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "honest_cost.json").write_text(json.dumps(rows, indent=2))
+    columns = {
+        "realisations x rays per cell": lambda r: f"{r['realisations']} x {r['rays_per_cell']:,}",
+        "seconds": lambda r: r["seconds"],
+        "raw-embreex M ray equivalents": lambda r: r["raw_ray_equivalents_M"],
+        "pooled: worst L2": lambda r: f"{r['pooled_worst_l2']:.2%}",
+        "median": lambda r: f"{r['pooled_median_l2']:.2%}",
+        "chi2/dof": lambda r: r["pooled_chi2_per_dof"],
+        "unpooled: worst L2": lambda r: f"{r['unpooled_worst_l2']:.2%}",
+        "median ": lambda r: f"{r['unpooled_median_l2']:.2%}",
+        "chi2/dof ": lambda r: r["unpooled_chi2_per_dof"],
+    }
     lines = [
         "# What an honest error costs: the full 64 x 1024 table",
         "",
         f"Gaussian alpha {args.alpha}, 256^2, 8 samples per correlation length, single scattering; worst and median "
         "relative L2 against Beckmann-Smith over the incident cells with theta_i <= 60 deg; chi2/dof in units of the "
-        "stated surface error. Pooled over the material's 8 symmetries (the default) and each bin alone, same rays. "
-        "`scripts/honest_cost.py` on 2 cores.",
+        "stated surface error. Pooled over the material's 8 symmetries (the default) and each bin alone, same rays, "
+        "on 2 cores.",
         "",
-        "| realisations x rays per cell | seconds | raw-embreex M ray equivalents | pooled: worst L2 | median "
-        "| chi2/dof "
-        "| unpooled: worst L2 | median | chi2/dof |",
-        "|---|---|---|---|---|---|---|---|---|",
+        markdown_table(rows, columns),
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['realisations']} x {r['rays_per_cell']:,} | {r['seconds']} | {r['raw_ray_equivalents_M']} "
-            f"| {r['pooled_worst_l2']:.2%} | {r['pooled_median_l2']:.2%} | {r['pooled_chi2_per_dof']} "
-            f"| {r['unpooled_worst_l2']:.2%} | {r['unpooled_median_l2']:.2%} | {r['unpooled_chi2_per_dof']} |"
-        )
     lines.append("")
     for target in TARGETS:
         for name in ("pooled", "unpooled"):
@@ -174,7 +174,7 @@ def main() -> None:
                     else "not reached by these budgets"
                 )
             )
-    (OUT / "honest_cost.md").write_text("\n".join(lines) + "\n")
+    publish("honest_cost", rows, lines)
     print("\n".join(lines))
 
 

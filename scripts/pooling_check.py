@@ -17,21 +17,18 @@ pooled and unpooled tables of one surface differ, in units of their errors
 
     python scripts/pooling_check.py [--surfaces 8] [--rays 100000] [--realisations 1]
 
-Writes outputs/studies/pooling_check.md and .json.
+Writes outputs/studies/pooling_check.md and .csv.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import numpy as np
+from _study import markdown_table, publish
 
 import gonio
-
-OUT = Path(__file__).resolve().parent.parent / "outputs" / "studies"
 
 
 def scene(alpha: float, seed: int, rays: int, realisations: int, theta: list[float]) -> gonio.Scene:
@@ -83,38 +80,38 @@ def main() -> None:
                 stated = (s[:, bins] ** 2).mean()
                 row[f"{name}_spread_over_stated"] = round(float(np.sqrt(spread / stated)), 3)
                 row[f"{name}_relative_error"] = round(float(np.sqrt(stated) / mean[bins].mean()), 4)
-            z = [
-                (t.brdf[i, bins, 0] - t.unpooled["brdf"][i, bins, 0]) / t.unpooled["stderr_surface"][i, bins, 0]
-                for t in tables
-            ]
+            z = []
+            for t in tables:
+                s_u = t.unpooled["stderr_surface"][i, bins, 0]
+                d = (t.brdf[i, bins, 0] - t.unpooled["brdf"][i, bins, 0])[s_u > 0]
+                z.append(d / s_u[s_u > 0])
+            z = np.concatenate(z)
             row["pooled_minus_unpooled_rms_z"] = round(float(np.sqrt(np.mean(np.square(z)))), 3)
             row["bins"] = int(bins.sum())
             row["seconds_per_table"] = round(seconds, 1)
             rows.append(row)
             print(row, flush=True)
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "pooling_check.json").write_text(json.dumps(rows, indent=2))
-    lines = [
+    columns = {
+        "alpha": lambda r: r["alpha"],
+        "theta_i": lambda r: r["theta_i_deg"],
+        "pooled: spread / stated": lambda r: r["pooled_spread_over_stated"],
+        "pooled: relative error": lambda r: f"{r['pooled_relative_error']:.2%}",
+        "unpooled: spread / stated": lambda r: r["unpooled_spread_over_stated"],
+        "unpooled: relative error": lambda r: f"{r['unpooled_relative_error']:.2%}",
+        "rms (pooled - unpooled) / unpooled error": lambda r: r["pooled_minus_unpooled_rms_z"],
+        "bins": lambda r: r["bins"],
+    }
+    summary = [
         "# Pooled error bars against independent surfaces",
         "",
         f"{args.surfaces} independent surfaces per alpha, {args.rays:,} rays per cell, "
         f"{args.realisations} realisation(s); spread of f_ij between surfaces over the stated surface error "
-        "(lobe bins, 90% of the energy), pooled over the material's symmetries and each bin alone. "
-        "`scripts/pooling_check.py`.",
+        "(lobe bins, 90% of the energy), pooled over the material's symmetries and each bin alone.",
         "",
-        "| alpha | theta_i | pooled: spread / stated | pooled: relative error | unpooled: spread / stated "
-        "| unpooled: relative error | rms (pooled - unpooled) / unpooled error | bins |",
-        "|---|---|---|---|---|---|---|---|",
+        markdown_table(rows, columns),
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['alpha']} | {r['theta_i_deg']} | {r['pooled_spread_over_stated']} "
-            f"| {r['pooled_relative_error']:.2%} "
-            f"| {r['unpooled_spread_over_stated']} | {r['unpooled_relative_error']:.2%} "
-            f"| {r['pooled_minus_unpooled_rms_z']} | {r['bins']} |"
-        )
-    (OUT / "pooling_check.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    publish("pooling_check", rows, summary)
+    print("\n".join(summary))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,5 @@
 """The command line: the README's main command, info, lookup, and bad input."""
 
-import importlib
 import json
 import subprocess
 import sys
@@ -77,13 +76,12 @@ def test_existing_output_is_refused_without_overwrite(in_tmp, capsys):
 
 def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
     """Kill after some cells, resume: identical to an uninterrupted run with the same seed."""
-    sim = importlib.import_module("gonio.run")
 
     scene = small_scene(in_tmp / "s.toml", rays=3000)
     assert main(["simulate", str(scene), "-o", "full.h5", "--quiet"]) == 0
     full = BRDFTable.load(in_tmp / "full.h5")
 
-    real_store, stored = sim._store, []
+    real_store, stored = BRDFTable.store, []
 
     def store_then_interrupt(table, cell, estimates, moments):
         real_store(table, cell, estimates, moments)
@@ -91,7 +89,7 @@ def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
         if len(stored) == 4:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(sim, "_store", store_then_interrupt)
+    monkeypatch.setattr(BRDFTable, "store", store_then_interrupt)
     code = main(["simulate", str(scene), "-o", "part.h5", "--quiet", "--threads", "1"])
     assert code == 130
     assert "--resume" in capsys.readouterr().err
@@ -99,7 +97,7 @@ def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
     partial = BRDFTable.load(in_tmp / "part.h5.partial")
     assert 1 <= partial.stats["done"].sum() < 9
     assert not partial.complete
-    monkeypatch.setattr(sim, "_store", real_store)
+    monkeypatch.setattr(BRDFTable, "store", real_store)
 
     err = one_line_error(capsys, main(["simulate", str(scene), "-o", "part.h5", "--quiet"]))
     assert "--resume" in err  # a partial run is never silently thrown away
@@ -115,9 +113,8 @@ def test_interrupted_run_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
 
 def test_resume_refuses_a_different_scene(in_tmp, capsys, monkeypatch):
     scene = small_scene(in_tmp / "s.toml", rays=500)
-    sim = importlib.import_module("gonio.run")
     with monkeypatch.context() as patch:
-        patch.setattr(sim, "_store", lambda *cell: (_ for _ in ()).throw(KeyboardInterrupt))
+        patch.setattr(BRDFTable, "store", lambda *cell: (_ for _ in ()).throw(KeyboardInterrupt))
         assert main(["simulate", str(scene), "-o", "p.h5", "--quiet"]) == 130
     capsys.readouterr()
     err = one_line_error(capsys, main(["simulate", str(scene), "-o", "p.h5", "--quiet", "--resume", "--seed", "9"]))

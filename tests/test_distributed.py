@@ -1,6 +1,5 @@
 """Incident cells as Dask tasks (a local cluster), sweeps, and tables that do not depend on the executor."""
 
-import importlib
 
 import numpy as np
 import pytest
@@ -142,7 +141,6 @@ def test_a_running_scheduler_by_address_gives_the_threads_table(threads_table):
 
 
 def test_an_interrupted_sweep_keeps_finished_tables_and_resumes(in_tmp, capsys, monkeypatch):
-    sim = importlib.import_module("gonio.run")
     (in_tmp / "s.toml").write_text(
         '[surface]\ngenerator = "gaussian"\nresolution = 32\ncorrelation_length = 0.25\n'
         "[incident]\nresolution = 2\n[receiver]\nresolution = 4\n[simulation]\nrays_per_cell = 1000\nthreads = 1\n"
@@ -151,7 +149,7 @@ def test_an_interrupted_sweep_keeps_finished_tables_and_resumes(in_tmp, capsys, 
     (in_tmp / "cut").mkdir()
     vary = ["--vary", "surface.alpha=0.2,0.5"]  # not quiet: the summary is read
     assert main(["sweep", "s.toml", "-o", "full", *vary]) == 0
-    real_store, stored = sim._store, []
+    real_store, stored = BRDFTable.store, []
 
     def store_then_interrupt(table, cell, estimates, moments):
         real_store(table, cell, estimates, moments)
@@ -159,12 +157,12 @@ def test_an_interrupted_sweep_keeps_finished_tables_and_resumes(in_tmp, capsys, 
         if len(stored) == 6:  # the first point's 4 cells and 2 of the second's
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(sim, "_store", store_then_interrupt)
+    monkeypatch.setattr(BRDFTable, "store", store_then_interrupt)
     assert main(["sweep", "s.toml", "-o", "cut", *vary]) == 130
     names = ["s_surface.alpha=0.2.h5", "s_surface.alpha=0.5.h5"]
     assert (in_tmp / "cut" / names[0]).exists()  # finished as soon as its last cell was in
     assert (in_tmp / "cut" / (names[1] + ".partial")).exists()
-    monkeypatch.setattr(sim, "_store", real_store)
+    monkeypatch.setattr(BRDFTable, "store", real_store)
     capsys.readouterr()
     assert main(["sweep", "s.toml", "-o", "cut", *vary, "--resume"]) == 0
     assert "1 finished before" in capsys.readouterr().out

@@ -90,7 +90,7 @@ def _done(partial) -> int:
 
 def test_lookup_in_a_cell_an_interrupted_run_has_not_reached_says_so(in_tmp, capsys, monkeypatch):
     scene = small_scene(in_tmp / "s.toml")
-    real_store, stored = gonio.run._store, []
+    real_store, stored = BRDFTable.store, []
 
     def store_then_interrupt(table, cell, estimates, moments):
         real_store(table, cell, estimates, moments)
@@ -98,7 +98,7 @@ def test_lookup_in_a_cell_an_interrupted_run_has_not_reached_says_so(in_tmp, cap
         if len(stored) == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(gonio.run, "_store", store_then_interrupt)
+    monkeypatch.setattr(BRDFTable, "store", store_then_interrupt)
     assert main(["simulate", str(scene), "-o", "p.h5", "--quiet", "--threads", "1"]) == 130
     capsys.readouterr()
     table = BRDFTable.load(in_tmp / "p.h5.partial")

@@ -157,3 +157,21 @@ def test_a_pooled_table_keeps_both_through_its_file(tmp_path, in_tmp):
     np.testing.assert_array_equal(gonio.BRDFTable.load(again).unpooled["brdf"], alone)
     wi, wo = spherical(0.4, 0.3), spherical(0.5, 3.0)
     assert np.isfinite(back.eval(wi, wo)).all()
+
+
+def test_the_calibration_measures_the_pooled_error():
+    """The plan's calibration traces the images of its cells: its errors are the pooled table's, below each pair's own."""
+    from gonio.simulate import calibrate
+
+    raw = {
+        "surface": GAUSSIAN | {"realisations": 4},
+        "incident": {"resolution": 4},
+        "receiver": {"resolution": 8},
+        "simulation": {"rays_per_cell": 4000, "target_error": 0.02, "target_error_kind": "surface"},
+    }
+    pooled = calibrate(gonio.Scene.from_dict(raw), rays=4000)
+    alone = calibrate(gonio.Scene.from_dict(raw | {"effects": {"pool": "none"}}), rays=4000)
+    assert pooled["pooled"]
+    assert not alone["pooled"]
+    assert pooled["traced_cells"] > len(pooled["cells"])  # the images of the calibration cells
+    assert np.all(np.array(pooled["surface_floor"]) < np.array(alone["surface_floor"]))
