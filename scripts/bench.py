@@ -37,10 +37,13 @@
 4. With ``--against COMMIT``: this checkout against an earlier commit on one
    scene, in fresh processes taken in turn (``scripts/bench_against.py``),
    and this checkout's segments/s over raw embreex rays/s in the same runs.
+5. With ``--honest``: what an honest error costs (``scripts/honest_cost.py``):
+   seconds and raw-embreex-ray equivalents for a full 64 x 1024 table within
+   5%, 2% and 1% of Beckmann-Smith, pooled and not.
 
     python scripts/bench.py [--resolution 512] [--incident 8] [--rays 100000] [--threads 0]
                             [--sizes 128,256,512,1024,2048] [--ray-counts 10000,30000,100000,300000]
-                            [--against eb6c222]
+                            [--against eb6c222] [--honest]
 
 Writes outputs/bench.md (the tables) and outputs/bench.json.
 """
@@ -332,6 +335,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="128,256,512,1024,2048", help="heightfield sides for section 3")
     ap.add_argument("--ray-counts", default="10000,30000,100000,300000", help="rays per cell for section 2")
     ap.add_argument("--against", help="an earlier commit to time this checkout against (section 4)")
+    ap.add_argument("--honest", action="store_true", help="add what an honest error costs (section 5)")
     ap.add_argument("--one-size", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     threads = resolve_threads(args.threads)
@@ -352,10 +356,14 @@ def main() -> None:
     if before and after:
         report["steal"] = (after[1] - before[1]) / max(after[0] - before[0], 1)
     text = markdown(report)
-    if args.against:
-        script = Path(__file__).with_name("bench_against.py")
-        done = subprocess.run([sys.executable, str(script), "--commit", args.against], capture_output=True, text=True)
-        text += "\n## Against " + args.against + "\n\n" + (done.stdout or done.stderr).strip() + "\n"
+    for wanted, script, extra, title in (
+        (args.against, "bench_against.py", ["--commit", str(args.against)], f"Against {args.against}"),
+        (args.honest, "honest_cost.py", [], "What an honest error costs"),
+    ):
+        if wanted:
+            path = Path(__file__).with_name(script)
+            done = subprocess.run([sys.executable, str(path), *extra], capture_output=True, text=True)
+            text += f"\n## {title}\n\n" + (done.stdout or done.stderr).strip() + "\n"
     print(text)
     OUT.mkdir(exist_ok=True)
     (OUT / "bench.md").write_text(text)
