@@ -208,6 +208,24 @@ class Images:
             a[e], b[e] = (po, pi) if self.swap[e] else (pi, po)  # broadcast to (n_in, n_out)
         return a, b
 
+    def image(self, values: np.ndarray, e: int, axis: int = 0) -> np.ndarray:
+        """``values`` at element e's image of every pair: ``out[..., i, j, ...] = values[..., a, b, ...]``.
+
+        ``axis``: where the incident axis is (the outgoing one follows it).
+        Two takes along one axis each, not a gather of every pair.
+        """
+        pi, po = self.incident[e], self.outgoing[e]
+        if self.swap[e]:
+            return values.take(po, axis=axis).take(pi, axis=axis + 1).swapaxes(axis, axis + 1)
+        return values.take(pi, axis=axis).take(po, axis=axis + 1)
+
+    def rays(self, n: np.ndarray, e: int) -> np.ndarray:
+        """``n (..., n_in)`` of the incident cell of element e's image of every pair: ``(..., n_in, n_out)``."""
+        n_in, n_out = self.incident.shape[1], self.outgoing.shape[1]
+        if self.swap[e]:
+            return np.broadcast_to(n.take(self.outgoing[e], axis=-1)[..., None, :], (*n.shape[:-1], n_in, n_out))
+        return np.broadcast_to(n.take(self.incident[e], axis=-1)[..., :, None], (*n.shape[:-1], n_in, n_out))
+
     def count(self, done: np.ndarray) -> np.ndarray:
         """Distinct images of each pair among the done incident cells. ``(n_in,) bool -> (n_in, n_out) int``"""
         a, b = self.pairs()
@@ -229,7 +247,8 @@ def pool(table, images: Images, estimator: str = "pieces") -> None:
     done = table.stats["done"].astype(bool)
     n = np.where(done, table.stats["rays"].astype(float), 0.0)  # rays of each incident cell
     a, b = images.pairs()
-    total = sum(n[a[e]] for e in range(images.size))
+    E = range(images.size)
+    total = sum(images.rays(n, e) for e in E)
     inverse = (1.0 / np.where(total > 0, total, 1.0))[..., None]
     kept = {"brdf": table.brdf, "stderr": table.stderr, "stderr_surface": table.stderr_surface}
     if table.btdf is not None:
@@ -237,21 +256,26 @@ def pool(table, images: Images, estimator: str = "pieces") -> None:
     table.unpooled = {k: v.copy() for k, v in kept.items() if v is not None}
 
     def mean(values):  # (n_in, n_out, C): the ray-weighted mean of the images
-        return sum(n[a[e]][..., None] * values[a[e], b[e]] for e in range(images.size)) * inverse
+        return sum(images.rays(n, e)[..., None] * images.image(values, e) for e in E) * inverse
+
+    order = np.argsort(a * b.shape[2] + b, axis=0)  # the images of each pair, equal ones next to each other
+    a_sorted, b_sorted = np.take_along_axis(a, order, 0), np.take_along_axis(b, order, 0)
 
     def mc(values):  # its Monte Carlo error: an image that repeats is one estimate counted m times
-        flat = a * b.shape[2] + b
-        scaled = [n[a[e]][..., None] * values[a[e], b[e]] for e in range(images.size)]
-        s2 = np.zeros_like(values)
+        s2, run = np.zeros_like(values), np.zeros_like(values)
         for e in range(images.size):
-            for f in range(images.size):
-                s2 += np.where((flat[f] == flat[e])[..., None], scaled[e] * scaled[f], 0.0)
-        return np.sqrt(s2) * inverse
+            x = n[a_sorted[e]][..., None] * values[a_sorted[e], b_sorted[e]]
+            if e > 0:  # a new image closes the run of the one before: (m n sigma)^2
+                new = ((a_sorted[e] != a_sorted[e - 1]) | (b_sorted[e] != b_sorted[e - 1]))[..., None]
+                s2 += np.where(new, run * run, 0.0)
+                run = np.where(new, 0.0, run)
+            run += x
+        return np.sqrt(s2 + run * run) * inverse
 
     def grouped():  # each group's pooled sums: S (G, n_in, n_out, C) of f times rays, N (G, n_in, n_out)
         rays = np.where(done[None], table.batch_rays, 0.0)  # (G, n_in)
-        S = sum(rays[:, a[e], None] * table.batches[:, a[e], b[e]] for e in range(images.size))
-        return S, sum(rays[:, a[e]] for e in range(images.size))
+        S = sum(images.rays(rays, e)[..., None] * images.image(table.batches, e, axis=1) for e in E)
+        return S, sum(images.rays(rays, e) for e in E)
 
     brdf, stderr = mean(table.brdf), mc(table.stderr)
     grouped_sums = grouped() if table.batches is not None and table.batch_rays is not None else None
