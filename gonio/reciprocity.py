@@ -56,15 +56,17 @@ def reciprocity(table, min_rays: int = 20) -> Reciprocity:
 
     The chi-square uses the pairs of bins that at least ``min_rays`` rays
     reached on both sides (``f_ij P_j x rays_i``), where the error bars
-    are close to Gaussian.
+    are close to Gaussian. A table pooled over the material's symmetries
+    (:mod:`gonio.pooling`) is tested on each cell pair's own estimates
+    (``unpooled``): pooled over reciprocity, f_ij = f_ji by construction.
     """
     if not table.incident.same_as(table.outgoing) or isinstance(table.incident, Directions):
         raise GonioError("reciprocity needs the same partition on the incident and outgoing side")
-    f, s = table.brdf, table.stderr
+    f, s = (table.unpooled["brdf"], table.unpooled["stderr"]) if table.unpooled else (table.brdf, table.stderr)
     ft, st = f.transpose(1, 0, 2), s.transpose(1, 0, 2)
     upper = np.triu(np.ones(f.shape[:2], bool), k=1)[..., None]
     var = s**2 + st**2
-    reached = table.rays_per_bin()
+    reached = f * table.P_out[:, :, None] * table.stats["rays"][:, None, None]
     use = upper & (var > 0) & (reached >= min_rays) & (reached.transpose(1, 0, 2) >= min_rays)
     test = chi_square((f - ft)[use] / np.sqrt(var[use]))
     return Reciprocity(

@@ -1,6 +1,5 @@
 """Incident cells as Dask tasks (a local cluster), sweeps, and tables that do not depend on the executor."""
 
-
 import numpy as np
 import pytest
 

@@ -106,6 +106,10 @@ def test_reciprocity_pools_both_sides_when_they_have_the_same_cells():
     assert "reciprocity" in table.pooling["symmetries"]
     assert table.pooling["elements"] == 16
     np.testing.assert_allclose(table.brdf, table.brdf.transpose(1, 0, 2), rtol=1e-12, atol=1e-15)
+    check = table.reciprocity_error()  # of the traced pairs themselves, not of their reciprocal mean
+    assert check.dof > 20
+    assert check.relative > 0
+    assert 0.5 < check.chi2 / check.dof < 1.6
     assert "reciprocity" not in table_of(incident=4, receiver=8, rays=500).pooling["symmetries"]
 
 
