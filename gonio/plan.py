@@ -275,7 +275,7 @@ class Plan:
 
 def _unpooled(scene: Scene) -> str:
     """Why a scene's bins are not pooled over images (:mod:`gonio.pooling`)."""
-    schemes = {scene.incident["scheme"], scene.receiver["scheme"]} - set(POOLED_SCHEMES)
+    schemes = {scene.incident["scheme"], scene.receiver["scheme"]} - {*POOLED_SCHEMES, "directions"}
     if scene.effects["pool"] == "none":
         return "off (pool = 'none'): each bin from its own cell pair"
     if scene.surface["generator"] in ("image", "file"):

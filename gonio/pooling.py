@@ -9,9 +9,10 @@ that carry their profiles onto translates of themselves; and every passive
 surface obeys Helmholtz reciprocity, f(wi, wo) = f(wo, wi). A symmetry g of
 the material gives f(g wi, g wo) = f(wi, wo), so where g carries cells onto
 cells (the 8 maps of the Shirley-Chiu square; turns by whole cells and mirrors
-of the uniform and Klems rings; (i, j) -> (j, i) when both sides have the same
-cells), the table entry of every image (g i, g j) estimates the same f_ij, and
-their ray-weighted mean estimates it better:
+of the uniform and Klems rings; collimated directions onto directions;
+(i, j) -> (j, i) when both sides have the same cells), the table entry of
+every image (g i, g j) estimates the same f_ij, and their ray-weighted mean
+estimates it better:
 
     f_ij = sum_g S[g i, g j] / sum_g n[g i]
 
@@ -59,7 +60,7 @@ D4 = {
 }
 _AXIS_MIRRORS = {0: ("mirror_y",), 90: ("mirror_x",), 45: ("mirror_diagonal",), 135: ("mirror_antidiagonal",)}
 RECIPROCITY = "reciprocity"
-POOLED_SCHEMES = ("shirley-chiu", "uniform", "klems")
+POOLED_SCHEMES = ("shirley-chiu", "uniform", "klems")  # cells with extent (incident directions apart)
 
 
 def process_symmetries(surface: Mapping) -> tuple[str, ...]:
@@ -123,11 +124,20 @@ def cell_map(partition: Partition, matrix, k: int = 3) -> np.ndarray | None:
 
     Checked, not assumed: ``k x k`` interior points of every cell
     (:meth:`gonio.binning.Partition.at`) must all land in one cell, and the
-    map of cells must be one to one. ``(n,) int``.
+    map of cells must be one to one; incident directions must map onto
+    incident directions (directions at phi = 0 onto themselves by y -> -y).
+    ``(n,) int``.
     """
+    m = np.asarray(matrix, float)
+    if partition.scheme == "directions":  # collimated incidence: each direction onto one of the others
+        w = partition.centers
+        image = np.concatenate([w[:, :2] @ m.T, w[:, 2:]], axis=1)
+        perm = partition.cell_of(image)
+        if not np.allclose(w[perm], image, atol=1e-9) or len(np.unique(perm)) != partition.n:
+            return None
+        return perm.astype(np.int64)
     if partition.scheme not in POOLED_SCHEMES:
         return None
-    m = np.asarray(matrix, float)
     t = (np.arange(k) + 0.5) / k * 0.8 + 0.1  # away from the edges
     uv = np.stack(np.meshgrid(t, t, indexing="ij"), -1).reshape(-1, 2)
     cells = np.repeat(np.arange(partition.n), len(uv))

@@ -48,6 +48,27 @@ def test_a_map_that_splits_cells_is_refused():
     assert pooling.cell_map(make_partition("uniform", [3, 6]), pooling.D4["mirror_diagonal"]) is None
 
 
+def test_collimated_directions_map_onto_directions():
+    from gonio.binning import Directions
+
+    in_plane = Directions.from_degrees([[0.0, 0.0], [30.0, 0.0], [60.0, 0.0]])
+    np.testing.assert_array_equal(pooling.cell_map(in_plane, pooling.D4["mirror_y"]), [0, 1, 2])
+    assert pooling.cell_map(in_plane, pooling.D4["mirror_x"]) is None  # (30, 180) is not among them
+    pair = Directions.from_degrees([[30.0, 0.0], [30.0, 90.0]])
+    np.testing.assert_array_equal(pooling.cell_map(pair, pooling.D4["mirror_diagonal"]), [1, 0])
+    table = run(
+        {
+            "surface": GAUSSIAN,
+            "incident": {"scheme": "directions", "directions": [[0.0, 0.0], [40.0, 0.0]]},
+            "receiver": {"resolution": 8},
+            "simulation": {"rays_per_cell": 4000},
+        }
+    )
+    assert table.pooling["symmetries"] == ["identity", "mirror_y"]
+    po = pooling.cell_map(table.outgoing, pooling.D4["mirror_y"])
+    np.testing.assert_allclose(table.brdf[:, po], table.brdf, rtol=1e-12, atol=1e-15)  # the lobe's mirror halves
+
+
 def test_the_process_decides_the_symmetries():
     iso = pooling.process_symmetries(GAUSSIAN)
     assert set(iso) == set(pooling.D4)

@@ -104,7 +104,7 @@ def test_realisations_give_the_mean_of_their_surfaces():
     assert [u.rays for u in units] == [10_000] * 6
     for i in range(2):
         mean = np.mean([u.brdf for u in units if u.cell == i], axis=0)
-        np.testing.assert_allclose(table.brdf[i], mean, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(table.unpooled["brdf"][i], mean, rtol=1e-12, atol=1e-14)  # before pooling
     heights = [scene.heightfield(k).height for k in range(3)]
     assert not np.array_equal(heights[0], heights[1])
     assert not np.array_equal(heights[1], heights[2])
