@@ -236,9 +236,12 @@ class Images:
             return np.broadcast_to(n.take(self.outgoing[e], axis=-1)[..., None, :], (*n.shape[:-1], n_in, n_out))
         return np.broadcast_to(n.take(self.incident[e], axis=-1)[..., :, None], (*n.shape[:-1], n_in, n_out))
 
-    def count(self, done: np.ndarray) -> np.ndarray:
-        """Distinct images of each pair among the done incident cells. ``(n_in,) bool -> (n_in, n_out) int``"""
-        a, b = self.pairs()
+    def count(self, done: np.ndarray, pairs=None) -> np.ndarray:
+        """Distinct images of each pair among the done incident cells. ``(n_in,) bool -> (n_in, n_out) int``
+
+        ``pairs``: :meth:`pairs`, if already at hand.
+        """
+        a, b = self.pairs() if pairs is None else pairs
         flat = np.where(done[a], a * b.shape[2] + b, -1)
         flat.sort(axis=0)
         distinct = (flat >= 0) & np.concatenate([np.ones((1, *flat.shape[1:]), bool), flat[1:] != flat[:-1]])
@@ -319,7 +322,7 @@ def pool(table, images: Images, estimator: str = "pieces") -> None:
     spatial = images.incident[~images.swap]
     distinct = np.array([len(set(spatial[done[spatial[:, i]], i])) for i in range(len(done))])
     table.pooling = {"symmetries": list(images.names), "elements": images.size, "incident_images": distinct.tolist()}
-    table.images = images.count(done)
+    table.images = images.count(done, (a, b))
 
 
 def _ratio_error(S: np.ndarray, N: np.ndarray) -> np.ndarray:
