@@ -222,6 +222,8 @@ def _layout(f: h5py.File, table: BRDFTable, per_cell: dict, moments) -> None:
     f.attrs["surface_error"] = json.dumps(table.surface_error)
     if table.pooling:
         f.attrs["pooling"] = json.dumps(table.pooling)
+    if table.target_split:
+        f.attrs["target_split"] = json.dumps(table.target_split)
     # Every dataset contiguous and written in full now: later writes change no metadata.
     for name, values in per_cell.items():
         f.create_dataset(name, data=np.zeros_like(values))

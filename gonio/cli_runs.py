@@ -20,11 +20,12 @@ import numpy as np
 from .checkpoint import partial_path
 from .errors import GonioError, Interrupted
 from .files import beside, write_atomically
+from .output import written_for
 from .plan import make_plan
-from .run import realisation_seconds, simulate, simulate_many, written_for
+from .run import realisation_seconds, simulate, simulate_many, work_out
 from .scene import Scene
 from .simulate import BATCH, calibrate
-from .summary import json_text, print_run, table_info
+from .summary import json_text, print_run, split_line, table_info
 from .table import BRDFTable, cells_done
 from .threads import resolve_threads
 
@@ -39,14 +40,24 @@ def exit_code(err: KeyboardInterrupt) -> int:
 def plan(args) -> int:
     scene = Scene.default() if args.scene is None else Scene.from_toml(args.scene)
     scene = scene.replace(rays_per_cell=args.rays, threads=args.threads)
-    plan = make_plan(scene, BATCH)
-    if not args.no_calibrate:
+    split = None
+    if scene.surface.get("realisations") != "auto":
+        plan = make_plan(scene, BATCH)
+    elif args.no_calibrate:  # one surface until the run works the number out
+        plan = make_plan(scene.resolved(1, scene.simulation["rays_per_cell"]), BATCH)
+        plan.advice = ["realisations 'auto': worked out by a calibration at the start of the run"]
+    else:
+        split, calibration = work_out(scene)
+        scene = scene.resolved(split["realisations"], split["rays_per_realisation"])
+        plan = make_plan(scene, BATCH).calibrated(calibration)
+        plan.advice = [split_line(split)]
+    if not args.no_calibrate and split is None:
         calibration = calibrate(scene)
         if scene.simulation.get("target_error_kind") == "surface":  # the advice may trade rays for realisations
             calibration["realisation_seconds"] = realisation_seconds(scene)
         plan.calibrated(calibration)
     if args.json:
-        print(json_text(plan.to_dict(), indent=2))
+        print(json_text(plan.to_dict() | ({"target_split": split} if split else {}), indent=2))
         return 0
     print(f"scene: {scene.source}")
     print("\n".join(plan.lines()))

@@ -22,6 +22,21 @@ def integer(lo: int, hi: int | None = None) -> Callable[[Any], int]:
     return check
 
 
+def integer_or(word: str, lo: int, hi: int) -> Callable[[Any], int | str]:
+    """An integer in [lo, hi], or the one string ``word`` (a value the run works out itself)."""
+    count = integer(lo, hi)
+
+    def check(v):
+        if v == word:
+            return v
+        try:
+            return count(v)
+        except ValueError:
+            raise ValueError(f"must be an integer in [{lo}, {hi}] or {word!r}") from None
+
+    return check
+
+
 def real(lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False) -> Callable[[Any], float]:
     def check(v):
         ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)

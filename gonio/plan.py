@@ -186,7 +186,7 @@ class Plan:
         The calibration's two cells tell, per lobe bin, the surface part of
         the error one realisation leaves and the Monte Carlo part at the
         calibration's rays; both are those of the pooled table where the
-        scene pools (:func:`gonio.simulate.calibrate`). :meth:`_split` finds
+        scene pools (:func:`gonio.simulate.calibrate`). :meth:`split` finds
         the cheapest realisations and rays that bring every bin to the
         target. A longer period at the same sampling lowers the surface part
         as more realisations do.
@@ -200,7 +200,8 @@ class Plan:
         floor = a / math.sqrt(N)
         if floor <= target:
             return [f"target {target:.2%} (surface error): reachable; the surface part is about {floor:.2%}"]
-        rays, need = self._split(target)
+        split = self.split(target)
+        rays, need = split["rays_per_realisation"], split["realisations"]
         total = rays * self.incident_cells * need
         factor = need / N
         res = self.surface.get("resolution")
@@ -209,14 +210,15 @@ class Plan:
             f"target {target:.2%} (surface error): more rays cannot reach it; the surface part alone is about "
             f"{floor:.2%} with {N} realisation{'s' if N > 1 else ''}",
             f"  surface.realisations = {need} with rays_per_cell = {rays * need:,} ({rays:,} per realisation, "
-            f"the cheapest split) would (about {self._seconds(total, need):,.0f} s)",
+            f"the cheapest split) would (about {self._seconds(total, need):,.0f} s); "
+            "surface.realisations = 'auto' works it out at the start of the run",
             f"  or a period {grow:.2f} x as long at the same sampling (surface.size x {grow:.2f}"
             + (f", surface.resolution {res} -> {math.ceil(res * grow)}" if isinstance(res, int) else "")
             + f") with {N} realisation{'s' if N > 1 else ''} (about {self._seconds(total, N, factor):,.0f} s)",
         ]
 
-    def _split(self, target: float) -> tuple[int, int]:
-        """The cheapest (rays per cell per realisation, realisations) that bring every lobe bin to ``target``.
+    def split(self, target: float, cap: int | None = None) -> dict:
+        """The cheapest (rays per cell per realisation R, realisations N) that bring every lobe bin to ``target``.
 
         Bin j of the calibration has relative surface part a_j (one
         realisation) and Monte Carlo part m_j at the calibration's rays r;
@@ -230,18 +232,37 @@ class Plan:
         the worst bin's own sum predicted 5.4%). For each R on a grid, N is
         the least that brings that bound to the target; the time
         ``N (setup + units + R x per-ray cost)`` picks R.
+
+        ``cap``: at most this many rays per cell in all (N R); when no split
+        within it reaches the target, the one that comes nearest. Returns
+        ``rays_per_realisation``, ``realisations``, ``expected_error`` (the
+        bound), ``seconds`` and ``reached`` (whether the bound is the target).
         """
         c = self.calibration
         a, m = (np.asarray(v, float) for v in c["bin_parts"])
         a2, m2 = float(np.max(a * a)), float(np.max(m * m))  # the worst of each part, as if in one bin
         r = c.get("rays_per_cell", c["rays"] / max(len(c["cells"]), 1))
         best = None
-        for R in np.unique(np.geomspace(1000, 1e8, 121).astype(np.int64)):
+        grid = np.unique(np.geomspace(1000, 1e8, 121).astype(np.int64))
+        for R in grid if cap is None or cap >= grid[0] else [cap]:
             N = max(1, math.ceil((a2 + m2 * r / R) / target**2))
+            if cap is not None:
+                N = min(N, cap // R, 1 << 16)
+                if N < 1:
+                    break
+            error = math.sqrt((a2 + m2 * r / R) / N)
             cost = self._seconds(N * R * self.incident_cells, N)
-            if best is None or cost < best[0]:
-                best = (cost, int(R), N)
-        return best[1], best[2]
+            key = (error > target * (1 + 1e-9), error if error > target else cost)  # reach it first, then cheapest
+            if best is None or key < best[0]:
+                best = (key, int(R), N, error, cost)
+        _, R, N, error, cost = best
+        return {
+            "rays_per_realisation": R,
+            "realisations": N,
+            "expected_error": error,
+            "seconds": float(cost),
+            "reached": error <= target * (1 + 1e-9),
+        }
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -268,7 +289,7 @@ class Plan:
             s_lo, s_hi = self.seconds
             when = f"{s_lo:,.1f} s" if lo == hi else f"{s_lo:,.1f} to {s_hi:,.1f} s"
             out.append(f"time: about {when} on {self.threads} threads (linear scaling assumed)")
-            out.extend(self.advice)
+        out.extend(self.advice)
         out.extend(f"warning: {w}" for w in self.warnings)
         return out
 

@@ -24,9 +24,7 @@ the order in which units finish.
 from __future__ import annotations
 
 import ctypes
-import fcntl
 import math
-import os
 import signal
 import threading
 import time
@@ -39,18 +37,18 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .checkpoint import TableWriter, partial_path
+from .checkpoint import partial_path
 from .effects import Optics
 from .errors import GonioError, GonioWarning, Interrupted
 from .estimate import Moments
-from .files import check_directory
 from .mesh import build_tile
+from .output import check_output, open_writer
 from .plan import check_memory, make_plan
 from .pooling import images_of, pool
 from .rays import child
 from .realisations import Pieces
 from .scene import FINITE_MARGIN, Scene, ray_cap
-from .simulate import BATCH, Cancelled, CellJob, CellResult
+from .simulate import BATCH, Cancelled, CellJob, CellResult, calibrate
 from .table import BRDFTable
 from .threads import resolve_threads
 from .tracer import Tracer
@@ -97,6 +95,12 @@ class Run:
     """
 
     def __init__(self, scene: Scene, output=None, resume: bool = False, overwrite: bool = False):
+        if resume and output is None:
+            raise GonioError("resume needs the output file of the interrupted run")
+        self.output = None if output is None else Path(output)
+        if self.output is not None:
+            check_output(self.output, scene, resume, overwrite)
+        scene, split = resolved(scene, partial_path(self.output) if resume else None)
         check_memory(scene)
         sim = scene.simulation
         self.scene = scene
@@ -112,12 +116,7 @@ class Run:
             scene.to_toml(),
             self.optics.transmission,
         )
-        table.symmetry = scene.effects["symmetry"]
-        if resume and output is None:
-            raise GonioError("resume needs the output file of the interrupted run")
-        self.output = None if output is None else Path(output)
-        if self.output is not None:
-            _check_output(self.output, scene, resume, overwrite)
+        table.symmetry, table.target_split = scene.effects["symmetry"], split
         bins = self.outgoing.n * len(self.optics.channels) * (2 if self.optics.transmission else 1)
         self.pieces = Pieces.of(scene.surface, self.heightfield, bins)
         self.images = images_of(scene.surface, scene.effects, self.incident, self.outgoing, self.heightfield.periodic)
@@ -148,7 +147,7 @@ class Run:
         if self.output is None:
             return
         template = self.job(0).tally().moments() if self.realisations > 1 else None
-        self.writer = _open_writer(self.output, self.table, self.resume, template)
+        self.writer = open_writer(self.output, self.table, self.resume, template)
         if not self.resume:
             return
         for i in np.flatnonzero(self.writer.done()):
@@ -221,6 +220,44 @@ class Run:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+
+
+def resolved(scene: Scene, resume_from: Path | None = None) -> tuple[Scene, dict]:
+    """``scene`` with ``surface.realisations = "auto"`` worked out, and how (:attr:`BRDFTable.target_split`).
+
+    Any other scene comes back as it is, with {}. The target is the surface
+    error of the worst lobe bin of the (pooled) table. A calibration on one
+    surface (:func:`gonio.simulate.calibrate`, :func:`realisation_seconds`)
+    measures each lobe bin's surface and Monte Carlo parts and what a
+    realisation costs; :meth:`gonio.plan.Plan.split` finds the cheapest
+    realisations N and rays per realisation R that bring every bin to the
+    target, with at most ``max_rays_per_cell`` rays per cell in all. The run
+    is then :meth:`Scene.resolved`: N x R rays per cell, with no unit
+    stopping on its own error. Timings differ between runs, so a resumed run
+    (``resume_from``: its partial file) takes N and R from there.
+    """
+    if scene.surface.get("realisations") != "auto":
+        return scene, {}
+    if resume_from is not None and (kept := BRDFTable.load(resume_from).target_split):
+        return scene.resolved(kept["realisations"], kept["rays_per_realisation"]), kept
+    split, _ = work_out(scene)
+    return scene.resolved(split["realisations"], split["rays_per_realisation"]), split
+
+
+def work_out(scene: Scene) -> tuple[dict, dict]:
+    """The split of :func:`resolved` for an ``"auto"`` scene, freshly calibrated; and the calibration."""
+    sim = scene.simulation
+    probe = scene.resolved(1, sim["rays_per_cell"])  # one surface: what the calibration measures
+    calibration = calibrate(probe)
+    if calibration["bin_parts"] is None:
+        raise GonioError(
+            "surface.realisations = 'auto' measures the surface error on one surface, and it has none: "
+            f"{Pieces.of(probe.surface, probe.heightfield(), 1).describe()}; give a number of realisations"
+        )
+    calibration["realisation_seconds"] = realisation_seconds(probe)
+    split = make_plan(probe, BATCH).calibrated(calibration).split(sim["target_error"], ray_cap(sim))
+    timing = {k: calibration[k] for k in ("rays", "seconds", "rays_per_second", "realisation_seconds")}
+    return {"target": sim["target_error"], **split, "calibration": timing, "scene": scene.to_toml()}, calibration
 
 
 def realisation_seconds(scene: Scene, realisations: int = 4, rays: int = 64) -> float:
@@ -301,9 +338,9 @@ def simulate_many(
         return []
     reuse_freed_memory()
     resumes = resume if isinstance(resume, list) else [resume] * len(scenes)
-    if len(scenes) > 1:
-        check_memory(scenes)  # together; each Run checks its own scene alone
     runs = [Run(*args, overwrite) for args in zip(scenes, outputs, resumes, strict=True)]
+    if len(runs) > 1:
+        check_memory([run.scene for run in runs])  # together; each Run checked its own scene alone
     if scheduler is not None:
         from . import cluster
 
@@ -430,67 +467,3 @@ def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, 
             units.shutdown(wait=False, cancel_futures=True)
             batches.shutdown(wait=False, cancel_futures=True)
             raise
-
-
-def written_for(table: BRDFTable, scene: Scene) -> bool:
-    """Whether ``table`` was simulated from ``scene`` (up to what cannot change results: threads)."""
-    return Scene.from_toml_text(table.scene).physics_key() == scene.physics_key()
-
-
-def _check_output(output: Path, scene: Scene, resume: bool, overwrite: bool) -> None:
-    """Refuse, before anything is traced or written, what would lose or mix up results."""
-    tmp = partial_path(output)
-    for path in (output, tmp):
-        if path.is_dir():
-            raise GonioError(f"output {str(path)!r} is a directory; give a file name (--overwrite never replaces one)")
-    check_directory(output)
-    for name, source in _inputs(scene):
-        if source in (output.resolve(), tmp.resolve()):
-            raise GonioError(f"output {str(output)!r} is the run's {name} {str(source)!r}; choose another name")
-    if _held(tmp):
-        raise GonioError(
-            f"{str(tmp)!r} is being written by another running gonio; wait for it or choose another output"
-        )
-    if output.exists() and not overwrite:
-        raise GonioError(f"output {str(output)!r} exists; pass --overwrite to replace it")
-    if resume:
-        if not tmp.exists():
-            raise GonioError(f"nothing to resume: {str(tmp)!r} does not exist")
-        if not written_for(BRDFTable.load(tmp), scene):
-            raise GonioError(f"{str(tmp)!r} was written for a different scene; resume needs the same scene")
-    elif tmp.exists() and not overwrite:
-        raise GonioError(
-            f"{str(tmp)!r} holds an interrupted run; pass --resume to continue it or --overwrite to start again"
-        )
-
-
-def _inputs(scene: Scene) -> list[tuple[str, Path]]:
-    """The files a run reads: its scene and its surface's file, resolved."""
-    files = []
-    if not scene.source.startswith("<"):
-        files.append(("scene file", Path(scene.source).resolve()))
-    if scene.surface.get("path"):
-        files.append(("surface file", Path(scene.surface["path"]).resolve()))
-    return files
-
-
-def _held(path: Path) -> bool:
-    """Whether another process has ``path`` open to write (HDF5 takes an exclusive lock on it, flock)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
-    return False
-
-
-def _open_writer(output: Path, table: BRDFTable, resume: bool, template: Moments | None) -> TableWriter:
-    try:
-        return TableWriter(output, table, resume=resume, moments=template)
-    except OSError as err:
-        raise GonioError(f"cannot write {str(partial_path(output))!r}: {err}") from None

@@ -32,6 +32,7 @@ from .keys import (
     facet_angle,
     grid_size,
     integer,
+    integer_or,
     ior,
     one_or_pair,
     positive,
@@ -46,6 +47,8 @@ from .lobe import PHI_NODES, RESOLUTION, THETA_NODES, RGLIncident, RGLReceiver
 from .realisations import RANDOM, realisation_seed
 from .rgl_space import LobeDistribution
 
+# independent surfaces, or "auto": as many as a surface-error target needs (gonio.run.resolved)
+REALISATIONS = integer_or("auto", 1, 1 << 16)
 _GRID = {"resolution": (grid_size, 512), "size": (positive_or_pair, 1.0)}
 _MEASURED = {
     "path": (string, None),
@@ -63,7 +66,7 @@ _SURFACE = {
         "rms_height": (real(0.0), None),
         "rotation": (degrees, 0.0),
         "seed": (integer(0), 0),
-        "realisations": (integer(1, 1 << 16), 1),
+        "realisations": (REALISATIONS, 1),
     },
     "brushed": {
         **_GRID,
@@ -74,7 +77,7 @@ _SURFACE = {
         "noise_correlation_length": (positive, None),
         "seed": (integer(0), 0),
         "rotation": (degrees, 0.0),
-        "realisations": (integer(1, 1 << 16), 1),
+        "realisations": (REALISATIONS, 1),
     },
     "v_grooves": {
         "facet_angle": (facet_angle, 45.0),
@@ -97,7 +100,7 @@ _SURFACE = {
         "long_cutoff": (positive, None),
         "short_cutoff": (positive, None),
         "seed": (integer(0), 0),
-        "realisations": (integer(1, 1 << 16), 1),
+        "realisations": (REALISATIONS, 1),
     },
     "image": dict(_MEASURED),
     "file": {**_MEASURED, "dataset": (string, None)},
@@ -274,8 +277,18 @@ def _check_budget(sim: dict) -> None:
 
 
 def _check_realisations(surface: dict, sim: dict) -> None:
-    """Each realisation takes its share of a cell's rays: at least one, and for Sobol rays 16 x a power of 2."""
+    """Each realisation takes its share of a cell's rays: at least one, and for Sobol rays 16 x a power of 2.
+
+    ``"auto"`` realisations are worked out from a surface-error target, which the scene must then have.
+    """
     N = surface.get("realisations", 1)
+    if N == "auto":
+        if "target_error" not in sim or sim.get("target_error_kind") != "surface":
+            raise GonioError(
+                "scene key surface.realisations = 'auto' is worked out from a surface-error target: set "
+                "simulation.target_error and simulation.target_error_kind = 'surface', or give a number"
+            )
+        return
     if N == 1:
         return
     if sim["rays_per_cell"] < N:
@@ -474,6 +487,20 @@ class Scene:
         """A copy with some ``[simulation]`` keys changed (validated)."""
         raw = self.to_dict()
         raw["simulation"].update({k: v for k, v in simulation.items() if v is not None})
+        return Scene.from_dict(raw, source=self.source)
+
+    def resolved(self, realisations: int, rays_per_realisation: int) -> Scene:
+        """The scene of a surface-error target worked out (``realisations = "auto"``, :func:`gonio.run.resolved`).
+
+        ``realisations`` surfaces of ``rays_per_realisation`` rays per incident
+        cell each, and no target: every unit traces its rays, so the run is
+        fixed and this scene alone reproduces its table.
+        """
+        raw = self.to_dict()
+        raw["surface"]["realisations"] = realisations
+        sim = {k: v for k, v in raw["simulation"].items() if k not in ("target_error", "target_error_kind")}
+        sim.pop("max_rays_per_cell", None)
+        raw["simulation"] = sim | {"rays_per_cell": realisations * rays_per_realisation}
         return Scene.from_dict(raw, source=self.source)
 
     def physics_key(self) -> str:

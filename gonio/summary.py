@@ -122,6 +122,8 @@ def print_run(
             f"{per_channel(albedo[i]):>{width}}{extra} {table.energy['trapped'][i, 0]:8.4f} "
             f"{table.energy['unresolved'][i, 0]:10.2e} {rel[i]:8.2%} {_percent(rel_s[i]):>9}"
         )
+    if table.target_split:
+        print(split_line(table.target_split))
     target = scene.simulation.get("target_error")
     if target is not None:
         print(target_line(table, scene))
@@ -144,6 +146,17 @@ def print_run(
         f"largest unresolved fraction {table.energy['unresolved'].max():.1e}"
     )
     print(f"wrote {output}")
+
+
+def split_line(split: dict) -> str:
+    """One line: what ``surface.realisations = "auto"`` worked out (:func:`gonio.run.resolved`), and expected."""
+    N, R = split["realisations"], split["rays_per_realisation"]
+    out = "" if split["reached"] else "; max_rays_per_cell allows no more, so the target is out of reach"
+    return (
+        f"realisations 'auto': {N} surfaces x {R:,} rays per cell ({N * R:,} in all), the cheapest split to a "
+        f"{split['target']:.2%} surface error by a calibration: worst lobe bin about {split['expected_error']:.2%}, "
+        f"about {split['seconds']:,.0f} s{out}"
+    )
 
 
 def pooling_line(table) -> str:
@@ -215,6 +228,7 @@ def table_info(table: BRDFTable) -> dict:
         "max_relative_stderr_surface": float(np.nanmax(rel_s)) if np.isfinite(rel_s).any() else None,
         "surface_error": table.surface_error.get("note", "none (a table older than /stderr_surface)"),
         "pooling": pooling_line(table),
+        "target_split": split_line(table.target_split) if table.target_split else None,
         "warnings": table.warnings,
         "max_energy_closure_error": float(np.abs(table.energy_closure()[done]).max(initial=0.0)),
         "max_unresolved": float(table.energy["unresolved"][done].max(initial=0.0)),

@@ -92,6 +92,11 @@ class BRDFTable:
         What was wrong with the surface (:func:`gonio.realisations.surface_warnings`).
     surface_error : dict
         Where the surface error comes from (:meth:`gonio.realisations.Pieces.to_dict`).
+    target_split : dict
+        For ``surface.realisations = "auto"``: the realisations and rays the
+        run worked out for its surface-error target, what it expected of
+        them, and the scene they were worked out from (``scene`` is the one
+        that ran); {} otherwise.
     """
 
     brdf: np.ndarray
@@ -114,6 +119,7 @@ class BRDFTable:
     warnings: list = field(default_factory=list)
     surface_error: dict = field(default_factory=dict)
     pooling: dict = field(default_factory=dict)  # the symmetries pooled (gonio.pooling), {} for none
+    target_split: dict = field(default_factory=dict)  # realisations = "auto" worked out (gonio.run.resolved)
     images: np.ndarray | None = None  # (n_in, n_out) distinct cell pairs pooled into each bin
     unpooled: dict = field(default_factory=dict)  # brdf, stderr, ... of each cell pair alone, when pooled
     complete: bool = True
@@ -454,6 +460,7 @@ class BRDFTable:
             warnings=json.loads(f.attrs.get("warnings", "[]")),
             surface_error=json.loads(f.attrs.get("surface_error", "{}")),
             pooling=json.loads(f.attrs.get("pooling", "{}")),
+            target_split=json.loads(f.attrs.get("target_split", "{}")),
             images=optional("pooling/images"),
             unpooled={k: v[()] for k, v in f["unpooled"].items()} if "unpooled" in f else {},
             symmetry=str(f.attrs.get("symmetry", "none")),

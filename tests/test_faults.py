@@ -12,6 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
+import gonio.output
 import gonio.run
 from gonio import BRDFTable, Heightfield
 from gonio.cli import main
@@ -60,7 +61,7 @@ def test_sigterm_stops_like_ctrl_c_and_a_running_output_is_not_taken(in_tmp, cap
         text=True,
     )
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (partial.exists() and gonio.run._held(partial)):
+    while time.monotonic() < deadline and not (partial.exists() and gonio.output.held(partial)):
         time.sleep(0.05)
     err = one_line_error(capsys, main(["simulate", str(scene), "-o", "t.h5", "--overwrite", "--quiet"]))
     assert "is being written by another running gonio" in err

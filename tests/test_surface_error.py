@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import gonio
+from gonio.checkpoint import TableWriter
 from gonio.cli import main
 from gonio.mesh import build_tile
 from gonio.run import Run, SurfaceWarning
@@ -269,24 +270,28 @@ def test_simulate_warns_once_and_the_table_keeps_the_warnings(in_tmp, capsys):
     assert "/stderr_surface is nan" in capsys.readouterr().out
 
 
-def test_an_interrupted_run_with_realisations_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
-    """Interrupted after some realisations' sums are written: the resumed table is the uninterrupted one."""
-    from gonio.checkpoint import TableWriter
-
-    (in_tmp / "s.toml").write_text(
-        '[surface]\ngenerator = "gaussian"\nresolution = 64\ncorrelation_length = 0.0625\nalpha = 0.4\n'
-        "realisations = 3\n[incident]\nresolution = 3\n[receiver]\nresolution = 6\n[simulation]\nrays_per_cell = 3000\n"
-    )
-    assert main(["simulate", "s.toml", "-o", "full.h5", "--quiet"]) == 0
+def interrupt_after_sums(monkeypatch, count: int):
+    """``TableWriter.write_moments`` raising KeyboardInterrupt once it has written ``count`` sums; the real one."""
     real, written = TableWriter.write_moments, []
 
     def write_then_interrupt(self, i, realisations, moments):
         real(self, i, realisations, moments)
         written.append(i)
-        if len(written) == 11:  # all of realisation 0, and 2 cells of realisation 1
+        if len(written) == count:
             raise KeyboardInterrupt
 
     monkeypatch.setattr(TableWriter, "write_moments", write_then_interrupt)
+    return real
+
+
+def test_an_interrupted_run_with_realisations_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
+    """Interrupted after some realisations' sums are written: the resumed table is the uninterrupted one."""
+    (in_tmp / "s.toml").write_text(
+        '[surface]\ngenerator = "gaussian"\nresolution = 64\ncorrelation_length = 0.0625\nalpha = 0.4\n'
+        "realisations = 3\n[incident]\nresolution = 3\n[receiver]\nresolution = 6\n[simulation]\nrays_per_cell = 3000\n"
+    )
+    assert main(["simulate", "s.toml", "-o", "full.h5", "--quiet"]) == 0
+    real = interrupt_after_sums(monkeypatch, 11)  # all of realisation 0, and 2 cells of realisation 1
     assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--threads", "1"]) == 130
     monkeypatch.setattr(TableWriter, "write_moments", real)
     assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--resume", "--threads", "2"]) == 0
@@ -351,3 +356,104 @@ def test_a_surface_target_needs_a_surface_error(in_tmp, capsys):
     assert "realisations" in err
     (in_tmp / "s.toml").write_text('[simulation]\ntarget_error_kind = "surface"\n')
     assert "applies to runs with simulation.target_error" in one_line_error(capsys, main(["simulate", "s.toml"]))
+
+
+# -- realisations = "auto": the run works out what its surface target needs ----------------------
+
+AUTO = {
+    "surface": gaussian(resolution=64, samples=2, realisations="auto"),
+    "incident": {"resolution": 2},
+    "receiver": {"resolution": 8},
+    "simulation": {"rays_per_cell": 5000, "target_error": 0.02, "target_error_kind": "surface"},
+}
+
+
+def lobe_z(a: gonio.BRDFTable, b: gonio.BRDFTable) -> np.ndarray:
+    """(f_a - f_b) / sqrt(s_a^2 + s_b^2) over each cell's lobe bins: two tables of independent surfaces."""
+    P, z = a.outgoing.projected_solid_angle, []
+    for i in range(a.incident.n):
+        bins = lobe((a.brdf[i, :, 0] + b.brdf[i, :, 0]) / 2, P)
+        s = np.hypot(a.stderr_surface[i, bins, 0], b.stderr_surface[i, bins, 0])
+        z.append((a.brdf[i, bins, 0] - b.brdf[i, bins, 0]) / s)
+    return np.concatenate(z)
+
+
+def test_auto_realisations_reach_a_surface_target_by_themselves(figure):
+    """The run works out realisations x rays and reaches the target; the error it states holds against another
+    surface seed; the scene it keeps reproduces the table."""
+    t = gonio.simulate(gonio.Scene.from_dict(AUTO))
+    split = t.target_split
+    assert split["realisations"] > 1
+    assert split["reached"]
+    ran = gonio.Scene.from_toml_text(t.scene)
+    assert ran.surface["realisations"] == split["realisations"]
+    assert ran.simulation["rays_per_cell"] == split["realisations"] * split["rays_per_realisation"]
+    assert "target_error" not in ran.simulation  # a fixed run: no unit stops on its own error
+    worst = t.relative_error(error="surface")[:, 0]
+    other = {**AUTO, "surface": {**AUTO["surface"], "seed": 1}}
+    u = gonio.simulate(gonio.Scene.from_dict(other))
+    z = lobe_z(t, u)
+    rms = float(np.sqrt(np.mean(z**2)))
+    figure(
+        "surface target 2%, realisations = 'auto'",
+        f"{split['realisations']} x {split['rays_per_realisation']:,} rays: worst lobe bin {worst.max():.2%} "
+        f"(expected {split['expected_error']:.2%}); against surface seed 1: rms z {rms:.2f} over {z.size} bins",
+    )
+    assert worst.max() <= 0.02 * 1.1
+    assert 0.75 <= rms <= 1.3  # the stated error is the spread between independent surfaces
+    again = gonio.simulate(ran)
+    np.testing.assert_array_equal(again.brdf, t.brdf)
+
+
+def test_an_interrupted_auto_run_resumes_with_the_numbers_it_worked_out(in_tmp, capsys, monkeypatch):
+    """Timings differ between runs: the resumed run takes realisations and rays from its partial file."""
+    (in_tmp / "s.toml").write_text(gonio.Scene.from_dict(AUTO).to_toml())
+    real = interrupt_after_sums(monkeypatch, 6)
+    assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--threads", "1"]) == 130
+    monkeypatch.setattr(TableWriter, "write_moments", real)
+
+    def no_calibration(*args, **kwargs):
+        raise AssertionError("a resumed run calibrated again")
+
+    monkeypatch.setattr(gonio.run, "calibrate", no_calibration)
+    assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--resume"]) == 0
+    resumed = gonio.BRDFTable.load(in_tmp / "part.h5")
+    whole = gonio.simulate(gonio.Scene.from_toml_text(resumed.scene))  # the scene it ran, uninterrupted
+    for name in ("brdf", "stderr", "stderr_surface"):
+        np.testing.assert_array_equal(getattr(resumed, name), getattr(whole, name))
+
+
+def test_auto_realisations_need_a_surface_target(in_tmp, capsys):
+    surface = '[surface]\ngenerator = "gaussian"\nresolution = 64\ncorrelation_length = 0.03125\n'
+    (in_tmp / "s.toml").write_text(surface + 'realisations = "auto"\n')
+    err = one_line_error(capsys, main(["simulate", "s.toml", "--quiet"]))
+    assert "surface.realisations = 'auto'" in err
+    assert "target_error_kind = 'surface'" in err
+    (in_tmp / "s.toml").write_text(surface + 'realisations = "many"\n')
+    assert "or 'auto'" in one_line_error(capsys, main(["simulate", "s.toml", "--quiet"]))
+    assert not list(in_tmp.glob("outputs/*"))  # nothing half-written
+
+
+def test_plan_shows_what_auto_works_out(in_tmp, capsys):
+    (in_tmp / "s.toml").write_text(gonio.Scene.from_dict(AUTO).to_toml())
+    assert main(["plan", "s.toml"]) == 0
+    out = capsys.readouterr().out
+    assert "realisations 'auto': " in out
+    assert "surfaces x " in out
+    assert main(["plan", "s.toml", "--no-calibrate"]) == 0
+    assert "worked out by a calibration at the start of the run" in capsys.readouterr().out
+
+
+def test_the_split_keeps_within_max_rays_per_cell():
+    """The bound sqrt((a^2 + m^2 r / R) / N): the cheapest split reaches it; a cap it cannot meet gives the nearest."""
+    scene = gonio.Scene.from_dict({**AUTO, "surface": {**AUTO["surface"], "realisations": 1}})
+    c = {"rays_per_second": 1e6, "realisation_seconds": 0.1, "bin_parts": [[0.2, 0.05], [0.1, 0.3]]}
+    plan = gonio.plan.make_plan(scene, 1).calibrated(c | {"rays": 40_000, "rays_per_cell": 10_000, "cells": [0]})
+    free = plan.split(0.02)
+    N, R = free["realisations"], free["rays_per_realisation"]
+    assert free["reached"]
+    assert np.sqrt((0.2**2 + 0.3**2 * 10_000 / R) / N) <= 0.02
+    capped = plan.split(0.02, cap=N * R // 4)
+    assert not capped["reached"]
+    assert capped["realisations"] * capped["rays_per_realisation"] <= N * R // 4
+    assert capped["expected_error"] > 0.02
