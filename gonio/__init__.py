@@ -5,10 +5,10 @@ tracing from binned incident cells -> binned receiving hemisphere ->
 tabulated BRDF in HDF5.
 """
 
-from . import compare, models
-from .compare import fit
+from . import compare, fitting, models
 from .errors import GonioError, GonioWarning
 from .export import export
+from .fitting import fit
 from .heightfield import Heightfield, SeamWarning
 from .run import simulate
 from .scene import Scene
@@ -26,6 +26,7 @@ __all__ = [
     "compare",
     "export",
     "fit",
+    "fitting",
     "measure_masking",
     "measure_ndf",
     "models",

@@ -26,10 +26,12 @@ import h5py
 import numpy as np
 
 from .errors import StorageError
-from .table import FORMAT, FORMAT_VERSION
 
 if TYPE_CHECKING:
     from .table import BRDFTable
+
+FORMAT = "gonio.brdf"  # the root attribute format of a table file (DESIGN §7)
+FORMAT_VERSION = 1
 
 
 def partial_path(path: Path | str) -> Path:

@@ -28,13 +28,15 @@ import numpy as np
 from . import cli_models as models_commands
 from . import cli_runs as runs_commands
 from . import compare as cmp
+from . import fitting
 from .cli_runs import sweep_points as sweep_points
 from .errors import GonioError, GonioWarning, Interrupted, StorageError
 from .export import FORMATS, export
-from .heightfield import BOUNDARIES, IMAGE_SUFFIXES, Heightfield
+from .heightfield import BOUNDARIES, Heightfield
 from .klems_xml import SIDES
 from .mesh import build_tile
 from .plan import check_memory
+from .readers import IMAGE_SUFFIXES
 from .scene import Scene
 from .summary import json_text, print_surface, table_info
 from .surface import analyse
@@ -88,21 +90,27 @@ def _vary(text: str) -> tuple[str, list]:
     return key.strip(), parsed
 
 
-def _positive_int(text: str) -> int:
-    value = _non_negative_int(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
-    return value
+def _argument(parse, what: str, ok, must: str):
+    """An argparse type: ``parse(text)`` if ``ok`` accepts it, else one line saying what it must be."""
+
+    def check(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{text!r}{must}")
+        return value
+
+    return check
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must not be negative")
-    return value
+_positive_int = _argument(int, "an integer", lambda v: v > 0, " must be positive")
+_non_negative_int = _argument(int, "an integer", lambda v: v >= 0, " must not be negative")
+_positive_float = _argument(float, "a number", lambda v: np.isfinite(v) and v > 0, " must be a positive number")
+_light_angle = _argument(  # a light's angle from the view in degrees
+    float, "a number", lambda v: 0 <= v < 90, ": the light must be 0 to 90 deg (not included) from the view"
+)
 
 
 def _run_arguments(p: argparse.ArgumentParser, outputs: str, interrupted: str) -> None:
@@ -211,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     ):
         p = sub.add_parser(name, help=text)
         p.add_argument("table", help="HDF5 table written by gonio")
-        p.add_argument("--model", required=name == "fit", choices=list(cmp.FAMILIES), help="model family")
+        p.add_argument("--model", required=name == "fit", choices=list(fitting.FAMILIES), help="model family")
         if name == "report":
             p.add_argument(
                 "--incident",
@@ -239,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
             f"(e.g. {cmp.GRID}) instead of converging each cell average to 1e-3",
         )
         group = p.add_argument_group("model parameters (angles in degrees)")
-        for param in sorted({q for f in cmp.FAMILIES.values() for q in f.parameters}):
+        for param in sorted({q for f in fitting.FAMILIES.values() for q in f.parameters}):
             group.add_argument(f"--{param.replace('_', '-')}", dest=f"param_{param}", type=float, metavar="X")
         if name == "plot":
             p.add_argument("-o", "--output", type=_figure_file, required=True, help="figure file (.png, .pdf, .svg)")
@@ -287,16 +295,6 @@ def build_parser() -> argparse.ArgumentParser:
                 "--weight", choices=("projected", "stderr"), default="projected", help="least-squares weights"
             )
     return parser
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
-    return value
 
 
 def _load_surface(args) -> tuple[Heightfield, str]:
@@ -354,17 +352,6 @@ def _cmd_info(args) -> int:
         else:
             print(f"{key}: {value}")
     return 0
-
-
-def _light_angle(text: str) -> float:
-    """A light's angle from the view in degrees, in [0, 90)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0 <= value < 90:
-        raise argparse.ArgumentTypeError(f"{text!r}: the light must be 0 to 90 deg (not included) from the view")
-    return value
 
 
 def _cmd_lookup(args) -> int:

@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from . import compare as cmp
+from . import fitting
 from .errors import GonioError
 from .summary import ERROR_NAMES, json_text, print_comparison, show_params
 from .table import BRDFTable
@@ -19,7 +20,7 @@ from .table import BRDFTable
 def _model_params(args) -> dict:
     """Model parameters given on the command line, angles converted to radians."""
     params = {k.removeprefix("param_"): v for k, v in vars(args).items() if k.startswith("param_") and v is not None}
-    return {k: (np.radians(v) if k in cmp.ANGLES else v) for k, v in params.items()}
+    return {k: (np.radians(v) if k in fitting.ANGLES else v) for k, v in params.items()}
 
 
 def _figure_cell(table: BRDFTable, args) -> int:
@@ -83,8 +84,8 @@ def _shown(args):
         comparison, what = _against_table(table, args, channel)
         against = f"{args.other}: {what}"
     elif args.model is not None:
-        params = cmp.resolve(args.model, _model_params(args))
-        comparison = _compare(table, cmp.build(args.model, params), args, channel)
+        params = fitting.resolve(args.model, _model_params(args))
+        comparison = _compare(table, fitting.build(args.model, params), args, channel)
         against = f"{args.model}: {show_params(params)}"
     elif _model_params(args):
         raise GonioError("model parameters need --model")
@@ -122,8 +123,8 @@ def compare(args) -> int:
     if args.model is None:
         raise GonioError("compare needs --model (or --table)")
     table = BRDFTable.load(args.table)
-    params = cmp.resolve(args.model, _model_params(args))
-    model = cmp.build(args.model, params)
+    params = fitting.resolve(args.model, _model_params(args))
+    model = fitting.build(args.model, params)
     began = time.perf_counter()
     channel = _channel(table, args.channel)
     c = _compare(table, model, args, channel)
@@ -140,18 +141,18 @@ def compare(args) -> int:
 
 def fit(args) -> int:
     table = BRDFTable.load(args.table)
-    family = cmp.ANISOTROPIC.get(args.model, args.model) if args.anisotropic else args.model
+    family = fitting.ANISOTROPIC.get(args.model, args.model) if args.anisotropic else args.model
     if args.anisotropic and family == args.model:
-        raise GonioError(f"--anisotropic applies to {', '.join(cmp.ANISOTROPIC)}, not to {args.model}")
+        raise GonioError(f"--anisotropic applies to {', '.join(fitting.ANISOTROPIC)}, not to {args.model}")
     given = _model_params(args)
-    values = cmp.resolve(family, given)
+    values = fitting.resolve(family, given)
     unknown = [name for name in args.fix if name not in values]
     if unknown:
         raise GonioError(f"--fix {unknown[0]}: {family} takes {', '.join(values)}")
     fixed = {name: values[name] for name in args.fix}
     channel = _channel(table, args.channel)
     start = {k: v for k, v in given.items() if k not in fixed}
-    result = cmp.fit(
+    result = fitting.fit(
         table,
         family,
         start=start,

@@ -24,7 +24,7 @@ import uuid
 import warnings
 from collections import OrderedDict
 
-from .errors import GonioError, GonioWarning, StorageError
+from .errors import GonioError, GonioWarning, Interrupted, StorageError
 from .mesh import build_tile
 from .scene import Scene
 from .tracer import Tracer
@@ -117,9 +117,7 @@ def on_dask(runs, jobs, client, stop: threading.Event):
         finished = as_completed(futures, loop=client.loop)
         while not finished.is_empty():
             if stop.is_set():
-                from .run import interruption
-
-                raise interruption(stop)
+                raise Interrupted.of(stop)
             if not finished.has_ready():
                 time.sleep(POLL)
                 alone_since = _check_workers(client, alone_since)

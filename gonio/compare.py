@@ -330,15 +330,3 @@ def describe(model) -> dict:
     return {"type": type(model).__name__} | {
         name: describe(getattr(model, name)) for name, f in fields.items() if f.init and not name.startswith("_")
     }
-
-
-# The fitting of model families lives in gonio.fitting; its names are known here too.
-from .fitting import ANGLES as ANGLES  # noqa: E402  (gonio.fitting imports this module)
-from .fitting import ANISOTROPIC as ANISOTROPIC  # noqa: E402
-from .fitting import FAMILIES as FAMILIES  # noqa: E402
-from .fitting import Family as Family  # noqa: E402
-from .fitting import Fit as Fit  # noqa: E402
-from .fitting import build as build  # noqa: E402
-from .fitting import family as family  # noqa: E402
-from .fitting import fit as fit  # noqa: E402
-from .fitting import resolve as resolve  # noqa: E402

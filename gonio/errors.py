@@ -25,6 +25,11 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signum)
         self.signum = int(signum)
 
+    @classmethod
+    def of(cls, stop) -> "Interrupted":
+        """The exception a run stopped by ``stop`` (a threading.Event) ends with: the signal that set it, or SIGINT."""
+        return cls(getattr(stop, "signum", 2))
+
     @property
     def exit_code(self) -> int:
         return 128 + self.signum
@@ -57,3 +62,20 @@ def non_negative(value, name: str) -> float:
     if not (_number(value) and value >= 0):
         raise GonioError(f"{name} = {value!r}: must be a non-negative number")
     return float(value)
+
+
+def positive_pair(value, name: str) -> tuple[float, float]:
+    """A scalar or a two-element sequence as a pair of positive floats."""
+    values = np.atleast_1d(np.asarray(value, dtype=float))
+    if values.shape not in ((1,), (2,)) or not np.all(np.isfinite(values)) or np.any(values <= 0):
+        raise GonioError(f"{name} = {value!r}: must be a positive number or a pair [x, y] of them")
+    return (float(values[0]), float(values[-1]))
+
+
+def grid_shape(resolution, name: str = "resolution") -> tuple[int, int]:
+    """``resolution`` (samples per side, or ``[nx, ny]``) as ``(ny, nx)``."""
+    values = np.atleast_1d(np.asarray(resolution))
+    if values.shape not in ((1,), (2,)) or values.dtype.kind not in "iu" or np.any(values < 2):
+        raise GonioError(f"{name} = {resolution!r}: must be an integer >= 2 or a pair [nx, ny] of them")
+    nx, ny = int(values[0]), int(values[-1])
+    return ny, nx

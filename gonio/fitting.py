@@ -130,13 +130,16 @@ class Fit:
 
     ``residual`` is the projected-weighted relative L2 error of the fitted
     model (``comparison.overall["relative_l2"]``); ``stderr`` the
-    parameters' standard errors from the table's own error bars.
+    parameters' standard errors from the table's own error bars, and
+    ``covariance`` their covariance (what a ratio or a difference of two
+    parameters needs: :meth:`ratio`).
     """
 
     family: str
     model: object
     params: dict
     stderr: dict
+    covariance: dict  # {p: {q: cov}} of the fitted parameters, of the same error as stderr
     comparison: Comparison
     weight: str
     nfev: int
@@ -148,11 +151,19 @@ class Fit:
     def residual(self) -> float:
         return self.comparison.overall["relative_l2"]
 
+    def ratio(self, p: str, q: str) -> tuple[float, float]:
+        """``params[p] / params[q]`` and its standard error (first order, with the parameters' covariance)."""
+        a, b, c = self.params[p], self.params[q], self.covariance
+        r = a / b
+        var = r * r * (c[p][p] / a**2 + c[q][q] / b**2 - 2 * c[p][q] / (a * b))
+        return r, float(np.sqrt(max(var, 0.0)))
+
     def to_dict(self) -> dict:
         return {
             "family": self.family,
             "params": self.params,
             "stderr": self.stderr,
+            "covariance": self.covariance,
             "error": self.comparison.error,
             "residual": self.residual,
             "chi2_per_dof": self.comparison.overall["chi2_per_dof"],
@@ -285,8 +296,9 @@ def fit(
             cov = _batch_covariance(table, channel, mask, A @ J.T * w)
         else:  # independent bins
             cov = A @ (J.T * (w * s_used) ** 2) @ J @ A
-    errors = {p: float(np.sqrt(max(cov[k, k], 0.0))) for k, p in enumerate(free)}
-    values, errors = _canonical(first | dict(zip(free, map(float, result.x), strict=True)), errors)
+    covariance = {p: {q: float(cov[k, m]) for m, q in enumerate(free)} for k, p in enumerate(free)}
+    values, covariance = _canonical(first | dict(zip(free, map(float, result.x), strict=True)), covariance)
+    errors = {p: float(np.sqrt(max(covariance[p][p], 0.0))) for p in free}
     fitted = fam.build(**values)
     comparison = compare(
         table,
@@ -305,6 +317,7 @@ def fit(
         model=fitted,
         params=values,
         stderr=errors,
+        covariance=covariance,
         comparison=comparison,
         weight=weight,
         nfev=int(result.nfev + nfev),
@@ -354,19 +367,20 @@ def _data_start(fam: Family, table: BRDFTable, channel: int) -> dict:
     return values
 
 
-def _canonical(values: dict, errors: dict) -> tuple[dict, dict]:
+def _canonical(values: dict, covariance: dict) -> tuple[dict, dict]:
     """Anisotropic roughness with its u axis the principal axis nearer x: rotation in [-pi/4, pi/4).
 
     ``(alpha_x, alpha_y, rotation)`` describes the same lobe as
     ``(alpha_y, alpha_x, rotation + pi/2)`` and as ``rotation + pi``; this
     picks the representative :class:`gonio.surface.SurfaceStats` uses.
+    ``covariance``: of the parameters, ``{p: {q: cov}}``, renamed alike.
     """
     if not {"alpha_x", "alpha_y", "rotation"} <= set(values):
-        return values, errors
+        return values, covariance
     turns = math.floor((values["rotation"] + math.pi / 4) / (math.pi / 2))
     values = dict(values, rotation=values["rotation"] - turns * math.pi / 2)
     if turns % 2:
         swap = {"alpha_x": "alpha_y", "alpha_y": "alpha_x"}
         values = {swap.get(k, k): v for k, v in values.items()}
-        errors = {swap.get(k, k): v for k, v in errors.items()}
-    return values, errors
+        covariance = {swap.get(p, p): {swap.get(q, q): c for q, c in row.items()} for p, row in covariance.items()}
+    return values, covariance

@@ -25,7 +25,8 @@ from .estimate import GROUPS
 from .heightfield import Heightfield
 from .pooling import POOLED_SCHEMES, images_of
 from .realisations import BLOCK_BUDGET, MAX_BLOCKS, Pieces, surface_warnings
-from .scene import Scene, ray_cap
+from .scene import Scene
+from .schema import ray_cap
 from .threads import resolve_threads
 
 BYTES_PER_FACET = 230  # mesh, facet planes, Embree's copy and BVH: peak RSS of a 4096^2 run over its 33.5 M facets

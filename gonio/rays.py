@@ -17,7 +17,7 @@ import numpy as np
 
 from .binning import Directions, Partition
 from .mesh import Tile
-from .scene import FINITE_MARGIN
+from .schema import FINITE_MARGIN
 
 ORIGIN_GRID = 64  # origins come bucket by bucket on a 64 x 64 grid: coherent rays, ~2x Embree speed
 

@@ -39,7 +39,8 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
-from .heightfield import Heightfield, forward_slopes
+from .heightfield import Heightfield
+from .synthesis import forward_slopes
 
 RANDOM = ("gaussian", "brushed", "fbm")  # generators that draw a random surface from surface.seed
 MEASURED = ("image", "file")

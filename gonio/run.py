@@ -47,7 +47,8 @@ from .plan import check_memory, make_plan
 from .pooling import images_of, pool
 from .rays import child
 from .realisations import Pieces
-from .scene import FINITE_MARGIN, Scene, ray_cap
+from .scene import Scene
+from .schema import FINITE_MARGIN, ray_cap
 from .simulate import BATCH, Cancelled, CellJob, CellResult, calibrate
 from .table import BRDFTable
 from .threads import resolve_threads
@@ -378,7 +379,7 @@ def simulate_many(
                     runs[r].finish()
                 bar.update()
                 if stop.is_set():
-                    raise interruption(stop)
+                    raise Interrupted.of(stop)
     finally:
         for run in runs:
             run.close()
@@ -397,7 +398,7 @@ def _sigint_sets(stop: threading.Event):
     A KeyboardInterrupt raised inside a weakref or GC callback is printed and
     lost, and the run would go on; instead the cells in flight end at their
     next batch and the run raises :class:`Interrupted` where it stores
-    results, naming the signal (:func:`interruption`). A second signal
+    results, naming the signal (:meth:`Interrupted.of`). A second signal
     raises at once.
     """
     if threading.current_thread() is not threading.main_thread():
@@ -416,11 +417,6 @@ def _sigint_sets(stop: threading.Event):
     finally:
         for s, old in previous.items():
             signal.signal(s, old)
-
-
-def interruption(stop: threading.Event) -> Interrupted:
-    """The exception a run stopped by ``stop`` ends with: the signal that set it (SIGINT if none did)."""
-    return Interrupted(getattr(stop, "signum", signal.SIGINT))
 
 
 def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, stop: threading.Event):
@@ -455,7 +451,7 @@ def _on_threads(runs: list[Run], jobs: list[tuple[int, CellJob]], threads: int, 
                 try:
                     result = future.result()
                 except Cancelled:
-                    raise interruption(stop) from None
+                    raise Interrupted.of(stop) from None
                 yield r, result
                 key = (r, job.realisation)
                 pending[key] -= 1

@@ -42,7 +42,8 @@ from .mesh import build_tile
 from .pooling import images_of, pool
 from .rays import primary_rays, sobol_dimensions, sobol_rays, stream_of, substream
 from .realisations import Pieces
-from .scene import FINITE_MARGIN, SOBOL_REPLICATES, Scene
+from .scene import Scene
+from .schema import FINITE_MARGIN, SOBOL_REPLICATES
 from .table import BRDFTable
 from .tracer import Tracer
 from .vec import rotate_z

@@ -12,10 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import compare as cmp
+from . import fitting
 from .estimate import relative_error
 from .heightfield import SEAM_LIMIT
-from .scene import Scene, ray_cap
+from .scene import Scene
+from .schema import ray_cap
 from .table import BRDFTable
 
 
@@ -238,9 +239,9 @@ def table_info(table: BRDFTable) -> dict:
 
 def show_params(params: dict, errors: dict | None = None) -> str:
     def one(k, v):
-        scale = np.degrees(1) if k in cmp.ANGLES else 1
+        scale = np.degrees(1) if k in fitting.ANGLES else 1
         err = f" +- {errors[k] * scale:.2g}" if errors and k in errors else ""
-        return f"{k} = {v * scale:.5g}{err}{' deg' if k in cmp.ANGLES else ''}"
+        return f"{k} = {v * scale:.5g}{err}{' deg' if k in fitting.ANGLES else ''}"
 
     return ", ".join(one(k, v) for k, v in params.items())
 

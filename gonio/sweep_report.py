@@ -25,9 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .compare import build, lobe_moments, pole_cell
+from .compare import lobe_moments, pole_cell
 from .errors import GonioError
 from .files import writable
+from .fitting import build
 from .report import energy_error, page, panel_images, rows_html
 from .table import BRDFTable
 

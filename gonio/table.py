@@ -19,12 +19,11 @@ import h5py
 import numpy as np
 
 from .binning import Directions, Partition, make_partition
+from .checkpoint import FORMAT, FORMAT_VERSION, TableWriter
 from .errors import GonioError
 from .estimate import GROUPS, relative_error
 from .reciprocity import Reciprocity, reciprocity
 
-FORMAT = "gonio.brdf"
-FORMAT_VERSION = 1
 ENERGY_TERMS = ("reflected", "absorbed", "trapped", "unresolved")
 STATS = ("rays", "segments", "seconds")
 INTERPOLATIONS = ("nearest", "linear", "linear-outgoing")  # of BRDFTable.eval
@@ -408,8 +407,6 @@ class BRDFTable:
         path = Path(path)
         if path.exists() and not overwrite:
             raise GonioError(f"output {str(path)!r} exists; pass overwrite=True (--overwrite) to replace it")
-        from .checkpoint import TableWriter  # which writes tables of this module: imported when saving
-
         with TableWriter(path, self) as writer:
             for i in np.flatnonzero(self.stats["done"]):
                 writer.write_cell(self, int(i))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import time
 from pathlib import Path
 
@@ -44,3 +45,22 @@ def markdown_table(rows: list[dict], columns: dict) -> str:
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(str(f(r)) for f in columns.values()) + " |" for r in rows]
     return "\n".join(lines)
+
+
+def plus_minus(value: float, error: float, scale: float = 1.0) -> str:
+    """``value +- error`` with the error to two significant figures and the value to the same place."""
+    value, error = value * scale, error * scale
+    if not (error > 0 and math.isfinite(error)):
+        return f"{value:.4g} +- ?"
+    places = max(0, 1 - math.floor(math.log10(error)))
+    return f"{value:.{places}f} +- {error:.{places}f}"
+
+
+def fitted_text(fit, angles=("rotation",)) -> str:
+    """A fit's parameters with their standard errors (angles in degrees)."""
+    return ", ".join(
+        f"{p} = {plus_minus(v, fit.stderr.get(p, float('nan')), math.degrees(1) if p in angles else 1.0)}"
+        + (" deg" if p in angles else "")
+        for p, v in fit.params.items()
+        if p in fit.stderr
+    )

@@ -19,10 +19,10 @@ import argparse
 import json
 
 import numpy as np
-from _study import OUT, markdown_table, publish, table_for
+from _study import OUT, markdown_table, plus_minus, publish, table_for
 
 import gonio
-from gonio import compare
+from gonio import fitting
 from gonio.plot import brdf_figure, save
 
 CASES = [  # (noise_alpha, brushing direction in degrees)
@@ -68,9 +68,10 @@ def main() -> None:
         stats = gonio.surface_stats(gonio.Scene.from_dict(raw).heightfield())
         ax, ay = stats.alpha_principal
         for family in FAMILIES:
-            f = compare.fit(table, family)  # starts from the table's own lobe, not from the surface
-            p = f.params
-            ratio, fitted = ax / ay, p["alpha_x"] / p["alpha_y"]
+            f = fitting.fit(table, family)  # starts from the table's own lobe, not from the surface
+            p, e = f.params, f.stderr  # errors of the table's default kind: the surface error (the material)
+            ratio, (fitted, fitted_err) = ax / ay, f.ratio("alpha_x", "alpha_y")
+            axis_err = float(np.degrees(e["rotation"]))
             rows.append(
                 {
                     "noise_alpha": noise,
@@ -81,10 +82,17 @@ def main() -> None:
                     "surface_ratio": round(ratio, 4),
                     "model": family,
                     "alpha_x": round(p["alpha_x"], 5),
+                    "alpha_x_stderr": float(f"{e['alpha_x']:.2g}"),
                     "alpha_y": round(p["alpha_y"], 5),
+                    "alpha_y_stderr": float(f"{e['alpha_y']:.2g}"),
                     "axis_deg": round(float(np.degrees(p["rotation"])), 2),
+                    "axis_stderr_deg": float(f"{axis_err:.2g}"),
                     "ratio": round(fitted, 4),
+                    "ratio_stderr": float(f"{fitted_err:.2g}"),
                     "ratio_error": round(fitted / ratio - 1, 4),
+                    "ratio_z": round((fitted - ratio) / fitted_err, 2),  # the difference in standard errors
+                    "axis_z": round((np.degrees(p["rotation"]) - stats.rotation_deg) / axis_err, 2),
+                    "error_kind": f.comparison.error,
                     "params": json.dumps({k: round(v, 5) for k, v in p.items()}),
                     "residual": round(f.residual, 5),
                     "noise_l2": round(f.comparison.overall["noise_l2"], 5),
@@ -94,8 +102,10 @@ def main() -> None:
                 }
             )
             print(
-                f"{name}: {family:15s} ratio {fitted:.4f} vs surface {ratio:.4f} ({100 * (fitted / ratio - 1):+.1f}%), "
-                f"axis {np.degrees(p['rotation']):.1f} vs {stats.rotation_deg:.1f} deg, residual {f.residual:.4f}",
+                f"{name}: {family:15s} ratio {plus_minus(fitted, fitted_err)} vs surface {ratio:.4f} "
+                f"({100 * (fitted / ratio - 1):+.1f}%, z {rows[-1]['ratio_z']:+.1f}), axis "
+                f"{plus_minus(np.degrees(p['rotation']), axis_err)} vs {stats.rotation_deg:.1f} deg, "
+                f"residual {f.residual:.4f}",
                 flush=True,
             )
             if family == "beckmann-aniso" and (rotation != 0 or noise in (0.1, 0.3)):
@@ -110,26 +120,44 @@ def main() -> None:
         "surface alpha_x/alpha_y": lambda r: r["surface_ratio"],
         "surface axis": lambda r: f"{r['surface_axis_deg']:.1f} deg",
         "model": lambda r: r["model"],
-        "fitted alpha_x, alpha_y": lambda r: f"{r['alpha_x']:.4f}, {r['alpha_y']:.4f}",
-        "fitted alpha_x/alpha_y": lambda r: r["ratio"],
-        "ratio error": lambda r: f"{100 * r['ratio_error']:+.1f}%",
-        "fitted axis": lambda r: f"{r['axis_deg']:.1f} deg",
+        "fitted alpha_x": lambda r: plus_minus(r["alpha_x"], r["alpha_x_stderr"]),
+        "fitted alpha_y": lambda r: plus_minus(r["alpha_y"], r["alpha_y_stderr"]),
+        "fitted alpha_x/alpha_y": lambda r: plus_minus(r["ratio"], r["ratio_stderr"]),
+        "ratio - surface": lambda r: f"{100 * r['ratio_error']:+.1f}% ({r['ratio_z']:+.1f} sigma)",
+        "fitted axis": lambda r: f"{plus_minus(r['axis_deg'], r['axis_stderr_deg'])} deg ({r['axis_z']:+.1f} sigma)",
         "residual": lambda r: r["residual"],
         "noise": lambda r: r["noise_l2"],
     }
     beck = [r for r in rows if r["model"] == "beckmann-aniso"]
-    worst = max(abs(r["ratio_error"]) for r in beck)
+    worst = max(beck, key=lambda r: abs(r["ratio_error"]))
+    significant = [r for r in beck if abs(r["ratio_z"]) > 3]
+    verdict = (
+        "none of the anisotropic Beckmann ratios differs from the surface's by more than 3 standard errors"
+        if not significant
+        else "anisotropic Beckmann ratios more than 3 standard errors from the surface's: "
+        + "; ".join(
+            f"noise {r['noise_alpha']:g}, brushing {r['brushing_deg']:g} deg: {100 * r['ratio_error']:+.1f}% "
+            f"({r['ratio_z']:+.1f} sigma)"
+            for r in significant
+        )
+    )
     text = [
         "# Anisotropy on brushed grooves",
         "",
         "Brushed surfaces 512 x 512: grooves of Beckmann roughness 0.3 across (correlation 8 samples across, "
         "128 along) plus isotropic noise (correlation 8 samples); single scattering, F = 1; Shirley-Chiu 8 x 8 "
         f"incident, 32 x 32 outgoing cells, {args.rays:,} rays per incident cell. Surface columns: moment-matched "
-        "Beckmann roughness of the mesh's facet slopes along its principal axes (u: the axis nearer x).",
+        "Beckmann roughness of the mesh's facet slopes along its principal axes (u: the axis nearer x). Fitted "
+        f"values carry their standard error of the {rows[0]['error_kind']} kind (the material: from the spread "
+        "of the table's groups of surface pieces, with the parameters' covariance for the ratio); each "
+        "difference from the surface is also given in those errors (sigma). Against independent surfaces the "
+        "fitted roughness's surface error has been found about 1.6 times smaller than the spread "
+        "(tests/test_surface_error.py), so a sigma here may overstate a difference's significance by that much.",
         "",
         markdown_table(rows, columns),
         "",
-        f"Anisotropic Beckmann: largest ratio error {100 * worst:.1f}% over the study.",
+        f"Anisotropic Beckmann: largest ratio difference {100 * worst['ratio_error']:+.1f}% "
+        f"({worst['ratio_z']:+.1f} sigma); {verdict}.",
         "",
         "Figures `brushed_*_beckmann-aniso.png` show the elongated lobe (table, fitted model, difference).",
     ]

@@ -19,10 +19,10 @@ import argparse
 import json
 
 import numpy as np
-from _study import OUT, markdown_table, publish, table_for
+from _study import OUT, fitted_text, markdown_table, plus_minus, publish, table_for
 
 import gonio
-from gonio import compare
+from gonio import fitting
 from gonio.plot import brdf_figure, fit_figure, save
 
 ALPHAS = (0.1, 0.2, 0.4, 0.6)
@@ -60,7 +60,7 @@ def main() -> None:
         slope_alpha = float(np.sqrt((stats.alpha[0] ** 2 + stats.alpha[1] ** 2) / 2))
         fits = []
         for name in FAMILIES:
-            f = compare.fit(table, name)
+            f = fitting.fit(table, name)
             fits.append(f)
             o = f.comparison.overall
             rows.append(
@@ -69,6 +69,8 @@ def main() -> None:
                     "alpha_surface": round(slope_alpha, 5),
                     "model": name,
                     "params": json.dumps({k: round(v, 5) for k, v in f.params.items()}),
+                    "fitted": fitted_text(f),
+                    "error_kind": f.comparison.error,
                     "stderr": json.dumps({k: float(f"{v:.2g}") for k, v in f.stderr.items()}),
                     "residual": round(f.residual, 5),
                     "residual_below_60": round(split_residual(f.comparison, table, False), 5),
@@ -82,15 +84,20 @@ def main() -> None:
             )
             print(f"alpha {alpha}: {name:14s} residual {f.residual:.4f}  {rows[-1]['params']}", flush=True)
         beck, ggx, ct = fits[0].params["alpha"], fits[1].params["alpha"], fits[2].params
+        beck_err, ct_err = fits[0].stderr["alpha"], fits[2].stderr
         findings.append(
-            f"- alpha {alpha}: GGX fits alpha {ggx:.4f} = {ggx / beck:.3f} x Beckmann's and leaves "
-            f"{fits[1].residual / fits[0].residual:.1f} x its residual; Cook-Torrance s = {ct['s']:.3f} "
-            f"(pi/4 = {np.pi / 4:.3f}), m = {ct['m']:.4f}, rho_d = {ct['rho_d']:.3f}; "
-            f"Phong n = {fits[3].params['n']:.1f} with ks = {fits[3].params['ks']:.3g}, residual {fits[3].residual:.3f}"
+            f"- alpha {alpha}: GGX fits alpha {plus_minus(ggx, fits[1].stderr['alpha'])} = {ggx / beck:.3f} x "
+            f"Beckmann's and leaves {fits[1].residual / fits[0].residual:.1f} x its residual; Cook-Torrance "
+            f"s = {plus_minus(ct['s'], ct_err['s'])} (pi/4 = {np.pi / 4:.3f}: "
+            f"{(ct['s'] - np.pi / 4) / ct_err['s']:+.1f} sigma), m = {plus_minus(ct['m'], ct_err['m'])}, "
+            f"rho_d = {plus_minus(ct['rho_d'], ct_err['rho_d'])}; Phong n = "
+            f"{plus_minus(fits[3].params['n'], fits[3].stderr['n'])} with ks = "
+            f"{plus_minus(fits[3].params['ks'], fits[3].stderr['ks'])}, residual {fits[3].residual:.3f}"
         )
         notes.append(
-            f"- alpha {alpha}: surface slope alpha {slope_alpha:.4f}, fitted Beckmann alpha {beck:.4f} "
-            f"({100 * (beck / slope_alpha - 1):+.2f}%), residual {fits[0].residual:.4f} "
+            f"- alpha {alpha}: surface slope alpha {slope_alpha:.4f}, fitted Beckmann alpha "
+            f"{plus_minus(beck, beck_err)} ({100 * (beck / slope_alpha - 1):+.2f}%, "
+            f"{(beck - slope_alpha) / beck_err:+.1f} sigma), residual {fits[0].residual:.4f} "
             f"(noise floor {fits[0].comparison.overall['noise_l2']:.4f})"
         )
         save(
@@ -104,7 +111,7 @@ def main() -> None:
     columns = {
         "alpha": lambda r: r["alpha_target"],
         "model": lambda r: r["model"],
-        "fitted parameters": lambda r: r["params"],
+        "fitted parameters (+- standard error)": lambda r: r["fitted"],
         "residual": lambda r: r["residual"],
         "theta_i < 60 deg": lambda r: r["residual_below_60"],
         "theta_i > 60 deg": lambda r: r["residual_above_60"],
@@ -119,7 +126,11 @@ def main() -> None:
         f"Gaussian surfaces 512 x 512, correlation length 8 samples, single scattering, F = 1; "
         f"Shirley-Chiu 8 x 8 incident, 32 x 32 outgoing cells, {args.rays:,} rays per incident cell. "
         "Residual: projected-weighted relative L2 error of the fitted model (DESIGN §3 cell averages); "
-        "noise: the residual the table's own noise gives.",
+        f"noise: the residual the table's own noise gives. Fitted parameters carry their standard error of the "
+        f"{rows[0]['error_kind']} kind (the material: the spread of the table's groups of surface pieces); a "
+        "difference is also given in those errors (sigma). Against independent surfaces the fitted "
+        "roughness's surface error has been found about 1.6 times smaller than the spread "
+        "(tests/test_surface_error.py), so a sigma may overstate a difference's significance by that much.",
         "",
         markdown_table(rows, columns),
         "",

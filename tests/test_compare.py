@@ -80,7 +80,7 @@ def test_fit_error_bars_are_the_spread_of_fits_to_independent_noise():
     fits = []
     for seed in range(12):
         table = synthetic_table(truth, ShirleyChiu(3), ShirleyChiu(10), rays=20_000, noise=1.0, seed=seed, k=3)
-        fits.append(C.fit(table, "beckmann", k_in=3, k_out=3))
+        fits.append(fitting.fit(table, "beckmann", k_in=3, k_out=3))
     assert np.allclose(exact, C.project(truth, ShirleyChiu(3), ShirleyChiu(10), 3, 3))
     alphas = np.array([f.params["alpha"] for f in fits])
     stderr = np.mean([f.stderr["alpha"] for f in fits])
@@ -97,17 +97,18 @@ def test_anisotropic_fit_recovers_axes_and_rotation_in_canonical_form():
     a_u, a_v, rotation = C.lobe_moments(table)  # the start, read off the lobe at normal incidence
     assert a_u < a_v
     assert abs(np.degrees(rotation) - 20) < 5
-    result = C.fit(table, "beckmann-aniso", k_in=4, k_out=4)
+    result = fitting.fit(table, "beckmann-aniso", k_in=4, k_out=4)
     assert result.params["alpha_x"] == pytest.approx(0.15, rel=0.02)
     assert result.params["alpha_y"] == pytest.approx(0.4, rel=0.02)
     assert np.degrees(result.params["rotation"]) == pytest.approx(20, abs=1.0)
 
 
 def test_canonical_form_moves_errors_with_their_axes():
-    values, errors = fitting._canonical({"alpha_x": 0.2, "alpha_y": 0.5, "rotation": 2.0}, {"alpha_x": 0.01})
+    cov = {"alpha_x": {"alpha_x": 1e-4, "alpha_y": 2e-5}, "alpha_y": {"alpha_x": 2e-5, "alpha_y": 4e-4}}
+    values, moved = fitting._canonical({"alpha_x": 0.2, "alpha_y": 0.5, "rotation": 2.0}, cov)
     assert values["alpha_x"] == 0.5
     assert values["alpha_y"] == 0.2
-    assert errors == {"alpha_y": 0.01}
+    assert moved == {"alpha_y": {"alpha_y": 1e-4, "alpha_x": 2e-5}, "alpha_x": {"alpha_y": 2e-5, "alpha_x": 4e-4}}
     assert values["rotation"] == pytest.approx(2.0 - np.pi / 2)
 
 
@@ -117,7 +118,7 @@ def test_collimated_incidence_compares_and_fits():
     table = synthetic_table(truth, Directions(np.radians([0.0, 30.0, 60.0]), np.zeros(3)), ShirleyChiu(16))
     c = C.compare(table, m.MicrofacetBRDF(m.GGX(0.35)))
     assert 0.01 < c.overall["relative_l2"] < 1
-    assert C.fit(table, "ggx", grid=16).params["alpha"] == pytest.approx(0.3, rel=0.01)
+    assert fitting.fit(table, "ggx", grid=16).params["alpha"] == pytest.approx(0.3, rel=0.01)
 
 
 def test_a_table_with_no_finished_cell_is_refused():
@@ -130,10 +131,10 @@ def test_a_table_with_no_finished_cell_is_refused():
 def test_fit_refuses_unknown_families_and_parameters():
     table = synthetic_table(m.Lambert(0.5), ShirleyChiu(2), ShirleyChiu(4))
     with pytest.raises(gonio.GonioError, match="must be one of"):
-        C.fit(table, "torrance")
+        fitting.fit(table, "torrance")
     with pytest.raises(gonio.GonioError, match="no parameter"):
-        C.fit(table, "beckmann", {"roughness": 0.2})
-    assert C.fit(table, "lambert", grid=8).params["albedo"] == pytest.approx(0.5, rel=1e-6)
+        fitting.fit(table, "beckmann", {"roughness": 0.2})
+    assert fitting.fit(table, "lambert", grid=8).params["albedo"] == pytest.approx(0.5, rel=1e-6)
 
 
 def test_simulated_gaussian_surface_fits_beckmann_to_its_slope_alpha():
@@ -151,9 +152,9 @@ def test_simulated_gaussian_surface_fits_beckmann_to_its_slope_alpha():
     hf = gonio.Heightfield.gaussian(resolution=256, correlation_length=1 / 32, alpha=0.4, seed=2)
     ax, ay = gonio.surface_stats(hf).alpha
     alpha = np.sqrt((ax**2 + ay**2) / 2)
-    beckmann = C.fit(table, "beckmann", grid=32)
+    beckmann = fitting.fit(table, "beckmann", grid=32)
     assert beckmann.params["alpha"] == pytest.approx(alpha, rel=0.05)
-    phong = C.fit(table, "phong", grid=32)
+    phong = fitting.fit(table, "phong", grid=32)
     assert phong.residual > 2 * beckmann.residual
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import gonio
-from gonio import compare
+from gonio import compare, fitting
 from gonio import models as m
 from gonio.effects import cosine_about
 
@@ -85,9 +85,9 @@ def test_rough_lambertian_surface_retro_reflects_like_oren_nayar():
     back = table.outgoing.cell_of(np.array([np.sin(1.05), 0.0, np.cos(1.05)]))
     forward = table.outgoing.cell_of(np.array([-np.sin(1.05), 0.0, np.cos(1.05)]))
     assert f[back] > 1.2 * f[forward]
-    fit = compare.fit(table, "oren-nayar", grid=24)
+    fit = fitting.fit(table, "oren-nayar", grid=24)
     assert 0.2 < fit.params["sigma"] < 1.5
-    assert fit.residual < compare.fit(table, "lambert", grid=24).residual
+    assert fit.residual < fitting.fit(table, "lambert", grid=24).residual
 
 
 def test_lambertian_keys_are_checked():

@@ -226,7 +226,7 @@ def test_ray_cap_follows_the_rays_it_defaults_from():
     s = Scene.from_dict({"simulation": {"rays_per_cell": 1000, "target_error": 0.05}})
     assert "max_rays_per_cell" not in s.simulation
     bigger = s.replace(rays_per_cell=200_000)
-    from gonio.scene import ray_cap
+    from gonio.schema import ray_cap
 
     assert ray_cap(bigger.simulation) == 20_000_000
 

@@ -40,16 +40,8 @@ def test_schema(table, tmp_path):
         for side, n in (("incident", 9), ("outgoing", 36)):
             g = f[side]
             assert g.attrs["scheme"] == "shirley-chiu"
-            for name in (
-                "theta_lo",
-                "theta_hi",
-                "phi_lo",
-                "phi_hi",
-                "theta_center",
-                "phi_center",
-                "solid_angle",
-                "projected_solid_angle",
-            ):
+            cells = ["theta_lo", "theta_hi", "phi_lo", "phi_hi", "theta_center", "phi_center"]
+            for name in [*cells, "solid_angle", "projected_solid_angle"]:
                 assert g[name].shape == (n,)
         for term in ("reflected", "absorbed", "trapped", "unresolved"):
             assert f["energy"][term].shape == (9, 1)
