@@ -10,6 +10,9 @@ only overwrites raw data in place (no HDF5 metadata changes), and a cell's
 ``done`` flag is written after its data is flushed. A complete table is then
 copied to its final name chunked and compressed (§7), through a staging name
 and an atomic rename.
+
+Every ``table`` here is a :class:`gonio.table.BRDFTable` (which imports this
+module to save itself; read through its attributes, never imported back).
 """
 
 from __future__ import annotations
@@ -20,15 +23,11 @@ import os
 import resource
 import shutil
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
 
 from .errors import StorageError
-
-if TYPE_CHECKING:
-    from .table import BRDFTable
 
 FORMAT = "gonio.brdf"  # the root attribute format of a table file (DESIGN §7)
 FORMAT_VERSION = 1
@@ -40,7 +39,7 @@ def partial_path(path: Path | str) -> Path:
     return path.with_name(path.name + ".partial")
 
 
-def _compact(src: h5py.File, dst: h5py.File, table: BRDFTable | None = None) -> None:
+def _compact(src: h5py.File, dst: h5py.File, table=None) -> None:
     """Copy a partial file into ``dst`` with the §7 storage: per-incident-cell chunks, gzip.
 
     ``table``: a table whose estimates were pooled once every cell was in
@@ -85,7 +84,7 @@ class TableWriter:
     final table).
     """
 
-    def __init__(self, path: Path | str, table: BRDFTable, resume: bool = False, moments=None):
+    def __init__(self, path: Path | str, table, resume: bool = False, moments=None):
         self.path = Path(path)
         self.tmp = partial_path(self.path)
         if resume:
@@ -112,7 +111,7 @@ class TableWriter:
         """``/stats/done`` of the file being written."""
         return self.file["stats/done"][()]
 
-    def read_cell(self, table: BRDFTable, i: int) -> None:
+    def read_cell(self, table, i: int) -> None:
         """Copy incident cell ``i`` from the file into ``table`` (for resume)."""
         f = self.file
         for name, values in _per_cell(table).items():
@@ -123,7 +122,7 @@ class TableWriter:
         for name in table.stats:
             table.stats[name][i] = f["stats"][name][i]
 
-    def write_cell(self, table: BRDFTable, i: int) -> None:
+    def write_cell(self, table, i: int) -> None:
         """Store incident cell ``i`` of ``table``, flush it, then mark it done (a kill between leaves it not done)."""
         try:
             self._write_cell(table, i)
@@ -133,7 +132,7 @@ class TableWriter:
                 "kept: make room and rerun with --resume"
             ) from None
 
-    def _write_cell(self, table: BRDFTable, i: int) -> None:
+    def _write_cell(self, table, i: int) -> None:
         f = self.file
         for name, values in _per_cell(table).items():
             axis = 1 if name.startswith("surface_batches/") else 0
@@ -167,7 +166,7 @@ class TableWriter:
         slot = int(f["accumulated/folded"][i]) % 2
         return self.moments.from_vector(f["accumulated/sums"][slot, i])
 
-    def finish(self, complete: bool = True, pooled: BRDFTable | None = None) -> None:
+    def finish(self, complete: bool = True, pooled=None) -> None:
         """Copy the table, chunked and compressed, to its final name (atomically); drop the partial file.
 
         ``pooled``: the table, pooled over the material's symmetries once
@@ -206,7 +205,7 @@ class TableWriter:
         self.close()
 
 
-def _layout(f: h5py.File, table: BRDFTable, per_cell: dict, moments) -> None:
+def _layout(f: h5py.File, table, per_cell: dict, moments) -> None:
     """The partial file's attributes and datasets, every one written in full (later writes change no metadata)."""
     f.attrs.update(
         format=FORMAT,
@@ -292,7 +291,7 @@ def _put(dataset: h5py.Dataset, axes, index, values) -> None:
     dataset.id.write(h5py.h5s.create_simple(count), space, data)
 
 
-def _per_cell(table: BRDFTable) -> dict[str, np.ndarray]:
+def _per_cell(table) -> dict[str, np.ndarray]:
     """The table's arrays indexed by incident cell, under their HDF5 names (the batches: second axis)."""
     out = {"brdf": table.brdf, "stderr": table.stderr}
     optional = {

@@ -55,6 +55,13 @@ def scene(noise: float, rotation: float, rays: int) -> dict:
     }
 
 
+def axis_text(row: dict) -> str:
+    """The fitted axis with its error and its difference from the surface's, or x by the material's symmetry."""
+    if row["axis_z"] is None:
+        return "0 deg (mirror symmetry)"
+    return f"{plus_minus(row['axis_deg'], row['axis_stderr_deg'])} deg ({row['axis_z']:+.1f} sigma)"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rays", type=int, default=200_000, help="rays per incident cell")
@@ -72,6 +79,9 @@ def main() -> None:
             p, e = f.params, f.stderr  # errors of the table's default kind: the surface error (the material)
             ratio, (fitted, fitted_err) = ax / ay, f.ratio("alpha_x", "alpha_y")
             axis_err = float(np.degrees(e["rotation"]))
+            # Pooled over the mirrors of its axes, the table is the material's and its axis is x by symmetry.
+            mirrored = bool({"mirror_x", "mirror_y"} & set(table.pooling.get("symmetries", [])))
+            axis_z = None if mirrored else round((np.degrees(p["rotation"]) - stats.rotation_deg) / axis_err, 2)
             rows.append(
                 {
                     "noise_alpha": noise,
@@ -91,7 +101,7 @@ def main() -> None:
                     "ratio_stderr": float(f"{fitted_err:.2g}"),
                     "ratio_error": round(fitted / ratio - 1, 4),
                     "ratio_z": round((fitted - ratio) / fitted_err, 2),  # the difference in standard errors
-                    "axis_z": round((np.degrees(p["rotation"]) - stats.rotation_deg) / axis_err, 2),
+                    "axis_z": axis_z,
                     "error_kind": f.comparison.error,
                     "params": json.dumps({k: round(v, 5) for k, v in p.items()}),
                     "residual": round(f.residual, 5),
@@ -103,9 +113,8 @@ def main() -> None:
             )
             print(
                 f"{name}: {family:15s} ratio {plus_minus(fitted, fitted_err)} vs surface {ratio:.4f} "
-                f"({100 * (fitted / ratio - 1):+.1f}%, z {rows[-1]['ratio_z']:+.1f}), axis "
-                f"{plus_minus(np.degrees(p['rotation']), axis_err)} vs {stats.rotation_deg:.1f} deg, "
-                f"residual {f.residual:.4f}",
+                f"({100 * (fitted / ratio - 1):+.1f}%, z {rows[-1]['ratio_z']:+.1f}), axis {axis_text(rows[-1])} "
+                f"vs {stats.rotation_deg:.1f} deg, residual {f.residual:.4f}",
                 flush=True,
             )
             if family == "beckmann-aniso" and (rotation != 0 or noise in (0.1, 0.3)):
@@ -124,7 +133,7 @@ def main() -> None:
         "fitted alpha_y": lambda r: plus_minus(r["alpha_y"], r["alpha_y_stderr"]),
         "fitted alpha_x/alpha_y": lambda r: plus_minus(r["ratio"], r["ratio_stderr"]),
         "ratio - surface": lambda r: f"{100 * r['ratio_error']:+.1f}% ({r['ratio_z']:+.1f} sigma)",
-        "fitted axis": lambda r: f"{plus_minus(r['axis_deg'], r['axis_stderr_deg'])} deg ({r['axis_z']:+.1f} sigma)",
+        "fitted axis": axis_text,
         "residual": lambda r: r["residual"],
         "noise": lambda r: r["noise_l2"],
     }
@@ -150,8 +159,11 @@ def main() -> None:
         "Beckmann roughness of the mesh's facet slopes along its principal axes (u: the axis nearer x). Fitted "
         f"values carry their standard error of the {rows[0]['error_kind']} kind (the material: from the spread "
         "of the table's groups of surface pieces, with the parameters' covariance for the ratio); each "
-        "difference from the surface is also given in those errors (sigma). Against independent surfaces the "
-        "fitted roughness's surface error has been found about 1.6 times smaller than the spread "
+        "difference from the surface is also given in those errors (sigma). A table pooled over the mirrors "
+        "of its axes (brushing along x) is the material's estimate, whose axis is x by symmetry: its fitted "
+        "axis is 0 with no error, and the patch's slope axis (a few tenths of a degree off) is its own. "
+        "Against independent surfaces the fitted roughness's surface error has been found about 1.6 times "
+        "smaller than the spread "
         "(tests/test_surface_error.py), so a sigma here may overstate a difference's significance by that much.",
         "",
         markdown_table(rows, columns),

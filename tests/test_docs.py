@@ -348,7 +348,7 @@ def test_module_table_lists_every_module():
 def test_module_table_in_the_order_data_flows():
     import grimp  # import-linter's graph (the test extra)
 
-    graph = grimp.build_graph("gonio", exclude_type_checking_imports=True)
+    graph = grimp.build_graph("gonio")
     listed = module_table()
     position = {name: i for i, name in enumerate(listed)}
     wrong = []

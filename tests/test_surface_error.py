@@ -204,6 +204,37 @@ def test_fitted_roughness_errors_follow_the_spread_between_surfaces(surfaces, fi
     assert abs(alpha.mean() - 0.3) < 3 * reported  # the mean of unbiased surfaces
 
 
+def test_a_fitted_ratio_error_follows_the_spread_between_surfaces(figure):
+    """alpha_x / alpha_y of anisotropic Beckmann, with the parameters' covariance, over 6 independent surfaces."""
+    fits = []
+    for seed in range(6):
+        raw = {
+            "surface": gaussian(seed, alpha=[0.2, 0.4]),
+            "incident": {"resolution": 3},
+            "receiver": {"resolution": 12},
+            "simulation": {"rays_per_cell": 40_000, "seed": seed},
+            "effects": {"pool": "none"},  # pooled over its axes' mirrors the fitted axis would be x exactly
+        }
+        fits.append(gonio.fit(gonio.simulate(gonio.Scene.from_dict(raw)), "beckmann-aniso", grid=gonio.compare.GRID))
+    ratios = np.array([f.ratio("alpha_x", "alpha_y") for f in fits])
+    spread, reported = ratios[:, 0].std(ddof=1), ratios[:, 1].mean()
+    alone = np.mean(
+        [
+            np.hypot(f.stderr["alpha_x"] / f.params["alpha_x"], f.stderr["alpha_y"] / f.params["alpha_y"])
+            * f.params["alpha_x"]
+            / f.params["alpha_y"]
+            for f in fits
+        ]
+    )
+    figure(
+        "fitted alpha_x / alpha_y over 6 surfaces",
+        f"mean {ratios[:, 0].mean():.4f}, spread {spread:.4f}; reported {reported:.4f} "
+        f"(without the covariance {alone:.4f})",
+    )
+    assert 0.5 < spread / reported < 2.0
+    assert abs(ratios[:, 0].mean() - 0.5) < 3 * reported  # the mean of unbiased surfaces
+
+
 def test_compare_and_fit_take_the_error_on_the_command_line(in_tmp, capsys, surfaces):
     surfaces[0].save(in_tmp / "t.h5")
     assert main(["compare", "t.h5", "--model", "beckmann", "--alpha", "0.3"]) == 0
