@@ -28,11 +28,14 @@ References
   models for refraction through rough surfaces. EGSR.
 - Akenine-Moller, T., Haines, E. and Hoffman, N. (2008). Real-Time
   Rendering, 3rd ed., §7.6. (The ``(n + 8) / (8 pi)`` normalisation.)
+- Kulla, C. and Conty, A. (2017). Revisiting physically based shading at
+  Imageworks. SIGGRAPH course. (Energy compensation of multiple scattering.)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from typing import ClassVar
 
 import numpy as np
@@ -52,6 +55,7 @@ __all__ = [
     "CookTorrance",
     "Dielectric",
     "Gaussian",
+    "KullaConty",
     "Lambert",
     "MicrofacetBRDF",
     "ModifiedBlinnPhong",
@@ -283,6 +287,78 @@ class MicrofacetBRDF(BRDF):
         dgf, cc = _microfacet_specular(self.distribution, self.fresnel, self.masking, wi, wo)
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(dgf > 0, dgf / (4 * cc), 0.0)
+
+
+ALBEDO_NODES = 64  # cos(theta) nodes of a directional albedo table (Gauss-Legendre on [0, 1])
+
+
+@dataclass(frozen=True)
+class KullaConty(BRDF):
+    """A single-scattering microfacet BRDF with the energy it loses put back (Kulla and Conty 2017).
+
+    ``f = f_ss + (1 - E(mu_i)) (1 - E(mu_o)) / (pi (1 - E_avg))``, with
+    ``E(mu)`` the directional albedo of ``f_ss`` (:class:`MicrofacetBRDF`,
+    F = 1, isotropic) and ``E_avg = 2 int E(mu) mu dmu``: the added lobe
+    reflects ``1 - E(mu_i)`` of the light, exactly what single scattering
+    traps, so the albedo is 1 at every incidence. It is diffuse-shaped: a
+    cheap stand-in for the light that bounces more than once, not a model
+    of where it goes. ``E`` is tabulated by quadrature on
+    :data:`ALBEDO_NODES` cosines and interpolated. Reciprocal; conserves
+    energy.
+    """
+
+    base: MicrofacetBRDF
+    reciprocal: ClassVar[bool] = True
+    energy_conserving: ClassVar[bool] = True
+
+    def __post_init__(self):
+        d = self.base.distribution
+        if not isinstance(self.base, MicrofacetBRDF) or self.base.fresnel is not None:
+            raise GonioError("KullaConty compensates a MicrofacetBRDF with F = 1 (fresnel=None)")
+        if getattr(d, "alpha_x", None) != getattr(d, "alpha_y", None):
+            raise GonioError("KullaConty's albedo table is of cos(theta) alone: give an isotropic distribution")
+
+    @property
+    def lobe_width(self) -> float:
+        return self.base.lobe_width
+
+    def albedo(self, mu) -> np.ndarray:
+        """``E(mu)``, the single-scattering directional albedo at ``cos(theta) = mu``."""
+        nodes, values, _ = _albedo_table(self.base)
+        return np.interp(mu, nodes, values)
+
+    def eval(self, wi, wo):
+        wi, wo, ci, co, up = _geometry(wi, wo)
+        _, _, average = _albedo_table(self.base)
+        compensation = (1 - self.albedo(ci)) * (1 - self.albedo(co)) / (np.pi * (1 - average))
+        return self.base.eval(wi, wo) + np.where(up, compensation, 0.0)
+
+
+@cache
+def _albedo_table(base: MicrofacetBRDF) -> tuple[np.ndarray, np.ndarray, float]:
+    """Cosines ``mu (ALBEDO_NODES + 2,)`` from 0 to 1, ``E(mu)`` there, and ``E_avg = 2 int E mu dmu``.
+
+    Each ``E(mu)`` by a product rule over the outgoing hemisphere:
+    Gauss-Legendre in ``cos(theta_o)`` (the lobe's own cosine weight) and the
+    midpoint rule in phi, fine enough for roughness down to 0.05.
+    """
+    from scipy.special import roots_legendre
+
+    x, w = roots_legendre(ALBEDO_NODES)
+    mu = 0.5 * (x + 1)  # in (0, 1)
+    xo, wo_weights = roots_legendre(256)
+    mu_o, weight_o = 0.5 * (xo + 1), 0.5 * wo_weights
+    phi = (np.arange(512) + 0.5) * (2 * np.pi / 512)
+    sin_o = np.sqrt(1 - mu_o**2)
+    wo = np.stack(np.broadcast_arrays(sin_o[:, None] * np.cos(phi), sin_o[:, None] * np.sin(phi), mu_o[:, None]), -1)
+    E = np.empty_like(mu)
+    for k, m in enumerate(mu):
+        wi = np.array([np.sqrt(1 - m * m), 0.0, m])
+        f = base.eval(wi, wo)  # (256, 512)
+        E[k] = np.sum(f * (mu_o * weight_o)[:, None]) * (2 * np.pi / 512)
+    average = float(np.sum(E * mu * w))  # 2 int_0^1 E mu dmu with the (0, 1) rule's weights w / 2
+    nodes = np.concatenate([[0.0], mu, [1.0]])
+    return nodes, np.concatenate([[E[0]], E, [E[-1]]]), average
 
 
 @dataclass(frozen=True)

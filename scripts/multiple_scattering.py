@@ -13,6 +13,11 @@ The single-scattering albedo is set beside that of the analytic
 Beckmann-Smith model (Walter et al. 2007) for the surface's own alpha: the
 energy it lacks is what multiple-scattering models restore (Heitz et al. 2016).
 
+Then the energy of each order on surfaces of alpha 1 (8 realisations, 8 and
+16 samples per correlation length, with surface errors) against the random
+walk on the Smith microsurface of Heitz et al. (``gonio.smith_walk``, 1 M
+walks per direction, with Monte Carlo errors).
+
     python scripts/multiple_scattering.py
 
 Writes outputs/studies/multiple_scattering.csv and .md.
@@ -25,6 +30,9 @@ from _study import markdown_table, publish, table_for
 
 from gonio import models
 from gonio.compare import project
+from gonio.microfacet import Beckmann
+from gonio.smith_walk import ORDERS, SmithWalk
+from gonio.vec import spherical
 
 ALPHAS = (0.2, 0.5, 1.0)
 THETAS = (0.0, 40.0, 70.0, 80.0)
@@ -68,6 +76,52 @@ def findings(rows: list[dict]) -> list[str]:
         "uncorrelated Smith masking over-counts shadowing: a real surface's masking and shadowing are "
         "correlated through height."
     )
+    return lines
+
+
+ORDER_THETAS = (0.0, 40.0, 70.0)
+WALKS = 1_000_000
+
+
+def order_scene(samples: int) -> dict:
+    """Beckmann roughness 1, 32 correlation lengths per period, ``samples`` per correlation length."""
+    res = 32 * samples
+    return {
+        "surface": {
+            "generator": "gaussian",
+            "resolution": res,
+            "correlation_length": 1 / 32,
+            "alpha": 1.0,
+            "realisations": 8,
+        },
+        "incident": {"scheme": "directions", "directions": [[t, 0.0] for t in ORDER_THETAS]},
+        "receiver": {"resolution": 16},
+        "simulation": {"rays_per_cell": 800_000, "max_bounces": BOUNCES},
+    }
+
+
+def against_heitz() -> list[str]:
+    """Energy by order (1, 2, >= 3), traced (two meshes) and walked, as a Markdown table."""
+    traced = {}
+    for samples in (8, 16):
+        table, _ = table_for(f"multiple_scattering_orders_{samples}", order_scene(samples))
+        e, s = table.energy["by_bounce"][..., 0], table.energy_stderr_surface["by_bounce"][..., 0]
+        traced[samples] = (
+            np.stack([e[:, 0], e[:, 1], e[:, 2:].sum(1)], 1),
+            np.stack([s[:, 0], s[:, 1], np.sqrt((s[:, 2:] ** 2).sum(1))], 1),
+        )
+    walk, rng = SmithWalk(Beckmann(1.0)), np.random.default_rng(0)
+    lines = [
+        "| theta_i | order | traced, 8 samples per l | traced, 16 samples per l | Heitz 2016 (Beckmann 1) |",
+        "|---|---|---|---|---|",
+    ]
+    for i, theta in enumerate(ORDER_THETAS):
+        _, order = walk.scatter(np.repeat(spherical(np.radians(theta), 0.0)[None], WALKS, 0), rng)
+        share = np.bincount(np.minimum(order, ORDERS), minlength=ORDERS + 1)[1:] / WALKS
+        error = np.sqrt(share * (1 - share) / WALKS)
+        for k, name in enumerate(("1", "2", ">= 3")):
+            cells = [f"{traced[n][0][i, k]:.4f} +- {traced[n][1][i, k]:.4f}" for n in (8, 16)]
+            lines.append(f"| {theta:g} | {name} | {cells[0]} | {cells[1]} | {share[k]:.4f} +- {error[k]:.4f} |")
     return lines
 
 
@@ -130,6 +184,14 @@ def main() -> None:
         *findings(rows),
         "",
         "Seconds per surface: " + ", ".join(f"alpha {r['alpha']}: {r['seconds']:.1f}" for r in rows[:: len(THETAS)]),
+        "",
+        "## Energy by order against the Smith random walk (Heitz et al. 2016)",
+        "",
+        "Gaussian surfaces of alpha 1, 8 realisations x 100,000 rays per direction, 16 bounces, F = 1; "
+        f"the walk on the Smith microsurface of Beckmann 1, {WALKS:,} walks per direction. Traced: +- the "
+        "surface error; walked: +- the Monte Carlo error.",
+        "",
+        *against_heitz(),
     ]
     publish("multiple_scattering", rows, summary)
     print("\n".join(summary))

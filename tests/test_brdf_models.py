@@ -7,6 +7,7 @@ import pytest
 from scipy.special import erf
 
 from gonio import models as m
+from gonio.errors import GonioError
 
 
 def direction(theta, phi):
@@ -87,6 +88,7 @@ MODELS = [
     m.CookTorrance(m.Beckmann(0.2)),
     m.Ward(0.2, 0.4, 0.3, 0.2, rotation=0.5),
     m.OrenNayar(0.5, 0.8),
+    m.KullaConty(m.MicrofacetBRDF(m.GGX(0.5), masking="height-correlated")),
 ]
 IDS = [f"{type(x).__name__}-{k}" for k, x in enumerate(MODELS)]
 
@@ -243,6 +245,27 @@ def test_white_furnace_albedo_at_most_one_where_claimed(model):
     assert model.energy_conserving
     values = [albedo(model, t) for t in np.radians([0.0, 30.0, 60.0, 75.0, 85.0, 89.0])]
     assert max(values) <= 1.0 + 2e-3, values
+
+
+@pytest.mark.parametrize(
+    "base",
+    [m.MicrofacetBRDF(m.Beckmann(0.3)), m.MicrofacetBRDF(m.GGX(1.0), masking="height-correlated")],
+    ids=["beckmann 0.3 smith", "ggx 1 height-correlated"],
+)
+def test_kulla_conty_puts_back_exactly_what_single_scattering_traps(base, figure):
+    """White furnace: the compensated albedo is 1 at every incidence, whatever the base loses."""
+    model = m.KullaConty(base)
+    thetas = np.radians([0.0, 30.0, 60.0, 75.0, 85.0])
+    lost = [1 - albedo(base, t, n_theta=1200) for t in thetas]
+    values = [albedo(model, t, n_theta=1200) for t in thetas]
+    figure(
+        f"Kulla-Conty over {base.distribution}",
+        f"single scattering loses {np.round(lost, 4).tolist()}; compensated albedo {np.round(values, 4).tolist()}",
+    )
+    assert max(lost) > 0.01  # something to put back
+    np.testing.assert_allclose(values, 1.0, atol=3e-3)
+    with pytest.raises(GonioError, match="isotropic"):
+        m.KullaConty(m.MicrofacetBRDF(m.GGX(0.2, 0.4)))
 
 
 def test_lambert_albedo_is_exact_and_smooth_microfacets_reflect_all():

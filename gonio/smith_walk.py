@@ -1,0 +1,297 @@
+"""The random walk on the Smith microsurface: the multiple-scattering microfacet BRDF of Heitz et al. (2016).
+
+Heitz, Hanika, d'Eon and Dachsbacher (2016) treat the Smith microsurface as
+a medium a ray walks through. A ray over the surface meets it at a random
+height, drawn from the masking function (the probability that a ray at
+height h travelling along w is not yet stopped is ``C1(h)^Lambda(w)``, an
+upward ray escaping with that probability); there it reflects on a normal
+drawn from the distribution of visible normals ``D_wi``, and walks on until
+it escapes. The first bounce is the height-correlated Smith BRDF; the later
+ones are the light a single-scattering model loses. The BRDF does not depend
+on the heights' distribution (Heitz et al. 2016, §3); heights here are
+uniform on [-1, 1], ``C1(h) = (1 + h) / 2``.
+
+Both of the paper's estimators, unbiased and stochastic, so each value has
+an error bar of its own:
+
+- :meth:`SmithWalk.eval`: next-event estimation, ``f(wi, wo) cos(theta_o)``
+  split by scattering order;
+- :meth:`SmithWalk.scatter`: walks from ``wi`` to where they escape, the
+  gonioreflectometer of the Smith microsurface; :func:`walk_table` bins them
+  on gonio's cells.
+
+Directions are ``(n, 3)`` unit arrays in the local frame; ``wi`` and ``wo``
+point away from the surface, a walk's ``w`` where the ray travels. Facets
+reflect everything (F = 1).
+
+References
+----------
+- Heitz, E., Hanika, J., d'Eon, E. and Dachsbacher, C. (2016).
+  Multiple-scattering microfacet BSDFs with the Smith model. ACM TOG 35(4).
+- Heitz, E. (2014). Understanding the masking-shadowing function in
+  microfacet-based BRDFs. JCGT 3(2). (Lambda below the horizon,
+  ``Lambda(-w) = -1 - Lambda(w)``; visible normals by stretching.)
+- Heitz, E. (2018). Sampling the GGX distribution of visible normals. JCGT 7(4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import erf
+
+from .errors import GonioError, positive
+from .microfacet import GGX, Beckmann
+from .vec import unit
+
+ESCAPED = np.inf  # the height of a ray that left the microsurface
+STRAIGHT = 0.9999  # |w_z| beyond which a walk goes straight up or down (the paper's threshold)
+ORDERS = 3  # the orders a result keeps apart: 1, 2 and 3 or more
+
+
+def lambda_full(distribution, w: np.ndarray) -> np.ndarray:
+    """Smith Lambda over the whole sphere: the distribution's above the horizon, ``-1 - Lambda(-w)`` below."""
+    up = w[..., 2] > 0
+    above = distribution.Lambda(np.where(up[..., None], w, -w))
+    return np.where(up, above, -1.0 - above)
+
+
+def C1(h: np.ndarray) -> np.ndarray:
+    """The heights' distribution function: uniform on [-1, 1]."""
+    return np.clip(0.5 * (h + 1.0), 0.0, 1.0)
+
+
+def G1(distribution, w: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The probability that a ray at height ``h`` along ``w`` escapes: ``C1(h)^Lambda(w)`` upward, 0 downward."""
+    z = w[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = C1(h) ** lambda_full(distribution, w)
+    return np.where(z >= STRAIGHT, 1.0, np.where(z > 0, g, 0.0))
+
+
+def sample_height(distribution, w: np.ndarray, h: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Where a ray at ``h`` along ``w`` next meets the microsurface (:data:`ESCAPED` if it leaves), from ``u``.
+
+    A ray not stopped up to height h' has probability ``(C1(h') / C1(h))^Lambda(w)``
+    (Heitz et al. 2016, eq. 18), inverted at ``1 - u``.
+    """
+    z = w[..., 2]
+    lam = lambda_full(distribution, w)
+    c = C1(h)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        met = 2.0 * np.clip(c / (1.0 - u) ** (1.0 / lam), 0.0, 1.0) - 1.0
+        escapes = (z >= STRAIGHT) | ((z > 0) & (u > 1.0 - c**lam))
+    met = np.where(z <= -STRAIGHT, 2.0 * (u * c) - 1.0, np.where(np.abs(z) < 1e-4, h, met))
+    return np.where(escapes, ESCAPED, met)
+
+
+def sample_visible(distribution, wi: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Normals with density ``D_wi(wm) = <wi.wm> D(wm) / ((1 + Lambda(wi)) cos theta_i)``, ``wi`` up or down.
+
+    By stretching (Heitz 2014, §5): ``wi`` to the configuration of roughness
+    1, the visible slopes sampled there, turned to ``wi``'s azimuth and
+    stretched back. Beckmann's slope along the plane of incidence is drawn
+    from its exact distribution, across it from the Gaussian; GGX's visible
+    normals by Heitz (2018).
+    """
+    c, s = np.cos(distribution.rotation), np.sin(distribution.rotation)
+    au, av = distribution.alpha_x, distribution.alpha_y
+    x, y, z = wi[..., 0], wi[..., 1], wi[..., 2]
+    iu, iv = c * x + s * y, -s * x + c * y  # along the distribution's axes
+    stretched = unit(np.stack([au * iu, av * iv, z], -1))
+    if isinstance(distribution, GGX):
+        n = _ggx_visible(stretched, rng.random((len(wi), 2)))
+        su, sv, nz = au * n[..., 0], av * n[..., 1], np.maximum(n[..., 2], 1e-12)
+        m = unit(np.stack([su, sv, nz], -1))
+        mu, mv, mz = m[..., 0], m[..., 1], m[..., 2]
+    elif isinstance(distribution, Beckmann):
+        sx, sy = _beckmann_visible_slopes(stretched, rng)
+        mu, mv, mz = unit(np.stack([-au * sx, -av * sy, np.ones_like(sx)], -1)).T
+    else:
+        raise GonioError(f"the Smith random walk takes Beckmann or GGX, not {type(distribution).__name__}")
+    return np.stack([c * mu - s * mv, s * mu + c * mv, mz], -1)
+
+
+def _ggx_visible(v: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Visible normals of GGX of roughness 1 for the unit view ``v``: the hemisphere seen from v (Heitz 2018)."""
+    lensq = v[..., 0] ** 2 + v[..., 1] ** 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(lensq > 0, 1.0 / np.sqrt(lensq), 0.0)
+    t1 = np.stack([np.where(lensq > 0, -v[..., 1] * inv, 1.0), v[..., 0] * inv, np.zeros_like(inv)], -1)
+    t2 = np.cross(v, t1)
+    r, phi = np.sqrt(u[..., 0]), 2 * np.pi * u[..., 1]
+    p1, p2 = r * np.cos(phi), r * np.sin(phi)
+    blend = 0.5 * (1.0 + v[..., 2])
+    p2 = (1.0 - blend) * np.sqrt(np.maximum(1.0 - p1 * p1, 0.0)) + blend * p2
+    p3 = np.sqrt(np.maximum(1.0 - p1 * p1 - p2 * p2, 0.0))
+    return p1[..., None] * t1 + p2[..., None] * t2 + p3[..., None] * v
+
+
+def _beckmann_visible_slopes(v: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Visible slopes of Beckmann of roughness 1 seen from the unit ``v``, in the frame of v's azimuth turned back.
+
+    Along the plane of incidence the density is ``(cos t - x sin t)^+ exp(-x^2)``
+    (t: v's polar angle, x < cot t), whose distribution function is
+    ``cos t (1 + erf x) / 2 + sin t exp(-x^2) / (2 sqrt(pi))``: inverted by
+    bisection, or, far below the horizon (cot t < -1, where it underflows),
+    drawn as ``x = cot t - g`` with g from ``g exp(-2 |cot t| g)`` accepted
+    with probability ``exp(-g^2)``. Across it the slope is Gaussian,
+    ``exp(-y^2) / sqrt(pi)``.
+    """
+    sin_t = np.sqrt(np.maximum(1.0 - v[..., 2] ** 2, 0.0))
+    cos_t = v[..., 2]
+    with np.errstate(divide="ignore"):
+        a = np.where(sin_t > 0, cos_t / sin_t, np.inf)  # cot t: the steepest visible slope
+    x = np.empty_like(a)
+    far = a < -1.0
+    near = ~far
+    if near.any():
+        cn, sn, an, un = cos_t[near], sin_t[near], a[near], rng.random(int(near.sum()))
+
+        def F(t):
+            return cn * 0.5 * (1.0 + erf(t)) + sn * np.exp(-t * t) / (2 * np.sqrt(np.pi))
+
+        target = un * F(np.minimum(an, 30.0))
+        lo, hi = np.full_like(an, -30.0), np.minimum(an, 30.0)
+        for _ in range(64):
+            mid = 0.5 * (lo + hi)
+            below = F(mid) < target
+            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+        x[near] = 0.5 * (lo + hi)
+    if far.any():
+        k = 2.0 * np.abs(a[far])
+        g = np.empty_like(k)
+        todo = np.ones(k.shape, bool)
+        while todo.any():
+            trial = rng.gamma(2.0, 1.0 / k[todo])
+            keep = rng.random(trial.shape) < np.exp(-trial * trial)
+            idx = np.flatnonzero(todo)[keep]
+            g[idx] = trial[keep]
+            todo[idx] = False
+        x[far] = a[far] - g
+    y = rng.standard_normal(x.shape) / np.sqrt(2.0)
+    phi = np.arctan2(v[..., 1], v[..., 0])
+    cp, sp = np.cos(phi), np.sin(phi)
+    return cp * x - sp * y, sp * x + cp * y
+
+
+def D_visible(distribution, wi: np.ndarray, wm: np.ndarray) -> np.ndarray:
+    """``<wi.wm> D(wm) / ((1 + Lambda(wi)) cos theta_i)``: the density of the normals a ray from ``wi`` meets."""
+    area = (1.0 + lambda_full(distribution, wi)) * wi[..., 2]
+    cos = np.maximum(np.sum(wi * wm, -1), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(area > 0, cos * distribution.D(wm) / area, 0.0)
+
+
+def phase(distribution, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """The microsurface's phase function of mirror facets: ``D_wi(wh) / (4 wi.wh)``, wh the half vector (1/sr)."""
+    wh = unit(wi + wo)
+    cos = np.sum(wi * wh, -1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = D_visible(distribution, wi, wh) / (4.0 * cos)
+    return np.where((wh[..., 2] > 0) & (cos > 0), p, 0.0)
+
+
+@dataclass(frozen=True)
+class SmithWalk:
+    """The multiple-scattering BRDF of a Smith microsurface of mirror facets (F = 1), by random walks.
+
+    ``distribution``: :class:`gonio.microfacet.Beckmann` or :class:`GGX`
+    (anisotropic and turned as they allow). ``max_order``: a walk still on
+    the surface after this many bounces stops there (counted, never hidden).
+    """
+
+    distribution: Beckmann | GGX
+    max_order: int = 256
+
+    def __post_init__(self):
+        if not isinstance(self.distribution, (Beckmann, GGX)):
+            raise GonioError(f"the Smith random walk takes Beckmann or GGX, not {type(self.distribution).__name__}")
+        positive(self.max_order, "max_order")
+
+    def eval(self, wi: np.ndarray, wo: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One walk per row: its estimate of ``f(wi, wo) cos(theta_o)`` by order, ``(n, 3) x2 -> (n, ORDERS)``.
+
+        Next-event estimation (Heitz et al. 2016, §5): at every bounce the
+        phase function toward ``wo`` times the chance of escaping to it from
+        that height. Columns: order 1, 2 and >= 3; their sum is the total.
+        The mean over walks is unbiased; its error is their spread.
+        """
+        d = self.distribution
+        wi, wo = unit(np.asarray(wi, float)), unit(np.asarray(wo, float))
+        out = np.zeros((len(wi), ORDERS))
+        w, h = -wi, np.ones(len(wi))
+        rows = np.arange(len(wi))
+        for order in range(1, self.max_order + 1):
+            h = sample_height(d, w, h, rng.random(len(rows)))
+            on = h != ESCAPED
+            if not on.any():
+                break
+            rows, w, h = rows[on], w[on], h[on]
+            seen = phase(d, -w, wo[rows]) * G1(d, wo[rows], h)
+            np.add.at(out, (rows, min(order, ORDERS) - 1), np.nan_to_num(seen))
+            w = _reflect(w, sample_visible(d, -w, rng))
+        return out
+
+    def scatter(self, wi: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Walk a ray in from each ``wi`` to where it escapes: directions ``(n, 3)`` and orders ``(n,)``.
+
+        Order 0 means still on the surface after :attr:`max_order` bounces (its direction is nan).
+        """
+        d = self.distribution
+        wi = unit(np.asarray(wi, float))
+        escaped = np.full(wi.shape, np.nan)
+        orders = np.zeros(len(wi), np.int64)
+        w, h, rows = -wi, np.ones(len(wi)), np.arange(len(wi))
+        for order in range(1, self.max_order + 2):
+            h = sample_height(d, w, h, rng.random(len(rows)))
+            out = h == ESCAPED
+            escaped[rows[out]], orders[rows[out]] = w[out], order - 1
+            rows, w, h = rows[~out], w[~out], h[~out]
+            if len(rows) == 0 or order > self.max_order:
+                break
+            w = _reflect(w, sample_visible(d, -w, rng))
+        return escaped, orders
+
+
+def _reflect(w: np.ndarray, wm: np.ndarray) -> np.ndarray:
+    """``w`` mirrored at facets of normal ``wm``: ``w - 2 (w.wm) wm``."""
+    return unit(w - 2.0 * np.sum(w * wm, -1)[:, None] * wm)
+
+
+def walk_table(walk: SmithWalk, incident, outgoing, walks: int, rng: np.random.Generator) -> dict:
+    """The Smith microsurface measured on gonio's cells: cell averages by order, with Monte Carlo errors.
+
+    For incident cell i, ``walks`` directions drawn in the cell as gonio's
+    rays are (:meth:`gonio.binning.Partition.sample`) walk to their escape;
+    ``f_ij = (escaped into j) / (walks P_j)`` (DESIGN §3). Returns ``brdf``
+    and ``stderr`` ``(n_in, n_out, ORDERS + 1)`` (orders 1, 2, >= 3, all),
+    ``energy`` ``(n_in, ORDERS + 1)`` and ``energy_stderr``, and
+    ``trapped (n_in,)``, the share still on the surface after max_order.
+    """
+    P = outgoing.projected_solid_angle
+    n_in, n_out = incident.n, outgoing.n
+    counts = np.zeros((n_in, n_out, ORDERS + 1))
+    energy = np.zeros((n_in, ORDERS + 1))
+    trapped = np.zeros(n_in)
+    for i in range(n_in):
+        wo, order = walk.scatter(incident.sample(i, walks, rng), rng)
+        out = order > 0
+        cells, k = outgoing.cell_of(wo[out]), np.minimum(order[out], ORDERS) - 1
+        np.add.at(counts[i], (cells, k), 1.0)
+        np.add.at(counts[i], (cells, ORDERS), 1.0)
+        energy[i, :ORDERS] = np.bincount(k, minlength=ORDERS) / walks
+        energy[i, ORDERS] = out.sum() / walks
+        trapped[i] = 1.0 - out.mean()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = counts / walks
+        brdf = p / P[None, :, None]
+        stderr = np.sqrt(p * (1 - p) / walks) / P[None, :, None]
+    return {
+        "brdf": brdf,
+        "stderr": stderr,
+        "energy": energy,
+        "energy_stderr": np.sqrt(energy * (1 - energy) / walks),
+        "trapped": trapped,
+    }
