@@ -125,6 +125,39 @@ def against_heitz() -> list[str]:
     return lines
 
 
+def brdf_against_heitz() -> list[str]:
+    """The traced BRDF of alpha 1 against the walk's on the same cells: order 1 (a 1-bounce run) and all orders."""
+    from gonio.estimate import lobe_bins
+    from gonio.smith_walk import walk_table
+
+    lines = [
+        "| mesh | theta_i | orders | relative L2 | chi2/dof (both errors) | lobe bins |",
+        "|---|---|---|---|---|---|",
+    ]
+    walk = SmithWalk(Beckmann(1.0))
+    for samples in (8, 16):
+        raw = order_scene(samples)
+        every, _ = table_for(f"multiple_scattering_orders_{samples}", raw)
+        first, _ = table_for(
+            f"multiple_scattering_orders_{samples}_single",
+            raw | {"simulation": raw["simulation"] | {"max_bounces": 1}},
+        )
+        walked = walk_table(walk, every.incident, every.outgoing, WALKS, np.random.default_rng(1))
+        P = every.outgoing.projected_solid_angle
+        for name, table, k in (("1", first, 0), ("all", every, ORDERS)):
+            f, s = table.brdf[..., 0], table.stderr_surface[..., 0]
+            g, e = walked["brdf"][..., k], walked["stderr"][..., k]
+            lobe = lobe_bins(g[..., None], P)[..., 0] & (s > 0) & (e > 0)
+            for i, theta in enumerate(ORDER_THETAS):
+                d = (f[i] - g[i]) * np.sqrt(P)
+                l2 = np.sqrt(np.sum(d**2) / np.sum(g[i] ** 2 * P))
+                z = ((f[i] - g[i]) / np.hypot(s[i], e[i]))[lobe[i]]
+                lines.append(
+                    f"| {samples} per l | {theta:g} | {name} | {l2:.2%} | {np.mean(z**2):.2f} | {lobe[i].sum()} |"
+                )
+    return lines
+
+
 def main() -> None:
     rows = []
     for alpha in ALPHAS:
@@ -192,6 +225,13 @@ def main() -> None:
         "surface error; walked: +- the Monte Carlo error.",
         "",
         *against_heitz(),
+        "",
+        "The BRDF on the same cells (Shirley-Chiu 16 x 16 receiver): the traced table (order 1 from a run of one "
+        "bounce, whose paths are the 16-bounce run's first bounce) against the walk's, 1,000,000 walks per "
+        "direction; chi2/dof in units of the traced surface error and the walk's Monte Carlo error combined, "
+        "over the walk's lobe bins (90% of its energy).",
+        "",
+        *brdf_against_heitz(),
     ]
     publish("multiple_scattering", rows, summary)
     print("\n".join(summary))
