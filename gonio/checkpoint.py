@@ -301,10 +301,12 @@ def _per_cell(table) -> dict[str, np.ndarray]:
         "btdf_stderr_surface": table.btdf_stderr_surface,
         "surface_batches/brdf": table.batches,
         "surface_batches/rays": table.batch_rays,
+        "surface_batches/by_order": table.by_order_batches,
     }
     out |= {name: values for name, values in optional.items() if values is not None}
     out |= {f"energy/{term}": values for term, values in table.energy.items()}
     out |= {f"energy_stderr_surface/{term}": values for term, values in table.energy_stderr_surface.items()}
+    out |= {f"by_order/{name}": values for name, values in table.by_order.items()}
     out |= {f"unpooled/{name}": values for name, values in table.unpooled.items()}
     if table.images is not None:
         out["pooling/images"] = table.images

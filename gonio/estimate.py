@@ -38,13 +38,15 @@ References
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numba
 import numpy as np
 
 GROUPS = 16  # fixed groups of pieces whose estimates are stored, for covariances between bins
 FATES = ("absorbed", "trapped", "unresolved")  # ends of a ray that no bin records
+ORDERS = 3  # scattering orders a BRDF by order keeps apart: 1, 2, and 3 or more
+BY_ORDER = tuple(f"brdf_{k}" for k in range(1, ORDERS + 1))  # their quantities in Moments
 
 
 class Tally:
@@ -55,7 +57,15 @@ class Tally:
     give the piece of each ray (the piece its primary ray first met).
     """
 
-    def __init__(self, n_out: int, max_bounces: int, channels: int, pieces: int = 1, transmission: bool = False):
+    def __init__(
+        self,
+        n_out: int,
+        max_bounces: int,
+        channels: int,
+        pieces: int = 1,
+        transmission: bool = False,
+        by_order: bool = False,
+    ):
         self.n_out = n_out
         self.launched = np.zeros(pieces, np.int64)  # n_b: primary rays whose first contact is in piece b
         self.bins = np.zeros((pieces, n_out, channels))  # S_b per outgoing bin
@@ -63,6 +73,9 @@ class Tally:
         self.below = np.zeros((pieces, n_out, channels)) if transmission else None  # transmitted, lower cells
         self.below_squares = np.zeros((n_out, channels)) if transmission else None
         self.by_bounce = np.zeros((pieces, max_bounces, channels))
+        # the bins again by scattering order (1, 2, >= 3): sums per piece, and squares, when asked for
+        self.orders = np.zeros((ORDERS, pieces, n_out, channels)) if by_order else None
+        self.order_squares = np.zeros((ORDERS, n_out, channels)) if by_order else None
         self.fates = {fate: np.zeros((pieces, channels)) for fate in FATES}
         self._pending = {"bins": [], "below": []}  # (primary, piece, bin, weights) of split rays, until settle
         self.seconds = 0.0  # wall time spent tracing these rays (summed over batches run in parallel)
@@ -74,7 +87,7 @@ class Tally:
     def merge(self, other: Tally) -> None:
         self.seconds += other.seconds
         self.launched += other.launched
-        for name in ("bins", "squares", "below", "below_squares", "by_bounce"):
+        for name in ("bins", "squares", "below", "below_squares", "by_bounce", "orders", "order_squares"):
             if getattr(self, name) is not None:
                 getattr(self, name)[...] += getattr(other, name)
         for fate in FATES:
@@ -104,6 +117,15 @@ class Tally:
             _escape_counts(self.bins, self.squares, self.by_bounce, bounce - 1, rays, piece, cells)
         else:
             _escape_weights(self.bins, self.squares, self.by_bounce, bounce - 1, rays, piece, cells, w)
+        if self.orders is not None and len(rays):  # reflection only (the scene refuses it with transmission)
+            k = min(bounce, ORDERS) - 1
+            _score(
+                self.orders[k],
+                self.order_squares[k],
+                piece.take(rays),
+                cells,
+                None if w is None else w.take(rays, axis=0),
+            )
 
     def sink(self, cells, rays, w, piece, primary) -> None:
         """Rays that left through the bottom of the substrate, binned on the lower hemisphere."""
@@ -194,7 +216,7 @@ def _add_rows(target: np.ndarray, rays: np.ndarray, piece: np.ndarray, w: np.nda
         _rows_weights(target, rays, piece, np.ascontiguousarray(w))
 
 
-QUANTITIES = ("brdf", "btdf", "reflected", "transmitted", *FATES, "by_bounce")
+QUANTITIES = ("brdf", "btdf", "reflected", "transmitted", *FATES, "by_bounce", *BY_ORDER)
 
 
 @dataclass
@@ -223,6 +245,7 @@ class Moments:
     mc: dict
     groups: np.ndarray
     group_rays: np.ndarray
+    order_groups: dict = field(default_factory=dict)  # by order: the groups' sums (GROUPS, n_out, C) of each
 
     @classmethod
     def of(
@@ -240,23 +263,32 @@ class Moments:
         per_piece |= tally.fates
         if tally.below is not None:
             per_piece |= {"btdf": tally.below, "transmitted": tally.below.sum(axis=1)}
+        binned = {"brdf": (tally.squares, lambda t: t.bins), "btdf": (tally.below_squares, lambda t: t.below)}
+        if tally.orders is not None:
+            per_piece |= dict(zip(BY_ORDER, tally.orders, strict=True))
+            for k, q in enumerate(BY_ORDER):
+                binned[q] = (tally.order_squares[k], lambda t, k=k: t.orders[k])
         sums = {q: S.sum(axis=0) for q, S in per_piece.items()}
         squares = {q: np.einsum("b...,b...->...", S, S) for q, S in per_piece.items()}
         cross = {q: np.tensordot(n_b, S, axes=1) for q, S in per_piece.items()}
         mc = {}
-        for q, sq in (("brdf", tally.squares), ("btdf", tally.below_squares)):
+        for q, (sq, scores) in binned.items():
             if sq is None:
                 continue
             if replicates is None:  # rays independent: the within sum of squares, sum (w - mean)^2
                 within = np.maximum(sq - sums[q] ** 2 / max(rays, 1), 0.0)
                 mc[q] = within * rays / max(rays - 1, 1)
             else:  # the mean of R replicates of n rays: N^2 var(mean) = R var(replicate sums)
-                name = "bins" if q == "brdf" else "below"
-                sums_r = np.stack([getattr(t, name).sum(axis=0) for t in replicates])
+                sums_r = np.stack([scores(t).sum(axis=0) for t in replicates])
                 mc[q] = len(replicates) * sums_r.var(axis=0, ddof=1)
         group = (first_piece + np.arange(len(n_b))) % GROUPS
         groups = np.zeros((GROUPS, *tally.bins.shape[1:]))
         np.add.at(groups, group, tally.bins)
+        order_groups = {}
+        if tally.orders is not None:
+            for q, scores in zip(BY_ORDER, tally.orders, strict=True):
+                order_groups[q] = np.zeros_like(groups)
+                np.add.at(order_groups[q], group, scores)
         return cls(
             rays=int(rays),
             segments=int(segments),
@@ -269,6 +301,7 @@ class Moments:
             mc=mc,
             groups=groups,
             group_rays=np.bincount(group, weights=n_b, minlength=GROUPS),
+            order_groups=order_groups,
         )
 
     def __add__(self, other: Moments) -> Moments:
@@ -287,6 +320,7 @@ class Moments:
             mc=add(self.mc, other.mc),
             groups=self.groups + other.groups,
             group_rays=self.group_rays + other.group_rays,
+            order_groups=add(self.order_groups, other.order_groups),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -352,7 +386,13 @@ class Moments:
 
         brdf, stderr, stderr_surface = pair("brdf")
         btdf = pair("btdf") if "btdf" in self.sums else (None, None, None)
-        terms = [q for q in QUANTITIES if q in self.sums and q not in ("brdf", "btdf")]
+        by_order = {}
+        if BY_ORDER[0] in self.sums:  # (ORDERS, n_out, C) each
+            parts = [pair(q) for q in BY_ORDER]  # (value, mc, surface) of each order
+            by_order = {
+                name: np.stack([p[k] for p in parts]) for k, name in enumerate(("brdf", "stderr", "stderr_surface"))
+            }
+        terms = [q for q in QUANTITIES if q in self.sums and q not in ("brdf", "btdf", *BY_ORDER)]
         energy = {q: self.sums[q] / N for q in terms}
         if surface == "pieces":
             energy_surface = {q: surface_sd(q) for q in terms}
@@ -360,6 +400,9 @@ class Moments:
             energy_surface = {q: np.full_like(energy[q], np.nan) for q in terms}
         with np.errstate(invalid="ignore", divide="ignore"):
             batches = self.groups / self.group_rays[:, None, None] * inverse_P[None]
+            if by_order:  # (GROUPS, ORDERS, n_out, C)
+                each = [self.order_groups[q] / self.group_rays[:, None, None] * inverse_P[None] for q in BY_ORDER]
+                by_order["batches"] = np.nan_to_num(np.stack(each, 1), nan=0.0)
         return Estimates(
             brdf=brdf,
             stderr=stderr,
@@ -371,6 +414,7 @@ class Moments:
             energy_stderr_surface=energy_surface,
             batches=np.nan_to_num(batches, nan=0.0),
             batch_rays=self.group_rays.copy(),
+            by_order=by_order,
         )
 
 
@@ -380,6 +424,10 @@ class Estimates:
 
     ``batches`` ``(GROUPS, n_out, C)``: the estimate of f from each group of
     pieces alone, and ``batch_rays`` ``(GROUPS,)`` the rays that met them.
+    ``by_order``: when asked for, ``brdf``, ``stderr`` and ``stderr_surface``
+    of the rays that left after 1, 2 and >= 3 bounces, ``(ORDERS, n_out, C)``
+    each (they add up to the total), and their ``batches``
+    ``(GROUPS, ORDERS, n_out, C)``.
     """
 
     brdf: np.ndarray
@@ -392,6 +440,7 @@ class Estimates:
     btdf: np.ndarray | None = None
     btdf_stderr: np.ndarray | None = None
     btdf_stderr_surface: np.ndarray | None = None
+    by_order: dict = field(default_factory=dict)
 
 
 def lobe_bins(brdf: np.ndarray, P: np.ndarray, mass: float = 0.9) -> np.ndarray:

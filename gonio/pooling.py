@@ -266,6 +266,7 @@ def pool(table, images: Images, estimator: str = "pieces") -> None:
     kept = {"brdf": table.brdf, "stderr": table.stderr, "stderr_surface": table.stderr_surface}
     if table.btdf is not None:
         kept |= {"btdf": table.btdf, "btdf_stderr": table.btdf_stderr, "btdf_stderr_surface": table.btdf_stderr_surface}
+    kept |= {f"by_order_{name}": values for name, values in table.by_order.items()}
     table.unpooled = {k: v.copy() for k, v in kept.items() if v is not None}
 
     def mean(values):  # (n_in, n_out, C): the ray-weighted mean of the images
@@ -285,22 +286,29 @@ def pool(table, images: Images, estimator: str = "pieces") -> None:
             run += x
         return np.sqrt(s2 + run * run) * inverse
 
-    def grouped():  # each group's pooled sums: S (G, n_in, n_out, C) of f times rays, N (G, n_in, n_out)
+    def grouped(batches):  # each group's pooled sums: S (G, n_in, n_out, C) of f times rays, N (G, n_in, n_out)
         rays = np.where(done[None], table.batch_rays, 0.0)  # (G, n_in)
-        S = sum(images.rays(rays, e)[..., None] * images.image(table.batches, e, axis=1) for e in E)
+        S = sum(images.rays(rays, e)[..., None] * images.image(batches, e, axis=1) for e in E)
         return S, sum(images.rays(rays, e) for e in E)
 
     brdf, stderr = mean(table.brdf), mc(table.stderr)
-    grouped_sums = grouped() if table.batches is not None and table.batch_rays is not None else None
+    grouped_sums = grouped(table.batches) if table.batches is not None and table.batch_rays is not None else None
     stderr_surface = None
     if table.stderr_surface is not None:
-        if estimator == "exact":
-            stderr_surface = stderr
-        elif estimator == "pieces" and grouped_sums is not None:
-            stderr_surface = np.maximum(_ratio_error(*grouped_sums), stderr)
-        else:
-            stderr_surface = np.full_like(brdf, np.nan)
+        stderr_surface = _surface(*(grouped_sums or (None, None)), stderr, estimator)
     keep = done[:, None, None]
+    if table.by_order:  # each order as the total, its surface error from its own groups (before rays pool)
+        pooled = {name: np.empty_like(values) for name, values in table.by_order.items()}
+        batches = np.empty_like(table.by_order_batches)
+        for k in range(table.by_order["brdf"].shape[1]):
+            value, error = (table.by_order[name][:, k] for name in ("brdf", "stderr"))
+            pooled["brdf"][:, k], pooled["stderr"][:, k] = mean(value), mc(error)
+            S, N = grouped(table.by_order_batches[:, :, k])
+            pooled["stderr_surface"][:, k] = _surface(S, N, pooled["stderr"][:, k], estimator)
+            batches[:, :, k] = S / np.where(N > 0, N, 1.0)[..., None]
+        for name, values in pooled.items():
+            table.by_order[name] = np.where(keep[:, None], values, table.by_order[name])
+        table.by_order_batches = np.where(keep[None, :, None], batches, table.by_order_batches).astype(np.float32)
     table.brdf, table.stderr = np.where(keep, brdf, table.brdf), np.where(keep, stderr, table.stderr)
     if stderr_surface is not None:
         table.stderr_surface = np.where(keep, stderr_surface, table.stderr_surface)
@@ -323,6 +331,19 @@ def pool(table, images: Images, estimator: str = "pieces") -> None:
     distinct = np.array([len(set(spatial[done[spatial[:, i]], i])) for i in range(len(done))])
     table.pooling = {"symmetries": list(images.names), "elements": images.size, "incident_images": distinct.tolist()}
     table.images = images.count(done, (a, b))
+
+
+def _surface(S, N, mc: np.ndarray, estimator: str) -> np.ndarray:
+    """The pooled surface error: from the groups' pooled sums ``S, N``, at least the Monte Carlo one ``mc``.
+
+    A deterministic surface ("exact") has its Monte Carlo error; with no
+    groups, or pieces too few ("none"), it is unknown (nan).
+    """
+    if estimator == "exact":
+        return mc
+    if estimator == "pieces" and S is not None:
+        return np.maximum(_ratio_error(S, N), mc)
+    return np.full_like(mc, np.nan)
 
 
 def _ratio_error(S: np.ndarray, N: np.ndarray) -> np.ndarray:

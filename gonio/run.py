@@ -116,6 +116,7 @@ class Run:
             sim["max_bounces"],
             scene.to_toml(),
             self.optics.transmission,
+            scene.effects.get("brdf_by_order", False),
         )
         table.symmetry, table.target_split = scene.effects["symmetry"], split
         bins = self.outgoing.n * len(self.optics.channels) * (2 if self.optics.transmission else 1)
@@ -184,6 +185,7 @@ class Run:
             self.pieces,
             realisation,
             sim.get("target_error_kind", "mc"),
+            self.scene.effects.get("brdf_by_order", False),
         )
 
     def add(self, result: CellResult) -> bool:

@@ -133,6 +133,7 @@ _SECTIONS = {
         "symmetry": (choice("none", "isotropic"), "none"),
         "pool": (choice("auto", "none"), "auto"),  # each bin from all its images under the material's symmetries
         "transmission": (boolean, False),
+        "brdf_by_order": (boolean, None),  # true: f_ij of orders 1, 2, >= 3 beside the total (default off)
         "albedo": (reflectance, None),
     },
 }
@@ -300,6 +301,23 @@ def _check_realisations(surface: dict, sim: dict) -> None:
         )
 
 
+def _check_orders(effects: dict, sim: dict) -> None:
+    """The BRDF by scattering order: of rays that may bounce more than once, reflection only; off is omitted."""
+    if not effects.get("brdf_by_order", False):
+        effects.pop("brdf_by_order", None)
+        return
+    if sim["max_bounces"] < 2:
+        raise GonioError(
+            "effects.brdf_by_order = true splits the BRDF by scattering order: set simulation.max_bounces >= 2 "
+            "(with 1 every ray is of order 1)"
+        )
+    if effects["transmission"]:
+        raise GonioError(
+            "effects.brdf_by_order = true is for reflection; with effects.transmission = true it is not available "
+            "in this version"
+        )
+
+
 def _check_effects(effects: dict) -> None:
     """Keys of [effects] that only make sense together; a material without channels gets "rgb"."""
     kind, ior, material = effects["fresnel"], effects.get("ior"), effects.get("material")
@@ -415,6 +433,7 @@ def check(raw: Mapping, base_dir: Path | str = ".") -> dict[str, dict]:
             "with effects.transmission = true use another receiver (shirley-chiu, uniform or klems)"
         )
     _check_effects(checked["effects"])
+    _check_orders(checked["effects"], checked["simulation"])
     _check_symmetry(checked["effects"], checked["incident"])
     _check_budget(checked["simulation"])
     _check_realisations(surface, checked["simulation"])

@@ -142,6 +142,7 @@ class CellJob:
     pieces: Pieces = field(default_factory=lambda: ONE_PIECE)
     realisation: int = 0
     target_kind: str = "mc"
+    by_order: bool = False  # tally the bins by scattering order too (effects.brdf_by_order)
 
     @property
     def first_piece(self) -> int:
@@ -154,6 +155,7 @@ class CellJob:
             len(self.optics.channels),
             self.pieces.per_realisation,
             self.optics.transmission,
+            self.by_order,
         )
 
     def run(self, tracer: Tracer, stop: threading.Event | None = None, map: Callable = map) -> CellResult:

@@ -42,12 +42,12 @@ import numpy as np
 from scipy.special import erf
 
 from .errors import GonioError, positive
+from .estimate import ORDERS  # the orders a result keeps apart: 1, 2 and 3 or more
 from .microfacet import GGX, Beckmann
 from .vec import unit
 
 ESCAPED = np.inf  # the height of a ray that left the microsurface
 STRAIGHT = 0.9999  # |w_z| beyond which a walk goes straight up or down (the paper's threshold)
-ORDERS = 3  # the orders a result keeps apart: 1, 2 and 3 or more
 
 
 def lambda_full(distribution, w: np.ndarray) -> np.ndarray:

@@ -230,6 +230,7 @@ def table_info(table: BRDFTable) -> dict:
         "surface_error": table.surface_error.get("note", "none (a table older than /stderr_surface)"),
         "pooling": pooling_line(table),
         "target_split": split_line(table.target_split) if table.target_split else None,
+        "by_order": "f_ij of orders 1, 2 and >= 3 with both errors (/by_order)" if table.by_order else None,
         "warnings": table.warnings,
         "max_energy_closure_error": float(np.abs(table.energy_closure()[done]).max(initial=0.0)),
         "max_unresolved": float(table.energy["unresolved"][done].max(initial=0.0)),

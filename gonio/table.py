@@ -21,7 +21,7 @@ import numpy as np
 from .binning import Directions, Partition, make_partition
 from .checkpoint import FORMAT, FORMAT_VERSION, TableWriter
 from .errors import GonioError
-from .estimate import GROUPS, relative_error
+from .estimate import GROUPS, ORDERS, relative_error
 from .reciprocity import Reciprocity, reciprocity
 
 ENERGY_TERMS = ("reflected", "absorbed", "trapped", "unresolved")
@@ -58,6 +58,9 @@ def cells_done(path: Path | str) -> np.ndarray:
         return f["stats/done"][()].astype(bool)
 
 
+BY_ORDER_ARRAYS = ("brdf", "stderr", "stderr_surface")  # under /by_order
+
+
 @dataclass
 class BRDFTable:
     """A tabulated BRDF over an incident and an outgoing partition.
@@ -91,6 +94,12 @@ class BRDFTable:
         What was wrong with the surface (:func:`gonio.realisations.surface_warnings`).
     surface_error : dict
         Where the surface error comes from (:meth:`gonio.realisations.Pieces.to_dict`).
+    by_order : dict
+        With ``effects.brdf_by_order = true``: ``brdf``, ``stderr`` and
+        ``stderr_surface`` ``(n_in, ORDERS, n_out, n_channels)`` of the rays
+        that left after 1, 2 and 3 or more bounces (they add up to ``brdf``);
+        {} otherwise. ``by_order_batches`` ``(GROUPS, n_in, ORDERS, n_out,
+        n_channels)``: their groups' estimates, as ``batches`` of the total.
     target_split : dict
         For ``surface.realisations = "auto"``: the realisations and rays the
         run worked out for its surface-error target, what it expected of
@@ -119,6 +128,8 @@ class BRDFTable:
     surface_error: dict = field(default_factory=dict)
     pooling: dict = field(default_factory=dict)  # the symmetries pooled (gonio.pooling), {} for none
     target_split: dict = field(default_factory=dict)  # realisations = "auto" worked out (gonio.run.resolved)
+    by_order: dict = field(default_factory=dict)  # brdf, stderr, stderr_surface (n_in, ORDERS, n_out, C), if asked
+    by_order_batches: np.ndarray | None = None  # (GROUPS, n_in, ORDERS, n_out, C) float32: the orders' groups
     images: np.ndarray | None = None  # (n_in, n_out) distinct cell pairs pooled into each bin
     unpooled: dict = field(default_factory=dict)  # brdf, stderr, ... of each cell pair alone, when pooled
     complete: bool = True
@@ -127,9 +138,16 @@ class BRDFTable:
 
     @classmethod
     def empty(
-        cls, incident: Partition, outgoing: Partition, channels, max_bounces: int, scene: str, transmission=False
+        cls,
+        incident: Partition,
+        outgoing: Partition,
+        channels,
+        max_bounces: int,
+        scene: str,
+        transmission=False,
+        by_order=False,
     ) -> BRDFTable:
-        """A table with no cell done yet (with a BTDF and a transmitted energy term if ``transmission``)."""
+        """A table with no cell done yet (a BTDF and a transmitted energy term if ``transmission``; orders if asked)."""
         channels = np.asarray(channels)
         n_in, n_out, nc = incident.n, outgoing.n, len(channels)
         energy = {term: np.zeros((n_in, nc)) for term in ENERGY_TERMS + (("transmitted",) if transmission else ())}
@@ -159,6 +177,8 @@ class BRDFTable:
             btdf=per_bin() if transmission else None,
             btdf_stderr=per_bin() if transmission else None,
             btdf_stderr_surface=per_bin() if transmission else None,
+            by_order={name: np.zeros((n_in, ORDERS, n_out, nc)) for name in BY_ORDER_ARRAYS} if by_order else {},
+            by_order_batches=np.zeros((GROUPS, n_in, ORDERS, n_out, nc), np.float32) if by_order else None,
         )
 
     def store(self, i: int, e, m) -> None:
@@ -171,6 +191,10 @@ class BRDFTable:
             self.energy[term][i] = e.energy[term]
             self.energy_stderr_surface[term][i] = e.energy_stderr_surface[term]
         self.batches[:, i], self.batch_rays[:, i] = e.batches, e.batch_rays
+        for name, values in self.by_order.items():
+            values[i] = e.by_order[name]
+        if self.by_order_batches is not None:
+            self.by_order_batches[:, i] = e.by_order["batches"]
         self.stats["rays"][i], self.stats["segments"][i] = m.rays, m.segments
         self.stats["seconds"][i], self.stats["done"][i] = m.seconds, True
 
@@ -458,6 +482,8 @@ class BRDFTable:
             surface_error=json.loads(f.attrs.get("surface_error", "{}")),
             pooling=json.loads(f.attrs.get("pooling", "{}")),
             target_split=json.loads(f.attrs.get("target_split", "{}")),
+            by_order={k: v[()] for k, v in f["by_order"].items()} if "by_order" in f else {},
+            by_order_batches=optional("surface_batches/by_order"),
             images=optional("pooling/images"),
             unpooled={k: v[()] for k, v in f["unpooled"].items()} if "unpooled" in f else {},
             symmetry=str(f.attrs.get("symmetry", "none")),

@@ -97,6 +97,7 @@ def order_scene(samples: int) -> dict:
         "incident": {"scheme": "directions", "directions": [[t, 0.0] for t in ORDER_THETAS]},
         "receiver": {"resolution": 16},
         "simulation": {"rays_per_cell": 800_000, "max_bounces": BOUNCES},
+        "effects": {"brdf_by_order": True},
     }
 
 
@@ -126,35 +127,32 @@ def against_heitz() -> list[str]:
 
 
 def brdf_against_heitz() -> list[str]:
-    """The traced BRDF of alpha 1 against the walk's on the same cells: order 1 (a 1-bounce run) and all orders."""
+    """The traced BRDF of alpha 1 against the walk's on the same cells, order by order and in all."""
     from gonio.estimate import lobe_bins
     from gonio.smith_walk import walk_table
 
     lines = [
-        "| mesh | theta_i | orders | relative L2 | chi2/dof (both errors) | lobe bins |",
-        "|---|---|---|---|---|---|",
+        "| theta_i | order | relative L2, 8 / 16 samples per l | chi2/dof, 8 / 16 samples per l | lobe bins |",
+        "|---|---|---|---|---|",
     ]
     walk = SmithWalk(Beckmann(1.0))
+    found = {}
     for samples in (8, 16):
-        raw = order_scene(samples)
-        every, _ = table_for(f"multiple_scattering_orders_{samples}", raw)
-        first, _ = table_for(
-            f"multiple_scattering_orders_{samples}_single",
-            raw | {"simulation": raw["simulation"] | {"max_bounces": 1}},
-        )
-        walked = walk_table(walk, every.incident, every.outgoing, WALKS, np.random.default_rng(1))
-        P = every.outgoing.projected_solid_angle
-        for name, table, k in (("1", first, 0), ("all", every, ORDERS)):
-            f, s = table.brdf[..., 0], table.stderr_surface[..., 0]
+        table, _ = table_for(f"multiple_scattering_orders_{samples}", order_scene(samples))
+        walked = walk_table(walk, table.incident, table.outgoing, WALKS, np.random.default_rng(1))
+        P = table.outgoing.projected_solid_angle
+        traced = [(table.by_order["brdf"][:, k, :, 0], table.by_order["stderr_surface"][:, k, :, 0]) for k in range(3)]
+        traced.append((table.brdf[..., 0], table.stderr_surface[..., 0]))
+        for k, (f, s) in enumerate(traced):
             g, e = walked["brdf"][..., k], walked["stderr"][..., k]
             lobe = lobe_bins(g[..., None], P)[..., 0] & (s > 0) & (e > 0)
-            for i, theta in enumerate(ORDER_THETAS):
-                d = (f[i] - g[i]) * np.sqrt(P)
-                l2 = np.sqrt(np.sum(d**2) / np.sum(g[i] ** 2 * P))
+            for i in range(len(ORDER_THETAS)):
+                l2 = np.sqrt(np.sum((f[i] - g[i]) ** 2 * P) / np.sum(g[i] ** 2 * P))
                 z = ((f[i] - g[i]) / np.hypot(s[i], e[i]))[lobe[i]]
-                lines.append(
-                    f"| {samples} per l | {theta:g} | {name} | {l2:.2%} | {np.mean(z**2):.2f} | {lobe[i].sum()} |"
-                )
+                found.setdefault((i, k), []).append((l2, np.mean(z**2), lobe[i].sum()))
+    for (i, k), ((l2a, ca, n), (l2b, cb, _)) in sorted(found.items()):
+        name = ("1", "2", ">= 3", "all")[k]
+        lines.append(f"| {ORDER_THETAS[i]:g} | {name} | {l2a:.1%} / {l2b:.1%} | {ca:.2f} / {cb:.2f} | {n} |")
     return lines
 
 
@@ -226,10 +224,9 @@ def main() -> None:
         "",
         *against_heitz(),
         "",
-        "The BRDF on the same cells (Shirley-Chiu 16 x 16 receiver): the traced table (order 1 from a run of one "
-        "bounce, whose paths are the 16-bounce run's first bounce) against the walk's, 1,000,000 walks per "
-        "direction; chi2/dof in units of the traced surface error and the walk's Monte Carlo error combined, "
-        "over the walk's lobe bins (90% of its energy).",
+        "The BRDF on the same cells (Shirley-Chiu 16 x 16 receiver), by order (`effects.brdf_by_order`): the "
+        "traced table against the walk's, 1,000,000 walks per direction; chi2/dof in units of the traced surface "
+        "error and the walk's Monte Carlo error combined, over the walk's lobe bins (90% of its energy).",
         "",
         *brdf_against_heitz(),
     ]

@@ -1,0 +1,115 @@
+"""The BRDF by scattering order (``effects.brdf_by_order``): what it must add up to, and what off costs.
+
+Mirror paths do not depend on how many bounces a run allows, so the first
+order of a run of many bounces is, ray for ray, a run of one bounce; the
+orders add up to the total; their energies are the energy books by bounce;
+their error bars hold against other ray seeds.
+"""
+
+import h5py
+import numpy as np
+import pytest
+
+import gonio
+from gonio.cli import main
+
+from .conftest import one_line_error
+from .test_surface_error import interrupt_after_sums
+
+SCENE = {
+    "surface": {"generator": "gaussian", "resolution": 64, "correlation_length": 0.0625, "alpha": 0.8},
+    "incident": {"resolution": 2},
+    "receiver": {"resolution": 8},
+    "simulation": {"rays_per_cell": 20_000, "max_bounces": 8},
+    "effects": {"brdf_by_order": True},
+}
+
+
+def scene(**changes) -> gonio.Scene:
+    raw = {k: dict(v) for k, v in SCENE.items()}
+    for path, value in changes.items():
+        section, key = path.split("__")
+        raw[section][key] = value
+    return gonio.Scene.from_dict(raw)
+
+
+def test_orders_add_up_and_the_first_is_a_run_of_one_bounce():
+    t = gonio.simulate(scene(surface__realisations=2))
+    orders = t.by_order
+    assert orders["brdf"].shape == (4, 3, 64, 1)
+    np.testing.assert_allclose(orders["brdf"].sum(1), t.brdf, rtol=1e-12, atol=1e-15)
+    P = t.outgoing.projected_solid_angle
+    energy = np.einsum("ikjc,j->ikc", orders["brdf"], P)[..., 0]
+    books = t.energy["by_bounce"][..., 0]
+    np.testing.assert_allclose(energy, np.stack([books[:, 0], books[:, 1], books[:, 2:].sum(1)], 1), rtol=1e-12)
+    assert (energy[:, 1] > 0.05).all()  # alpha 0.8: a second order worth testing
+    single = gonio.simulate(scene(surface__realisations=2, simulation__max_bounces=1, effects__brdf_by_order=False))
+    np.testing.assert_array_equal(t.unpooled["by_order_brdf"][:, 0], single.unpooled["brdf"])
+    np.testing.assert_array_equal(t.unpooled["by_order_stderr"][:, 0], single.unpooled["stderr"])
+    np.testing.assert_allclose(orders["brdf"][:, 0], single.brdf, rtol=1e-12)  # pooled alike
+    np.testing.assert_allclose(orders["stderr_surface"][:, 0], single.stderr_surface, rtol=1e-9)  # its own groups
+
+
+def test_off_costs_nothing(in_tmp):
+    """Without the key the scene, the tally and the file are what they were."""
+    plain = scene(effects__brdf_by_order=False)
+    assert "brdf_by_order" not in plain.effects
+    assert "brdf_by_order" not in plain.to_toml()
+    t = gonio.simulate(plain)
+    assert t.by_order == {}
+    t.save(in_tmp / "t.h5")
+    with h5py.File(in_tmp / "t.h5") as f:
+        assert "by_order" not in f
+    from gonio.run import Run
+
+    assert Run(plain).job(0).tally().orders is None
+
+
+def test_order_error_bars_follow_other_ray_seeds(figure):
+    """The Monte Carlo error of each order against the spread over 8 ray seeds on one surface."""
+    rays = 100_000
+    tables = [
+        gonio.simulate(scene(simulation__seed=seed, simulation__rays_per_cell=rays, effects__pool="none"))
+        for seed in range(8)
+    ]
+    f = np.array([t.by_order["brdf"][..., 0] for t in tables])  # (seeds, n_in, orders, n_out)
+    s = np.array([t.by_order["stderr"][..., 0] for t in tables])
+    counts = f.mean(0) * rays * tables[0].outgoing.projected_solid_angle
+    found = []
+    for k in range(3):
+        enough = counts[:, k] > 30  # bins with rays enough for a spread
+        ratio = f[:, :, k].std(0, ddof=1)[enough] / s[:, :, k].mean(0)[enough]
+        rms = float(np.sqrt(np.mean(ratio**2)))
+        found.append(f"order {k + 1}: {rms:.2f} over {enough.sum()} bins")
+        assert 0.85 < rms < 1.15, found
+    figure("by-order spread over 8 ray seeds / stated Monte Carlo error (RMS)", "; ".join(found))
+
+
+def test_an_interrupted_run_by_order_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
+    (in_tmp / "s.toml").write_text(scene(surface__realisations=3).to_toml())
+    assert main(["simulate", "s.toml", "-o", "full.h5", "--quiet"]) == 0
+    real = interrupt_after_sums(monkeypatch, 5)
+    assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--threads", "1"]) == 130
+    monkeypatch.setattr(gonio.checkpoint.TableWriter, "write_moments", real)
+    assert main(["simulate", "s.toml", "-o", "part.h5", "--quiet", "--resume"]) == 0
+    full, resumed = gonio.BRDFTable.load(in_tmp / "full.h5"), gonio.BRDFTable.load(in_tmp / "part.h5")
+    for name, values in full.by_order.items():
+        np.testing.assert_array_equal(resumed.by_order[name], values)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ("[simulation]\nmax_bounces = 1\n", "max_bounces >= 2"),
+        (
+            '[simulation]\nmax_bounces = 4\n[effects]\nfresnel = "dielectric"\nior = 1.5\ntransmission = true\n',
+            "transmission",
+        ),
+    ],
+)
+def test_orders_need_bounces_and_reflection(in_tmp, capsys, extra, message):
+    text = extra.replace("[effects]\n", "[effects]\nbrdf_by_order = true\n")
+    if "[effects]" not in text:
+        text += "[effects]\nbrdf_by_order = true\n"
+    (in_tmp / "s.toml").write_text(text)
+    assert message in one_line_error(capsys, main(["simulate", "s.toml", "--quiet"]))
