@@ -5,7 +5,7 @@ tracing from binned incident cells -> binned receiving hemisphere ->
 tabulated BRDF in HDF5.
 """
 
-from . import compare, fitting, models
+from . import compare, fitting, foreign, models
 from .errors import GonioError, GonioWarning
 from .export import export
 from .fitting import fit
@@ -27,6 +27,7 @@ __all__ = [
     "export",
     "fit",
     "fitting",
+    "foreign",
     "measure_masking",
     "measure_ndf",
     "models",

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import foreign
 from .binning import Directions
 from .errors import GonioError
 from .klems_xml import CIE_XYZ_OF_RGB
@@ -283,9 +284,9 @@ def other_table(path, like: BRDFTable) -> BRDFTable:
     """
     suffix = Path(path).suffix.lower()
     if suffix == ".xml":
-        other = BRDFTable.from_klems_xml(path)
+        other = foreign.from_klems_xml(path)
     elif suffix in (".binary", ".merl"):
-        return BRDFTable.from_merl(path, like.incident, like.outgoing, like.symmetry)
+        return foreign.from_merl(path, like.incident, like.outgoing, like.symmetry)
     elif suffix in (".h5", ".hdf5"):
         other = BRDFTable.load(path)
     else:

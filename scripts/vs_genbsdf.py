@@ -5,7 +5,7 @@ genBSDF (here pyradiance's ``generate_bsdf``, which drives Radiance's
 mirror facets (``metal``, specularity 1, roughness 0), tiled 3 x 3, with
 rays sent from the central tile only (``dim``), up to 8 reflections
 (``-lr 8``); its Klems-full matrix is wrapped as WINDOW XML (``wrapBSDF``)
-and read back with ``BRDFTable.from_klems_xml``. gonio traces the same
+and read back with ``gonio.foreign.from_klems_xml``. gonio traces the same
 heightfield (periodic, Klems cells on both sides, ``max_bounces = 8``,
 mirror facets) and writes its own XML (``gonio export --format klems``).
 Both tools send the same number of rays from each incident Klems cell and
@@ -109,7 +109,7 @@ def run_genbsdf(device: Path, box: SamplingBox, rays: int, work: Path) -> tuple[
     tb.write_bytes(result.back.transmittance)
     wrap = WrapBSDF(basis="kf", correct_solid_angle=True, unit="meter", unlink=True).add_visible(rb=str(rb), tb=str(tb))
     xml.write_bytes(wrap())
-    return gonio.BRDFTable.from_klems_xml(xml, side="interior"), xml, seconds
+    return gonio.foreign.from_klems_xml(xml, side="interior"), xml, seconds
 
 
 def run_gonio(surface: dict, resolution: int, rays: int) -> tuple[gonio.BRDFTable, float]:

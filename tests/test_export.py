@@ -313,7 +313,7 @@ def test_merl_refuses_a_measured_surface_whose_table_is_not_isotropic(tmp_path):
 
 def test_a_klems_xml_reads_back_as_the_table_and_compares_as_one(klems_table, tmp_path, capsys):
     path = export(klems_table, tmp_path / "t.xml", "klems").path
-    back = gonio.BRDFTable.from_klems_xml(path)
+    back = gonio.foreign.from_klems_xml(path)
     assert back.incident.same_as(klems_table.incident)
     np.testing.assert_allclose(back.brdf, klems_table.brdf, rtol=1e-6)
     assert np.all(np.isnan(back.stderr))
@@ -331,7 +331,7 @@ def test_merl_reads_back_onto_the_cells_it_came_from(tmp_path, figure):
     """
     table = isotropic_table(20_000)
     path = export(table, tmp_path / "t.binary", "merl").path
-    back = gonio.BRDFTable.from_merl(path, table.incident, table.outgoing, "isotropic")
+    back = gonio.foreign.from_merl(path, table.incident, table.outgoing, "isotropic")
     rings = slice(1, 6)  # 10-60 deg
     np.testing.assert_allclose(back.albedo()[rings, 1], table.albedo()[rings, 0], rtol=0.03)
     P = table.outgoing.projected_solid_angle
@@ -382,9 +382,9 @@ def test_the_side_on_the_command_line_and_in_reading(klems_table, tmp_path, caps
     assert main(["export", str(table), "--format", "klems", "-o", str(out), "--side", "exterior"]) == 0
     assert "'Reflection Front': the surface seen from -z" in capsys.readouterr().out
     assert "Reflection Back" not in out.read_text()
-    np.testing.assert_allclose(gonio.BRDFTable.from_klems_xml(out).brdf, klems_table.brdf, rtol=1e-6)
+    np.testing.assert_allclose(gonio.foreign.from_klems_xml(out).brdf, klems_table.brdf, rtol=1e-6)
     with pytest.raises(GonioError, match=r"no luminous .* 'Reflection Back' block .* it has 'Reflection Front'"):
-        gonio.BRDFTable.from_klems_xml(out, side="interior")
+        gonio.foreign.from_klems_xml(out, side="interior")
     assert main(["export", str(table), "--format", "rgl", "-o", str(tmp_path / "x.bsdf"), "--side", "exterior"]) == 2
     err = capsys.readouterr().err.strip()
     assert "applies to the klems format" in err
