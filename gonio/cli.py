@@ -246,6 +246,14 @@ def build_parser() -> argparse.ArgumentParser:
             help="project on a fixed midpoint grid as fine as a GRID x GRID Shirley-Chiu partition "
             f"(e.g. {cmp.GRID}) instead of converging each cell average to 1e-3",
         )
+        if name == "compare":
+            p.add_argument(
+                "--order",
+                type=int,
+                choices=(1, 2, 3),
+                help="the table's scattering order alone (3: three bounces and more; a table simulated with "
+                "[effects] brdf_by_order = true), against the model or the same order of --table",
+            )
         group = p.add_argument_group("model parameters (angles in degrees)")
         for param in sorted({q for f in fitting.FAMILIES.values() for q in f.parameters}):
             group.add_argument(f"--{param.replace('_', '-')}", dest=f"param_{param}", type=float, metavar="X")

@@ -71,6 +71,7 @@ def _compare(table: BRDFTable, model, args, channel: int):
         threads=args.threads,
         grid=args.grid,
         error=args.error,
+        order=getattr(args, "order", None),
     )
 
 
@@ -96,8 +97,8 @@ def _against_table(table: BRDFTable, args, channel: int):
     """``--table OTHER`` on ``table``'s cells: the comparison (both tables' errors where known), and what of it."""
     if args.model is not None or _model_params(args):
         raise GonioError("give --model or --table, not both")
-    other = cmp.other_table(args.other, table)
-    values, errors, what = cmp.other_channel(other, table, channel)
+    other, order = cmp.other_table(args.other, table), getattr(args, "order", None)
+    values, errors, what = cmp.other_channel(other if order is None else other.order(order), table, channel)
     c = cmp.compare(
         table,
         str(args.other),
@@ -106,8 +107,9 @@ def _against_table(table: BRDFTable, args, channel: int):
         channel=channel,
         theta_max=_theta_max(args),
         error=args.error,
+        order=order,
     )
-    return c, what
+    return c, what if order is None else f"{what}, order {order}"
 
 
 def plot(args) -> int:
@@ -129,12 +131,14 @@ def compare(args) -> int:
     channel = _channel(table, args.channel)
     c = _compare(table, model, args, channel)
     seconds = time.perf_counter() - began
+    table = table if args.order is None else table.order(args.order)  # the figure and the books of that order
     if args.output:
         _brdf_figure(table, args, c, f"{args.table} vs {args.model}", channel)
     if args.json:
         print(json_text(c.to_dict() | {"seconds": seconds}))
         return 0
-    print(f"{args.model}: {show_params(params)}")
+    order = f"; against the table's scattering order {args.order} alone" if args.order else ""
+    print(f"{args.model}: {show_params(params)}{order}")
     print_comparison(c, table, seconds)
     return 0
 
@@ -185,6 +189,7 @@ def _compare_tables(args) -> int:
     began = time.perf_counter()
     c, what = _against_table(table, args, channel)
     seconds = time.perf_counter() - began
+    table = table if args.order is None else table.order(args.order)
     if args.output:
         _brdf_figure(table, args, c, f"{args.table} vs {args.other}", channel)
     if args.json:

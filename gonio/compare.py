@@ -186,8 +186,14 @@ def compare(
     grid: int | None = None,
     error: str | None = None,
     other_errors: np.ndarray | None = None,
+    order: int | None = None,
 ) -> Comparison:
     """Project ``model`` onto the table's cells (or take ``values``, already projected) and measure the difference.
+
+    ``order``: compare the table's scattering order 1, 2 or 3 (three and
+    more) alone (:meth:`BRDFTable.order`). A model with ``cell_averages``
+    (a stochastic one, :class:`gonio.smith_walk.SmithWalk`) gives its own
+    cell averages of that order, and their errors join the table's.
 
     ``theta_max`` (radians) leaves out cells whose centre lies beyond it on
     either side, e.g. to see a model's error away from grazing angles.
@@ -202,6 +208,14 @@ def compare(
     """
     if not 0 <= channel < len(table.channels):
         raise GonioError(f"channel {channel}: the table has channels 0 to {len(table.channels) - 1}")
+    if order is not None:
+        table = table.order(order)
+    if values is None and hasattr(model, "cell_averages"):
+        if table.symmetry == "isotropic":
+            raise GonioError(
+                f"{type(model).__name__} bins walks on full cells: compare it with a table of symmetry 'none'"
+            )
+        values, other_errors = model.cell_averages(table.incident, table.outgoing, order)
     error = table.default_error() if error is None else error
     s = table.errors(error)[..., channel]  # refuses an error the table does not have
     if other_errors is not None:

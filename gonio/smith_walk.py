@@ -204,6 +204,8 @@ class SmithWalk:
 
     distribution: Beckmann | GGX
     max_order: int = 256
+    walks: int = 200_000  # per incident cell, for cell_averages
+    seed: int = 0
 
     def __post_init__(self):
         if not isinstance(self.distribution, (Beckmann, GGX)):
@@ -233,6 +235,16 @@ class SmithWalk:
             np.add.at(out, (rows, min(order, ORDERS) - 1), np.nan_to_num(seen))
             w = _reflect(w, sample_visible(d, -w, rng))
         return out
+
+    def cell_averages(self, incident, outgoing, order: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Cell averages of order ``order`` (1, 2, 3 for >= 3; None: all) and their errors, ``(n_in, n_out)`` each.
+
+        :func:`walk_table` with :attr:`walks` walks per incident cell from
+        :attr:`seed`: how :func:`gonio.compare.compare` sets a table against the walk.
+        """
+        k = ORDERS if order is None else order - 1
+        t = walk_table(self, incident, outgoing, self.walks, np.random.default_rng(self.seed))
+        return t["brdf"][..., k], t["stderr"][..., k]
 
     def scatter(self, wi: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Walk a ray in from each ``wi`` to where it escapes: directions ``(n, 3)`` and orders ``(n,)``.

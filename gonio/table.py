@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -281,6 +281,36 @@ class BRDFTable:
     def surface_part(self) -> np.ndarray:
         """The surface error with the Monte Carlo part taken out: what more rays cannot lower. ``(n_in, n_out, C)``"""
         return np.sqrt(np.maximum(self.errors("surface") ** 2 - self.stderr**2, 0.0))
+
+    def order(self, k: int) -> BRDFTable:
+        """The table of scattering order ``k`` alone (1, 2, or 3 for three and more), from :attr:`by_order`.
+
+        Its ``brdf`` and both errors are the order's, its groups its own, its
+        reflected energy the order's energy by bounce; the surface error of
+        order 3's energy is the sum of its bounces' (a bound: they are not
+        independent). Everything else is the table's.
+        """
+        if not self.by_order:
+            raise GonioError("the table has no BRDF by order: simulate it with [effects] brdf_by_order = true")
+        if k not in range(1, ORDERS + 1):
+            raise GonioError(f"order {k!r}: must be 1, 2 or 3 (3: three bounces and more)")
+        bounces = slice(k - 1, None if k == ORDERS else k)
+        energy = dict(self.energy, reflected=self.energy["by_bounce"][:, bounces].sum(1))
+        surface = dict(self.energy_stderr_surface)
+        if "by_bounce" in surface:
+            surface["reflected"] = surface["by_bounce"][:, bounces].sum(1)
+        return replace(
+            self,
+            brdf=self.by_order["brdf"][:, k - 1],
+            stderr=self.by_order["stderr"][:, k - 1],
+            stderr_surface=self.by_order["stderr_surface"][:, k - 1],
+            batches=None if self.by_order_batches is None else self.by_order_batches[:, :, k - 1],
+            energy=energy,
+            energy_stderr_surface=surface,
+            by_order={},
+            by_order_batches=None,
+            unpooled={},
+        )
 
     def rays_per_bin(self) -> np.ndarray:
         """Rays that reached each bin, ``f_ij P_j x rays_i`` (exact for unit weights). ``(n_in, n_out, C)``"""

@@ -113,3 +113,56 @@ def test_orders_need_bounces_and_reflection(in_tmp, capsys, extra, message):
         text += "[effects]\nbrdf_by_order = true\n"
     (in_tmp / "s.toml").write_text(text)
     assert message in one_line_error(capsys, main(["simulate", "s.toml", "--quiet"]))
+
+
+def test_compare_by_order_is_the_comparison_with_a_run_of_that_order():
+    """Order 1 of a many-bounce table compares as a one-bounce run does: the same rays, the same numbers."""
+    beckmann = gonio.models.MicrofacetBRDF(gonio.models.Beckmann(0.8), masking="height-correlated")
+    t = gonio.simulate(scene(surface__realisations=2))
+    single = gonio.simulate(scene(surface__realisations=2, simulation__max_bounces=1, effects__brdf_by_order=False))
+    a = gonio.compare.compare(t, beckmann, order=1, grid=16)
+    b = gonio.compare.compare(single, beckmann, grid=16)
+    np.testing.assert_allclose(a.chi2, b.chi2, rtol=1e-9)
+    np.testing.assert_allclose(a.relative_l2, b.relative_l2, rtol=1e-9)
+    total = gonio.compare.compare(t, beckmann, grid=16)
+    assert total.overall["relative_l2"] > 2 * a.overall["relative_l2"]  # the model is single scattering
+    with pytest.raises(gonio.GonioError, match="1, 2 or 3"):
+        t.order(4)
+
+
+def test_the_smith_walk_compares_by_order_against_traced_surfaces(figure):
+    """Alpha 1 at normal incidence: the first orders agree, the second does not (docs/comparing.md)."""
+    from gonio.microfacet import Beckmann
+    from gonio.smith_walk import SmithWalk
+
+    raw = {
+        "surface": {
+            "generator": "gaussian",
+            "resolution": 256,
+            "correlation_length": 1 / 32,
+            "alpha": 1.0,
+            "realisations": 8,
+        },
+        "incident": {"scheme": "directions", "directions": [[0.0, 0.0]]},
+        "receiver": {"resolution": 12},
+        "simulation": {"rays_per_cell": 400_000, "max_bounces": 16},
+        "effects": {"brdf_by_order": True},
+    }
+    t = gonio.simulate(gonio.Scene.from_dict(raw))
+    walk = SmithWalk(Beckmann(1.0), walks=400_000)
+    first, second = (gonio.compare.compare(t, walk, order=k).overall["chi2_per_dof"] for k in (1, 2))
+    figure(
+        "traced alpha 1 against the Smith walk at normal incidence",
+        f"chi2/dof order 1 {first:.2f}, order 2 {second:.2f}",
+    )
+    assert first < 2.0
+    assert second > 4.0
+
+
+def test_compare_by_order_on_the_command_line(in_tmp, capsys):
+    gonio.simulate(scene()).save(in_tmp / "t.h5")
+    assert main(["compare", "t.h5", "--model", "beckmann", "--alpha", "0.8", "--order", "1", "--grid", "16"]) == 0
+    assert "scattering order 1 alone" in capsys.readouterr().out
+    gonio.simulate(scene(effects__brdf_by_order=False)).save(in_tmp / "plain.h5")
+    err = one_line_error(capsys, main(["compare", "plain.h5", "--model", "beckmann", "--order", "2"]))
+    assert "brdf_by_order = true" in err
