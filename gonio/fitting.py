@@ -46,6 +46,12 @@ _ALPHA = (0.3, 1e-3, 4.0)
 _ROTATION = (0.0, -np.pi, np.pi)
 _SPECULAR = {"ks": (0.2, 0.0, _INF), "kd": (0.0, 0.0, _INF)}
 
+
+def _height_correlated(distribution) -> models.MicrofacetBRDF:
+    """The single scattering Kulla-Conty compensates: F = 1, height-correlated Smith masking."""
+    return models.MicrofacetBRDF(distribution, masking="height-correlated")
+
+
 FAMILIES = {
     f.name: f
     for f in (
@@ -64,6 +70,14 @@ FAMILIES = {
         ),
         Family("beckmann", lambda alpha: models.MicrofacetBRDF(models.Beckmann(alpha)), {"alpha": _ALPHA}),
         Family("ggx", lambda alpha: models.MicrofacetBRDF(models.GGX(alpha)), {"alpha": _ALPHA}),
+        Family(
+            "kulla-conty",
+            lambda alpha: models.KullaConty(_height_correlated(models.Beckmann(alpha))),
+            {"alpha": _ALPHA},
+        ),
+        Family(
+            "kulla-conty-ggx", lambda alpha: models.KullaConty(_height_correlated(models.GGX(alpha))), {"alpha": _ALPHA}
+        ),
         Family(
             "beckmann-aniso",
             lambda alpha_x, alpha_y, rotation: models.MicrofacetBRDF(models.Beckmann(alpha_x, alpha_y, rotation)),

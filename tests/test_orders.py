@@ -166,3 +166,28 @@ def test_compare_by_order_on_the_command_line(in_tmp, capsys):
     gonio.simulate(scene(effects__brdf_by_order=False)).save(in_tmp / "plain.h5")
     err = one_line_error(capsys, main(["compare", "plain.h5", "--model", "beckmann", "--order", "2"]))
     assert "brdf_by_order = true" in err
+
+
+def test_kulla_conty_fits_a_rough_multiply_scattering_surface_where_single_scattering_cannot(figure):
+    """Alpha 1 with 16 bounces: single scattering fits a smaller roughness to make up for the light it loses."""
+    raw = {
+        "surface": {
+            "generator": "gaussian",
+            "resolution": 128,
+            "correlation_length": 1 / 16,
+            "alpha": 1.0,
+            "realisations": 4,
+        },
+        "incident": {"resolution": 3},
+        "receiver": {"resolution": 12},
+        "simulation": {"rays_per_cell": 100_000, "max_bounces": 16},
+    }
+    t = gonio.simulate(gonio.Scene.from_dict(raw))
+    single, compensated = (gonio.fit(t, name, grid=16) for name in ("beckmann", "kulla-conty"))
+    figure(
+        "fitting alpha 1, 16 bounces",
+        f"Beckmann alpha {single.params['alpha']:.3f} (residual {single.residual:.3f}); Kulla-Conty alpha "
+        f"{compensated.params['alpha']:.3f} +- {compensated.stderr['alpha']:.3f} (residual {compensated.residual:.3f})",
+    )
+    assert compensated.residual < single.residual / 3
+    assert abs(compensated.params["alpha"] - 1.0) < abs(single.params["alpha"] - 1.0) / 3
