@@ -22,7 +22,7 @@ an error bar of its own:
 
 Directions are ``(n, 3)`` unit arrays in the local frame; ``wi`` and ``wo``
 point away from the surface, a walk's ``w`` where the ray travels. Facets
-reflect everything (F = 1).
+reflect everything (F = 1) or by a Fresnel term of the local cosine.
 
 References
 ----------
@@ -195,14 +195,18 @@ def phase(distribution, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SmithWalk:
-    """The multiple-scattering BRDF of a Smith microsurface of mirror facets (F = 1), by random walks.
+    """The multiple-scattering BRDF of a Smith microsurface of mirror facets, by random walks.
 
     ``distribution``: :class:`gonio.microfacet.Beckmann` or :class:`GGX`
-    (anisotropic and turned as they allow). ``max_order``: a walk still on
-    the surface after this many bounces stops there (counted, never hidden).
+    (anisotropic and turned as they allow). ``fresnel``: the facets'
+    reflectance at the local cosine (:class:`gonio.fresnel.Conductor`, ...),
+    None for F = 1; each bounce keeps that share of a walk's weight.
+    ``max_order``: a walk still on the surface after this many bounces stops
+    there (counted, never hidden).
     """
 
     distribution: Beckmann | GGX
+    fresnel: object = None
     max_order: int = 256
     walks: int = 200_000  # per incident cell, for cell_averages
     seed: int = 0
@@ -223,18 +227,27 @@ class SmithWalk:
         d = self.distribution
         wi, wo = unit(np.asarray(wi, float)), unit(np.asarray(wo, float))
         out = np.zeros((len(wi), ORDERS))
-        w, h = -wi, np.ones(len(wi))
+        w, h, weight = -wi, np.ones(len(wi)), np.ones(len(wi))
         rows = np.arange(len(wi))
         for order in range(1, self.max_order + 1):
             h = sample_height(d, w, h, rng.random(len(rows)))
             on = h != ESCAPED
             if not on.any():
                 break
-            rows, w, h = rows[on], w[on], h[on]
-            seen = phase(d, -w, wo[rows]) * G1(d, wo[rows], h)
+            rows, w, h, weight = rows[on], w[on], h[on], weight[on]
+            seen = weight * phase(d, -w, wo[rows]) * G1(d, wo[rows], h)
+            if self.fresnel is not None:  # the facet that sends the ray to wo: its normal is the half vector
+                seen = seen * self.fresnel(np.sum(-w * unit(wo[rows] - w), -1))
             np.add.at(out, (rows, min(order, ORDERS) - 1), np.nan_to_num(seen))
-            w = _reflect(w, sample_visible(d, -w, rng))
+            w, weight = self._bounce(w, weight, rng)
         return out
+
+    def _bounce(self, w: np.ndarray, weight: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+        """Walks along ``w`` reflected at visible normals; their weights times the facets' reflectance."""
+        wm = sample_visible(self.distribution, -w, rng)
+        if self.fresnel is not None:
+            weight = weight * self.fresnel(np.sum(-w * wm, -1))
+        return _reflect(w, wm), weight
 
     def cell_averages(self, incident, outgoing, order: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Cell averages of order ``order`` (1, 2, 3 for >= 3; None: all) and their errors, ``(n_in, n_out)`` each.
@@ -246,25 +259,27 @@ class SmithWalk:
         t = walk_table(self, incident, outgoing, self.walks, np.random.default_rng(self.seed))
         return t["brdf"][..., k], t["stderr"][..., k]
 
-    def scatter(self, wi: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Walk a ray in from each ``wi`` to where it escapes: directions ``(n, 3)`` and orders ``(n,)``.
+    def scatter(self, wi: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Walk a ray in from each ``wi`` to where it escapes: directions ``(n, 3)``, orders and weights ``(n,)``.
 
-        Order 0 means still on the surface after :attr:`max_order` bounces (its direction is nan).
+        Order 0 means still on the surface after :attr:`max_order` bounces
+        (its direction is nan); a weight is the product of the facets'
+        reflectances along the walk (1 with F = 1).
         """
         d = self.distribution
         wi = unit(np.asarray(wi, float))
         escaped = np.full(wi.shape, np.nan)
-        orders = np.zeros(len(wi), np.int64)
-        w, h, rows = -wi, np.ones(len(wi)), np.arange(len(wi))
+        orders, weights = np.zeros(len(wi), np.int64), np.zeros(len(wi))
+        w, h, rows, weight = -wi, np.ones(len(wi)), np.arange(len(wi)), np.ones(len(wi))
         for order in range(1, self.max_order + 2):
             h = sample_height(d, w, h, rng.random(len(rows)))
             out = h == ESCAPED
-            escaped[rows[out]], orders[rows[out]] = w[out], order - 1
-            rows, w, h = rows[~out], w[~out], h[~out]
+            escaped[rows[out]], orders[rows[out]], weights[rows[out]] = w[out], order - 1, weight[out]
+            rows, w, h, weight = rows[~out], w[~out], h[~out], weight[~out]
             if len(rows) == 0 or order > self.max_order:
                 break
-            w = _reflect(w, sample_visible(d, -w, rng))
-        return escaped, orders
+            w, weight = self._bounce(w, weight, rng)
+        return escaped, orders, weights
 
 
 def _reflect(w: np.ndarray, wm: np.ndarray) -> np.ndarray:
@@ -277,33 +292,34 @@ def walk_table(walk: SmithWalk, incident, outgoing, walks: int, rng: np.random.G
 
     For incident cell i, ``walks`` directions drawn in the cell as gonio's
     rays are (:meth:`gonio.binning.Partition.sample`) walk to their escape;
-    ``f_ij = (escaped into j) / (walks P_j)`` (DESIGN §3). Returns ``brdf``
+    ``f_ij = (weight escaped into j) / (walks P_j)`` (DESIGN §3). Returns ``brdf``
     and ``stderr`` ``(n_in, n_out, ORDERS + 1)`` (orders 1, 2, >= 3, all),
     ``energy`` ``(n_in, ORDERS + 1)`` and ``energy_stderr``, and
     ``trapped (n_in,)``, the share still on the surface after max_order.
     """
     P = outgoing.projected_solid_angle
     n_in, n_out = incident.n, outgoing.n
-    counts = np.zeros((n_in, n_out, ORDERS + 1))
-    energy = np.zeros((n_in, ORDERS + 1))
+    sums, squares = np.zeros((n_in, n_out, ORDERS + 1)), np.zeros((n_in, n_out, ORDERS + 1))
+    energy, energy_squares = np.zeros((n_in, ORDERS + 1)), np.zeros((n_in, ORDERS + 1))
     trapped = np.zeros(n_in)
     for i in range(n_in):
-        wo, order = walk.scatter(incident.sample(i, walks, rng), rng)
+        wo, order, weight = walk.scatter(incident.sample(i, walks, rng), rng)
         out = order > 0
-        cells, k = outgoing.cell_of(wo[out]), np.minimum(order[out], ORDERS) - 1
-        np.add.at(counts[i], (cells, k), 1.0)
-        np.add.at(counts[i], (cells, ORDERS), 1.0)
-        energy[i, :ORDERS] = np.bincount(k, minlength=ORDERS) / walks
-        energy[i, ORDERS] = out.sum() / walks
+        cells, k, w = outgoing.cell_of(wo[out]), np.minimum(order[out], ORDERS) - 1, weight[out]
+        for kk in (k, np.full_like(k, ORDERS)):  # each order, then all of them
+            np.add.at(sums[i], (cells, kk), w)
+            np.add.at(squares[i], (cells, kk), w * w)
+            np.add.at(energy[i], kk, w)
+            np.add.at(energy_squares[i], kk, w * w)
         trapped[i] = 1.0 - out.mean()
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p = counts / walks
-        brdf = p / P[None, :, None]
-        stderr = np.sqrt(p * (1 - p) / walks) / P[None, :, None]
+    with np.errstate(divide="ignore", invalid="ignore"):  # the mean over walks and its error, each walk one score
+        mean, spread = sums / walks, np.sqrt(np.maximum(squares / walks - (sums / walks) ** 2, 0.0) / walks)
+        e_mean = energy / walks
+        e_spread = np.sqrt(np.maximum(energy_squares / walks - e_mean**2, 0.0) / walks)
     return {
-        "brdf": brdf,
-        "stderr": stderr,
-        "energy": energy,
-        "energy_stderr": np.sqrt(energy * (1 - energy) / walks),
+        "brdf": mean / P[None, :, None],
+        "stderr": spread / P[None, :, None],
+        "energy": e_mean,
+        "energy_stderr": e_spread,
         "trapped": trapped,
     }

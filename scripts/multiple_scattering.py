@@ -117,7 +117,7 @@ def against_heitz() -> list[str]:
         "|---|---|---|---|---|",
     ]
     for i, theta in enumerate(ORDER_THETAS):
-        _, order = walk.scatter(np.repeat(spherical(np.radians(theta), 0.0)[None], WALKS, 0), rng)
+        _, order, _ = walk.scatter(np.repeat(spherical(np.radians(theta), 0.0)[None], WALKS, 0), rng)
         share = np.bincount(np.minimum(order, ORDERS), minlength=ORDERS + 1)[1:] / WALKS
         error = np.sqrt(share * (1 - share) / WALKS)
         for k, name in enumerate(("1", "2", ">= 3")):

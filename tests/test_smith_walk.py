@@ -63,7 +63,7 @@ def test_white_furnace_every_walk_escapes_and_next_event_estimation_integrates_t
     found = []
     for theta in (0.0, 40.0, 70.0, 85.0):
         wi = spherical(np.radians(theta), 0.0)
-        wo, order = walk.scatter(np.repeat(wi[None], 20_000, 0), rng)
+        wo, order, _ = walk.scatter(np.repeat(wi[None], 20_000, 0), rng)
         assert (order > 0).all()  # none trapped
         assert (wo[:, 2] > 0).all()  # every escape is upward
         # albedo = int f cos dwo, wo cosine-weighted: mean of eval / (cos / pi); its terms are heavy-tailed
@@ -123,7 +123,7 @@ def test_walks_escape_by_order_and_the_first_is_single_scattering(name, figure):
     found = []
     for theta in (0.0, 60.0):
         n = 100_000
-        _, order = walk.scatter(np.repeat(spherical(np.radians(theta), 0.0)[None], n, 0), rng)
+        _, order, _ = walk.scatter(np.repeat(spherical(np.radians(theta), 0.0)[None], n, 0), rng)
         share = np.bincount(np.minimum(order, ORDERS), minlength=ORDERS + 1)[1:] / n
         error = np.sqrt(share * (1 - share) / n)
         expected = single_scattering_albedo(DISTRIBUTIONS[name], theta)
@@ -152,3 +152,28 @@ def test_walk_table_order_one_is_the_projected_smith_brdf_and_the_energy_closes(
     P = outgoing.projected_solid_angle
     np.testing.assert_allclose((t["brdf"][..., ORDERS] * P).sum(1), 1.0, rtol=1e-12)  # F = 1: all of it leaves
     np.testing.assert_allclose(t["energy"][:, :ORDERS].sum(1), t["energy"][:, ORDERS], rtol=1e-12)
+
+
+def test_a_conductor_walk_keeps_the_facets_reflectance_and_its_first_order_is_smith_with_fresnel(figure):
+    """Gold-like facets: order 1 is the Fresnel-weighted height-correlated Smith BRDF; what is lost is absorbed."""
+    from gonio.binning import ShirleyChiu
+    from gonio.fresnel import Conductor
+    from gonio.smith_walk import walk_table
+
+    d, gold = Beckmann(0.6), Conductor(0.47, 2.4)
+    walk, rng = SmithWalk(d, fresnel=gold), np.random.default_rng(8)
+    smith = m.MicrofacetBRDF(d, fresnel=gold, masking="height-correlated")
+    n = 100_000
+    for (ti, pi), (to, po) in [((0.0, 0.0), (30.0, 180.0)), ((60.0, 0.0), (50.0, 170.0))]:
+        wi, wo = spherical(np.radians(ti), np.radians(pi)), spherical(np.radians(to), np.radians(po))
+        value, error = mean_and_error(walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 0])
+        expected = float(smith.eval(wi[None], wo[None])[0]) * wo[2]
+        assert abs(value - expected) < 4 * error + 1e-12 * expected, (ti, value, expected, error)
+    t = walk_table(walk, ShirleyChiu(1), ShirleyChiu(8), 100_000, rng)
+    white = walk_table(SmithWalk(d), ShirleyChiu(1), ShirleyChiu(8), 100_000, rng)
+    e, w = t["energy"][0], white["energy"][0]
+    figure(
+        "gold walk, Beckmann 0.6", f"energy by order {np.round(e[:3], 4).tolist()}, all {e[3]:.4f}; F = 1: {w[3]:.4f}"
+    )
+    assert 0 < e[3] < w[3]  # the facets absorb
+    assert e[1] / w[1] < e[0] / w[0]  # a second bounce loses more: two reflectances
