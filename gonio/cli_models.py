@@ -135,7 +135,7 @@ def compare(args) -> int:
     if args.output:
         _brdf_figure(table, args, c, f"{args.table} vs {args.model}", channel)
     if args.json:
-        print(json_text(c.to_dict() | {"seconds": seconds}))
+        print(json_text(c.to_dict() | {"seconds": seconds, "order": args.order}))
         return 0
     order = f"; against the table's scattering order {args.order} alone" if args.order else ""
     print(f"{args.model}: {show_params(params)}{order}")
@@ -193,7 +193,7 @@ def _compare_tables(args) -> int:
     if args.output:
         _brdf_figure(table, args, c, f"{args.table} vs {args.other}", channel)
     if args.json:
-        print(json_text(c.to_dict() | {"seconds": seconds, "other": what}))
+        print(json_text(c.to_dict() | {"seconds": seconds, "other": what, "order": args.order}))
         return 0
     print(f"{args.other}: {what}")
     print_comparison(c, table, seconds)

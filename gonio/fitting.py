@@ -167,9 +167,12 @@ class Fit:
 
     def ratio(self, p: str, q: str) -> tuple[float, float]:
         """``params[p] / params[q]`` and its standard error (first order, with the parameters' covariance)."""
-        a, b, c = self.params[p], self.params[q], self.covariance
-        r = a / b
-        var = r * r * (c[p][p] / a**2 + c[q][q] / b**2 - 2 * c[p][q] / (a * b))
+        a, b, r = self.params[p], self.params[q], self.params[p] / self.params[q]
+
+        def c(x, y):  # a parameter held fixed has no variance
+            return self.covariance.get(x, {}).get(y, 0.0)
+
+        var = r * r * (c(p, p) / a**2 + c(q, q) / b**2 - 2 * c(p, q) / (a * b))
         return r, float(np.sqrt(max(var, 0.0)))
 
     def to_dict(self) -> dict:
@@ -312,7 +315,7 @@ def fit(
             cov = A @ (J.T * (w * s_used) ** 2) @ J @ A
     covariance = {p: {q: float(cov[k, m]) for m, q in enumerate(free)} for k, p in enumerate(free)}
     values, covariance = _canonical(first | dict(zip(free, map(float, result.x), strict=True)), covariance)
-    errors = {p: float(np.sqrt(max(covariance[p][p], 0.0))) for p in free}
+    errors = {p: float(np.sqrt(max(covariance[p][p], 0.0))) for p in covariance}  # names as canonical
     fitted = fam.build(**values)
     comparison = compare(
         table,

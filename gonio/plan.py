@@ -21,7 +21,7 @@ import numpy as np
 from .binning import KLEMS_BASES
 from .effects import Optics
 from .errors import GonioError
-from .estimate import GROUPS
+from .estimate import GROUPS, ORDERS
 from .heightfield import Heightfield
 from .pooling import POOLED_SCHEMES, images_of
 from .realisations import BLOCK_BUDGET, MAX_BLOCKS, Pieces, surface_warnings
@@ -43,11 +43,17 @@ def _cells(section) -> int:
     return int(res) ** 2 if section["scheme"] == "shirley-chiu" else int(np.prod(res))
 
 
+def realisations(scene: Scene) -> int:
+    """The scene's number of realisations; 1 for "auto" until the run works it out (:func:`gonio.run.resolved`)."""
+    N = scene.surface.get("realisations", 1)
+    return 1 if N == "auto" else int(N)
+
+
 def meshes_in_flight(scene: Scene) -> int:
     """Realisations whose meshes can be alive at once: those the units in flight (threads + 1) span."""
     cells = len(scene.incident["directions"]) if scene.incident["scheme"] == "directions" else _cells(scene.incident)
     threads = resolve_threads(scene.simulation["threads"])
-    return min(int(scene.surface.get("realisations", 1)), 1 + math.ceil(threads / max(cells, 1)))
+    return min(realisations(scene), 1 + math.ceil(threads / max(cells, 1)))
 
 
 def memory_needed(scene: Scene) -> dict:
@@ -64,12 +70,14 @@ def memory_needed(scene: Scene) -> dict:
     samples = 0 if res is None else int(np.prod(res)) if isinstance(res, (list, tuple)) else int(res) ** 2
     bins = (2 if scene.effects["transmission"] else 1) * n_out * C  # BRDF (and BTDF) bins of one cell
     threads = resolve_threads(scene.simulation["threads"])
-    tally = 8 * min(BLOCK_BUDGET, MAX_BLOCKS**2 * bins)  # the sums per piece of one batch of rays
-    sums = 8 * n_in * (4 * bins + GROUPS * n_out * C) if scene.surface.get("realisations", 1) > 1 else 0
+    copies = 1 + (ORDERS if scene.effects.get("brdf_by_order") else 0)  # the bins again by order
+    tally = 8 * min(BLOCK_BUDGET, MAX_BLOCKS**2 * bins) * copies  # the sums per piece of one batch of rays
+    sums = 8 * n_in * (4 * bins + GROUPS * n_out * C) * copies if realisations(scene) > 1 else 0
+    table = (8 * 3 * n_in * bins + 4 * GROUPS * n_in * n_out * C) * copies + 8 * 16 * (n_in + n_out)
     return {
         "surface": BYTES_PER_SAMPLE * samples,
         "mesh": BYTES_PER_FACET * 2 * samples * meshes_in_flight(scene),
-        "table": 8 * (3 * n_in * bins + 16 * (n_in + n_out)) + 4 * GROUPS * n_in * n_out * C + sums,
+        "table": table + sums,
         "tallies": tally * (3 * threads + 1),
     }
 
@@ -331,7 +339,7 @@ def make_plan(scene: Scene, batch: int, hf: Heightfield | None = None, pieces: P
     cells = len(scene.incident_cells())
     budget = (cells * rays, cells * (ray_cap(sim) if target else rays))
     threads = resolve_threads(sim["threads"])
-    N = int(scene.surface.get("realisations", 1))
+    N = realisations(scene)
     if pieces is None:
         pieces = Pieces.of(scene.surface, hf, outgoing.n * C * (2 if optics.transmission else 1))
     names = [str(c) for c in optics.channels]

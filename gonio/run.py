@@ -88,11 +88,12 @@ def reuse_freed_memory() -> None:
 class Run:
     """One scene being simulated into one table (and, with ``output``, one file).
 
-    Everything that can be refused is refused here, before a ray is traced or
-    a file is created: the output (:func:`_check_output`), the surface (its
-    realisation 0 is built once; the tracer is built from it only when this
-    process traces). What is wrong with the surface is said by :meth:`warn`,
-    once the run goes ahead.
+    Everything that can be refused is refused here, before a file is created
+    and (but for the calibration of ``realisations = "auto"``) before a ray
+    is traced: the output (:func:`gonio.output.check_output`), the memory,
+    the surface (its realisation 0 is built once; the tracer is built from
+    it only when this process traces). What is wrong with the surface is
+    said by :meth:`warn`, once the run goes ahead.
     """
 
     def __init__(self, scene: Scene, output=None, resume: bool = False, overwrite: bool = False):
@@ -251,6 +252,7 @@ def work_out(scene: Scene) -> tuple[dict, dict]:
     """The split of :func:`resolved` for an ``"auto"`` scene, freshly calibrated; and the calibration."""
     sim = scene.simulation
     probe = scene.resolved(1, sim["rays_per_cell"])  # one surface: what the calibration measures
+    check_memory(probe)  # before the calibration builds it
     calibration = calibrate(probe)
     if calibration["bin_parts"] is None:
         raise GonioError(
@@ -274,7 +276,12 @@ def realisation_seconds(scene: Scene, realisations: int = 4, rays: int = 64) -> 
     """
     raw = scene.to_dict()
     raw["surface"]["realisations"] = realisations
-    raw["simulation"] |= {"rays_per_cell": rays * realisations, "target_error": None, "target_error_kind": None}
+    raw["simulation"] |= {
+        "rays_per_cell": rays * realisations,
+        "target_error": None,
+        "target_error_kind": None,
+        "max_rays_per_cell": None,
+    }
     raw["simulation"] = {k: v for k, v in raw["simulation"].items() if v is not None}
     small = Scene.from_dict(raw)
     simulate(small)
@@ -341,9 +348,9 @@ def simulate_many(
         return []
     reuse_freed_memory()
     resumes = resume if isinstance(resume, list) else [resume] * len(scenes)
+    if len(scenes) > 1:
+        check_memory(scenes)  # together ("auto" as one realisation); each Run checks its own scene alone
     runs = [Run(*args, overwrite) for args in zip(scenes, outputs, resumes, strict=True)]
-    if len(runs) > 1:
-        check_memory([run.scene for run in runs])  # together; each Run checked its own scene alone
     if scheduler is not None:
         from . import cluster
 

@@ -477,19 +477,22 @@ def calibrate(scene: Scene, rays: int = 50_000) -> dict:
         "unit_seconds": unit,
         "surface_error": [e for e, _ in errors] if pieces.estimable else None,
         "surface_floor": [f for _, f in errors] if pieces.estimable else None,
-        "bin_parts": _bin_parts(rows, outgoing.projected_solid_angle) if pieces.estimable else None,
+        "bin_parts": _bin_parts(rows, [outgoing.cells(c).projected_solid_angle for c in cells])
+        if pieces.estimable
+        else None,
     }
 
 
-def _bin_parts(rows, P: np.ndarray) -> list[list[float]]:
+def _bin_parts(rows, P: list[np.ndarray]) -> list[list[float]]:
     """Per lobe bin of the calibration cells: the relative surface part and the relative Monte Carlo part.
 
-    ``rows``: (value, mc, surface) ``(n_out, C)`` per cell; returns ``[a, m]``,
-    two lists over the bins holding 90% of each cell's energy.
+    ``rows``: (value, mc, surface) ``(n_out, C)`` per cell, ``P`` each cell's
+    ``(n_out,)`` projected solid angles (its own cells on the rgl layout);
+    returns ``[a, m]``, two lists over the bins holding 90% of each cell's energy.
     """
     a, m = [], []
-    for value, mc, surface in rows:
-        lobe = lobe_bins(value[None], P)[0] & (value > 0)
+    for (value, mc, surface), P_cell in zip(rows, P, strict=True):
+        lobe = lobe_bins(value[None], P_cell)[0] & (value > 0)
         part = np.sqrt(np.maximum(surface**2 - mc**2, 0.0))
         a += (part[lobe] / value[lobe]).tolist()
         m += (mc[lobe] / value[lobe]).tolist()

@@ -309,7 +309,11 @@ class BRDFTable:
             energy_stderr_surface=surface,
             by_order={},
             by_order_batches=None,
-            unpooled={},
+            unpooled={  # each cell pair's own values of the order, for reciprocity
+                name: self.unpooled[f"by_order_{name}"][:, k - 1]
+                for name in BY_ORDER_ARRAYS
+                if f"by_order_{name}" in self.unpooled
+            },
         )
 
     def rays_per_bin(self) -> np.ndarray:

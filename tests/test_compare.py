@@ -274,3 +274,12 @@ def test_lambert_projects_exactly_by_the_converged_rule():
     converged = C.project_converged(m.Lambert(0.7), ShirleyChiu(3), ShirleyChiu(6))
     np.testing.assert_allclose(converged.values, 0.7 / np.pi, rtol=1e-12)
     assert converged.refined == 0
+
+
+def test_a_fit_whose_axes_swap_with_one_alpha_held_keeps_its_errors():
+    """The canonical form renames alpha_x and alpha_y; the errors follow whichever is free."""
+    truth = m.MicrofacetBRDF(m.Beckmann(0.2, 0.5))
+    table = synthetic_table(truth, ShirleyChiu(3), ShirleyChiu(10), rays=20_000, noise=1.0, seed=1, k=3)
+    f = fitting.fit(table, "beckmann-aniso", fixed={"alpha_x": 0.5}, start={"rotation": np.radians(80)}, grid=16)
+    assert set(f.stderr) == set(f.covariance)
+    assert len(f.stderr) == 2  # alpha_y (under whichever name) and rotation

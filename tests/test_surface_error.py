@@ -488,3 +488,10 @@ def test_the_split_keeps_within_max_rays_per_cell():
     assert not capped["reached"]
     assert capped["realisations"] * capped["rays_per_realisation"] <= N * R // 4
     assert capped["expected_error"] > 0.02
+
+
+def test_an_auto_scene_is_a_scene_everywhere(in_tmp, capsys):
+    """Commands that read a scene without running it take "auto" as one realisation until a run works it out."""
+    (in_tmp / "s.toml").write_text(gonio.Scene.from_dict(AUTO).to_toml())
+    assert main(["surface", "stats", "s.toml"]) == 0
+    assert gonio.plan.memory_needed(gonio.Scene.from_dict(AUTO))["mesh"] > 0
