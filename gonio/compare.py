@@ -215,7 +215,7 @@ def compare(
             raise GonioError(
                 f"{type(model).__name__} bins walks on full cells: compare it with a table of symmetry 'none'"
             )
-        values, other_errors = model.cell_averages(table.incident, table.outgoing, order)
+        values, other_errors = model.cell_averages(table.incident, table.outgoing, order, channel)
     error = table.default_error() if error is None else error
     s = table.errors(error)[..., channel]  # refuses an error the table does not have
     if other_errors is not None:

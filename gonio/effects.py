@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from .errors import GonioError
-from .fresnel import Conductor, Dielectric, Schlick
+from .fresnel import Conductor, Dielectric, Schlick, refract
 from .vec import dot
 
 RGB = {"R": 700.0, "G": 546.1, "B": 435.8}
@@ -88,24 +88,6 @@ def channel_wavelengths(channels) -> np.ndarray | None:
     if channels is None:
         return None
     return np.array(list(RGB.values())) if channels == "rgb" else np.asarray(channels, dtype=float)
-
-
-def refract(d: np.ndarray, n: np.ndarray, ior: float, inside: np.ndarray) -> np.ndarray:
-    """Snell's law: travel directions ``d`` through facets of upward normal ``n``. ``(k, 3) -> (k, 3)``
-
-    From outside into a medium of index ``ior`` (or out of it where
-    ``inside``): ``t = eta d + (eta c - sqrt(1 - eta^2 (1 - c^2))) m``, with
-    ``m`` the normal facing the incoming ray, ``c = -d.m`` and ``eta`` the
-    ratio of the indices (Born & Wolf §1.5). Only for rays that are not
-    totally reflected (the root is clipped at 0 for the others).
-    """
-    eta = np.where(inside, ior, 1.0 / ior)
-    c = -dot(d, n)
-    m = np.where((c < 0)[:, None], -n, n)
-    c = np.abs(c)
-    root = np.sqrt(np.maximum(1 - eta * eta * (1 - c * c), 0.0))
-    t = eta[:, None] * d + (eta * c - root)[:, None] * m
-    return t / np.sqrt(dot(t, t))[:, None]
 
 
 def cosine_about(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:

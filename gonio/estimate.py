@@ -47,6 +47,7 @@ GROUPS = 16  # fixed groups of pieces whose estimates are stored, for covariance
 FATES = ("absorbed", "trapped", "unresolved")  # ends of a ray that no bin records
 ORDERS = 3  # scattering orders a BRDF by order keeps apart: 1, 2, and 3 or more
 BY_ORDER = tuple(f"brdf_{k}" for k in range(1, ORDERS + 1))  # their quantities in Moments
+BTDF_BY_ORDER = tuple(f"btdf_{k}" for k in range(1, ORDERS + 1))  # the same of the transmitted rays
 
 
 class Tally:
@@ -76,8 +77,11 @@ class Tally:
         # the bins again by scattering order (1, 2, >= 3): sums per piece, and squares, when asked for
         self.orders = np.zeros((ORDERS, pieces, n_out, channels)) if by_order else None
         self.order_squares = np.zeros((ORDERS, n_out, channels)) if by_order else None
+        below_orders = by_order and transmission
+        self.below_orders = np.zeros((ORDERS, pieces, n_out, channels)) if below_orders else None
+        self.below_order_squares = np.zeros((ORDERS, n_out, channels)) if below_orders else None
         self.fates = {fate: np.zeros((pieces, channels)) for fate in FATES}
-        self._pending = {"bins": [], "below": []}  # (primary, piece, bin, weights) of split rays, until settle
+        self._pending = {}  # (sums, squares) name -> [(primary, piece, bin, weights)] of split rays, until settle
         self.seconds = 0.0  # wall time spent tracing these rays (summed over batches run in parallel)
 
     def moments(self, rays: int = 0, segments: int = 0, first_piece: int = 0) -> Moments:
@@ -87,7 +91,17 @@ class Tally:
     def merge(self, other: Tally) -> None:
         self.seconds += other.seconds
         self.launched += other.launched
-        for name in ("bins", "squares", "below", "below_squares", "by_bounce", "orders", "order_squares"):
+        for name in (
+            "bins",
+            "squares",
+            "below",
+            "below_squares",
+            "by_bounce",
+            "orders",
+            "order_squares",
+            "below_orders",
+            "below_order_squares",
+        ):
             if getattr(self, name) is not None:
                 getattr(self, name)[...] += getattr(other, name)
         for fate in FATES:
@@ -112,12 +126,15 @@ class Tally:
             p = piece.take(rays)
             we = None if w is None else w.take(rays, axis=0)
             _add_rows(self.by_bounce[:, bounce - 1], np.arange(len(rays)), p, we)
-            self._pending["bins"].append((primary.take(rays), p, cells, we))
-        elif w is None:
+            self._defer("bins", primary.take(rays), p, cells, we)
+            if self.orders is not None:
+                self._defer(("orders", min(bounce, ORDERS) - 1), primary.take(rays), p, cells, we)
+            return
+        if w is None:
             _escape_counts(self.bins, self.squares, self.by_bounce, bounce - 1, rays, piece, cells)
         else:
             _escape_weights(self.bins, self.squares, self.by_bounce, bounce - 1, rays, piece, cells, w)
-        if self.orders is not None and len(rays):  # reflection only (the scene refuses it with transmission)
+        if self.orders is not None and len(rays):
             k = min(bounce, ORDERS) - 1
             _score(
                 self.orders[k],
@@ -127,9 +144,24 @@ class Tally:
                 None if w is None else w.take(rays, axis=0),
             )
 
-    def sink(self, cells, rays, w, piece, primary) -> None:
-        """Rays that left through the bottom of the substrate, binned on the lower hemisphere."""
-        self._pending["below"].append((primary.take(rays), piece.take(rays), cells, w.take(rays, axis=0)))
+    def sink(self, bounce: int, cells, rays, w, piece, primary) -> None:
+        """Rays that left through the bottom of the substrate after ``bounce`` hits, binned on the lower hemisphere."""
+        p, we = piece.take(rays), w.take(rays, axis=0)
+        self._defer("below", primary.take(rays), p, cells, we)
+        if self.below_orders is not None:
+            self._defer(("below_orders", min(bounce, ORDERS) - 1), primary.take(rays), p, cells, we)
+
+    def _defer(self, name, primary, piece, cells, w) -> None:
+        self._pending.setdefault(name, []).append((primary, piece, cells, w))
+
+    def _sums(self, name) -> tuple[np.ndarray, np.ndarray]:
+        """The sums and squares a pending name adds to: "bins", "below", or (an order's array, order - 1)."""
+        if isinstance(name, tuple):
+            array, k = name
+            return getattr(self, array)[k], getattr(
+                self, "order_squares" if array == "orders" else "below_order_squares"
+            )[k]
+        return getattr(self, name), getattr(self, "squares" if name == "bins" else "below_squares")
 
     def settle(self) -> None:
         """Add the pending copies: per (primary ray, bin) first, so that a primary's score is squared whole."""
@@ -139,8 +171,7 @@ class Tally:
             primary, piece, cells, we = (np.concatenate(parts) for parts in zip(*records, strict=True))
             pairs, first, inverse = np.unique(primary * self.n_out + cells, return_index=True, return_inverse=True)
             scores = np.stack([np.bincount(inverse, weights=we[:, c]) for c in range(we.shape[1])], -1)
-            squares = getattr(self, "squares" if name == "bins" else "below_squares")
-            _score(getattr(self, name), squares, piece[first], pairs % self.n_out, scores)
+            _score(*self._sums(name), piece[first], pairs % self.n_out, scores)
             records.clear()
 
 
@@ -216,7 +247,18 @@ def _add_rows(target: np.ndarray, rays: np.ndarray, piece: np.ndarray, w: np.nda
         _rows_weights(target, rays, piece, np.ascontiguousarray(w))
 
 
-QUANTITIES = ("brdf", "btdf", "reflected", "transmitted", *FATES, "by_bounce", *BY_ORDER)
+QUANTITIES = (
+    "brdf",
+    "btdf",
+    "reflected",
+    "transmitted",
+    *FATES,
+    "by_bounce",
+    "transmitted_by_order",
+    *BY_ORDER,
+    *BTDF_BY_ORDER,
+)
+BINNED = ("brdf", "btdf", *BY_ORDER, *BTDF_BY_ORDER)  # the quantities over outgoing bins; the rest are energies
 
 
 @dataclass
@@ -268,6 +310,11 @@ class Moments:
             per_piece |= dict(zip(BY_ORDER, tally.orders, strict=True))
             for k, q in enumerate(BY_ORDER):
                 binned[q] = (tally.order_squares[k], lambda t, k=k: t.orders[k])
+        if tally.below_orders is not None:
+            per_piece |= dict(zip(BTDF_BY_ORDER, tally.below_orders, strict=True))
+            per_piece["transmitted_by_order"] = tally.below_orders.sum(axis=2).transpose(1, 0, 2)  # (pieces, ORDERS, C)
+            for k, q in enumerate(BTDF_BY_ORDER):
+                binned[q] = (tally.below_order_squares[k], lambda t, k=k: t.below_orders[k])
         sums = {q: S.sum(axis=0) for q, S in per_piece.items()}
         squares = {q: np.einsum("b...,b...->...", S, S) for q, S in per_piece.items()}
         cross = {q: np.tensordot(n_b, S, axes=1) for q, S in per_piece.items()}
@@ -392,7 +439,11 @@ class Moments:
             by_order = {
                 name: np.stack([p[k] for p in parts]) for k, name in enumerate(("brdf", "stderr", "stderr_surface"))
             }
-        terms = [q for q in QUANTITIES if q in self.sums and q not in ("brdf", "btdf", *BY_ORDER)]
+        if BTDF_BY_ORDER[0] in self.sums:
+            parts = [pair(q) for q in BTDF_BY_ORDER]
+            names = ("btdf", "btdf_stderr", "btdf_stderr_surface")
+            by_order |= {name: np.stack([p[k] for p in parts]) for k, name in enumerate(names)}
+        terms = [q for q in QUANTITIES if q in self.sums and q not in BINNED]
         energy = {q: self.sums[q] / N for q in terms}
         if surface == "pieces":
             energy_surface = {q: surface_sd(q) for q in terms}

@@ -1,4 +1,4 @@
-"""Fresnel reflectance of a smooth interface, unpolarised light.
+"""Fresnel reflectance of a smooth interface, unpolarised light, and Snell's law (:func:`refract`).
 
 Each Fresnel term is a small value type called with ``cos_theta``, the
 cosine between the incoming direction and the facet normal, ``(...)`` ->
@@ -118,3 +118,21 @@ class Conductor:
             f = 0.5 * rs * (1 + (q - r) / (q + r))
         # 0 / 0 only for n = 1, k = 0 at grazing: no interface, nothing reflected (as for Dielectric(1)).
         return np.nan_to_num(f, nan=0.0 if (self.n, self.k) == (1.0, 0.0) else 1.0)
+
+
+def refract(d: np.ndarray, n: np.ndarray, ior: float, inside: np.ndarray) -> np.ndarray:
+    """Snell's law: travel directions ``d`` through facets of upward normal ``n``. ``(k, 3) -> (k, 3)``
+
+    From outside into a medium of index ``ior`` (or out of it where
+    ``inside``): ``t = eta d + (eta c - sqrt(1 - eta^2 (1 - c^2))) m``, with
+    ``m`` the normal facing the incoming ray, ``c = -d.m`` and ``eta`` the
+    ratio of the indices (Born & Wolf §1.5). Only for rays that are not
+    totally reflected (the root is clipped at 0 for the others).
+    """
+    eta = np.where(inside, ior, 1.0 / ior)
+    c = -np.sum(d * n, -1)
+    m = np.where((c < 0)[:, None], -n, n)
+    c = np.abs(c)
+    root = np.sqrt(np.maximum(1 - eta * eta * (1 - c * c), 0.0))
+    t = eta[:, None] * d + (eta * c - root)[:, None] * m
+    return t / np.sqrt(np.sum(t * t, -1))[:, None]

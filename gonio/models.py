@@ -34,7 +34,7 @@ References
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from typing import ClassVar
 
@@ -296,13 +296,16 @@ ALBEDO_NODES = 64  # cos(theta) nodes of a directional albedo table (Gauss-Legen
 class KullaConty(BRDF):
     """A single-scattering microfacet BRDF with the energy it loses put back (Kulla and Conty 2017).
 
-    ``f = f_ss + (1 - E(mu_i)) (1 - E(mu_o)) / (pi (1 - E_avg))``, with
-    ``E(mu)`` the directional albedo of ``f_ss`` (:class:`MicrofacetBRDF`,
-    F = 1, isotropic) and ``E_avg = 2 int E(mu) mu dmu``: the added lobe
-    reflects ``1 - E(mu_i)`` of the light, exactly what single scattering
-    traps, so the albedo is 1 at every incidence. It is diffuse-shaped: a
-    cheap stand-in for the light that bounces more than once, not a model
-    of where it goes. ``E`` is tabulated by quadrature on
+    ``f = f_ss + (1 - E(mu_i)) (1 - E(mu_o)) / (pi (1 - E_avg)) x f_add``, with
+    ``E(mu)`` the directional albedo of ``f_ss`` with F = 1
+    (:class:`MicrofacetBRDF`, isotropic) and ``E_avg = 2 int E(mu) mu dmu``:
+    the added lobe reflects ``1 - E(mu_i)`` of the light, exactly what single
+    scattering traps, so with F = 1 (``f_add = 1``) the albedo is 1 at every
+    incidence. With Fresnel facets (a conductor) the lobe is scaled by their
+    series of bounces, ``f_add = F_avg^2 E_avg / (1 - F_avg (1 - E_avg))``,
+    ``F_avg = 2 int F(mu) mu dmu`` (Kulla and Conty 2017, "Fresnel"). It is
+    diffuse-shaped: a cheap stand-in for the light that bounces more than
+    once, not a model of where it goes. ``E`` is tabulated by quadrature on
     :data:`ALBEDO_NODES` cosines and interpolated. Reciprocal; conserves
     energy.
     """
@@ -313,8 +316,8 @@ class KullaConty(BRDF):
 
     def __post_init__(self):
         d = self.base.distribution
-        if not isinstance(self.base, MicrofacetBRDF) or self.base.fresnel is not None:
-            raise GonioError("KullaConty compensates a MicrofacetBRDF with F = 1 (fresnel=None)")
+        if not isinstance(self.base, MicrofacetBRDF):
+            raise GonioError("KullaConty compensates a MicrofacetBRDF")
         if getattr(d, "alpha_x", None) != getattr(d, "alpha_y", None):
             raise GonioError("KullaConty's albedo table is of cos(theta) alone: give an isotropic distribution")
 
@@ -322,16 +325,29 @@ class KullaConty(BRDF):
     def lobe_width(self) -> float:
         return self.base.lobe_width
 
+    @property
+    def _white(self) -> MicrofacetBRDF:
+        return replace(self.base, fresnel=None)
+
     def albedo(self, mu) -> np.ndarray:
-        """``E(mu)``, the single-scattering directional albedo at ``cos(theta) = mu``."""
-        nodes, values, _ = _albedo_table(self.base)
+        """``E(mu)``, the single-scattering directional albedo with F = 1 at ``cos(theta) = mu``."""
+        nodes, values, _ = _albedo_table(self._white)
         return np.interp(mu, nodes, values)
 
-    def eval(self, wi, wo):
+    def multiple(self, wi, wo) -> np.ndarray:
+        """The added lobe alone: what the model says bounces more than once."""
         wi, wo, ci, co, up = _geometry(wi, wo)
-        _, _, average = _albedo_table(self.base)
-        compensation = (1 - self.albedo(ci)) * (1 - self.albedo(co)) / (np.pi * (1 - average))
-        return self.base.eval(wi, wo) + np.where(up, compensation, 0.0)
+        _, _, average = _albedo_table(self._white)
+        lobe = (1 - self.albedo(ci)) * (1 - self.albedo(co)) / (np.pi * (1 - average))
+        if self.base.fresnel is not None:
+            x, w = np.polynomial.legendre.leggauss(64)
+            mu = 0.5 * (x + 1)
+            F = float(np.sum(self.base.fresnel(mu) * mu * w))  # 2 int_0^1 F mu dmu, weights w / 2
+            lobe = lobe * F * F * average / (1 - F * (1 - average))
+        return np.where(up, lobe, 0.0)
+
+    def eval(self, wi, wo):
+        return self.base.eval(wi, wo) + self.multiple(wi, wo)
 
 
 @cache

@@ -306,6 +306,11 @@ def pool(table, images: Images, estimator: str = "pieces") -> None:
             S, N = grouped(table.by_order_batches[:, :, k])
             pooled["stderr_surface"][:, k] = _surface(S, N, pooled["stderr"][:, k], estimator)
             batches[:, :, k] = S / np.where(N > 0, N, 1.0)[..., None]
+            if "btdf" in table.by_order:  # as the total btdf: no groups of the transmitted side
+                value, error = (table.by_order[name][:, k] for name in ("btdf", "btdf_stderr"))
+                pooled["btdf"][:, k], pooled["btdf_stderr"][:, k] = mean(value), mc(error)
+                bound = np.maximum(mean(table.by_order["btdf_stderr_surface"][:, k]), pooled["btdf_stderr"][:, k])
+                pooled["btdf_stderr_surface"][:, k] = bound
         for name, values in pooled.items():
             table.by_order[name] = np.where(keep[:, None], values, table.by_order[name])
         table.by_order_batches = np.where(keep[None, :, None], batches, table.by_order_batches).astype(np.float32)

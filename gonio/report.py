@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 
 from .errors import GonioError
 from .estimate import relative_error
-from .table import BRDFTable
+from .table import BREAKDOWNS, BRDFTable
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 0 auto; max-width: 70em; padding: 0.5em 1em; color: #222; }
@@ -112,7 +112,7 @@ def energy_panels(table: BRDFTable, channel: int = 0) -> list:
 
     def books(fig, ax):
         for term, values in table.energy.items():
-            if term == "by_bounce":
+            if term in BREAKDOWNS:
                 continue
             e = energy_error(table, term)
             v = values[done, channel][order]

@@ -302,7 +302,7 @@ def _check_realisations(surface: dict, sim: dict) -> None:
 
 
 def _check_orders(effects: dict, sim: dict) -> None:
-    """The BRDF by scattering order: of rays that may bounce more than once, reflection only; off is omitted."""
+    """The BRDF (and BTDF) by scattering order: of rays that may bounce more than once; off is omitted."""
     if not effects.get("brdf_by_order", False):
         effects.pop("brdf_by_order", None)
         return
@@ -310,11 +310,6 @@ def _check_orders(effects: dict, sim: dict) -> None:
         raise GonioError(
             "effects.brdf_by_order = true splits the BRDF by scattering order: set simulation.max_bounces >= 2 "
             "(with 1 every ray is of order 1)"
-        )
-    if effects["transmission"]:
-        raise GonioError(
-            "effects.brdf_by_order = true is for reflection; with effects.transmission = true it is not available "
-            "in this version"
         )
 
 

@@ -350,7 +350,7 @@ def _follow(tracer: Tracer, job: CellJob, o: np.ndarray, d: np.ndarray, tally: T
             tally.escape(bounce, outgoing.cell_of(_frame(d, tr.escaped, phi_i)), tr.escaped, w, piece, primary)
             if inside is not None and len(tr.sunk):
                 below = _frame(d, tr.sunk, phi_i) * np.array([1.0, 1.0, -1.0])  # mirrored onto the upper cells
-                tally.sink(outgoing.cell_of(below), tr.sunk, w, piece, primary)
+                tally.sink(bounce, outgoing.cell_of(below), tr.sunk, w, piece, primary)
         tally.add("unresolved", tr.lost, w, piece)
         if bounce == max_bounces:
             tally.add("trapped", tr.hit, w, piece)

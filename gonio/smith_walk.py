@@ -22,7 +22,11 @@ an error bar of its own:
 
 Directions are ``(n, 3)`` unit arrays in the local frame; ``wi`` and ``wo``
 point away from the surface, a walk's ``w`` where the ray travels. Facets
-reflect everything (F = 1) or by a Fresnel term of the local cosine.
+reflect everything (F = 1), or by a Fresnel term of the local cosine (one
+per channel: the paths are the same in each, the weights not), or bound a
+dielectric that walks enter and leave (§6 of the paper: reflect with
+probability F, refract otherwise; inside, the microsurface is seen from
+below, heights and directions negated).
 
 References
 ----------
@@ -32,6 +36,9 @@ References
   microfacet-based BRDFs. JCGT 3(2). (Lambda below the horizon,
   ``Lambda(-w) = -1 - Lambda(w)``; visible normals by stretching.)
 - Heitz, E. (2018). Sampling the GGX distribution of visible normals. JCGT 7(4).
+- Walter, B., Marschner, S. R., Li, H. and Torrance, K. E. (2007). Microfacet
+  models for refraction through rough surfaces. EGSR. (The Jacobian of
+  refraction, eq. 17.)
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from scipy.special import erf
 
 from .errors import GonioError, positive
 from .estimate import ORDERS  # the orders a result keeps apart: 1, 2 and 3 or more
+from .fresnel import Dielectric, refract
 from .microfacet import GGX, Beckmann
 from .vec import unit
 
@@ -193,20 +201,46 @@ def phase(distribution, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     return np.where((wh[..., 2] > 0) & (cos > 0), p, 0.0)
 
 
+def transmission_phase(distribution, wi: np.ndarray, wo: np.ndarray, eta: float | np.ndarray) -> np.ndarray:
+    """The phase function of refraction, per unit of F-free weight: ``D_wi(wh) |wo.wh| eta^2 / (wi.wh + eta wo.wh)^2``.
+
+    ``wi`` above, ``wo`` below; ``eta``: the index below over the index above;
+    ``wh = -(wi + eta wo)``, turned up, the one normal that refracts wi into
+    wo, and the fraction the Jacobian of refraction (Walter et al. 2007, eq.
+    17). Times ``1 - F(wi.wh)`` it is the share of a walk that a bounce sends
+    into ``wo`` (1/sr). Returns it ``(n,)`` and ``wh`` ``(n, 3)``.
+    """
+    wh = -(wi + np.asarray(eta)[..., None] * wo)
+    wh = unit(wh * np.where(wh[..., 2] < 0, -1.0, 1.0)[..., None])
+    ci, co = np.sum(wi * wh, -1), np.sum(wo * wh, -1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = D_visible(distribution, wi, wh) * np.abs(co) * eta * eta / (ci + eta * co) ** 2
+    return np.where((ci > 0) & (co < 0), np.nan_to_num(p), 0.0), wh
+
+
 @dataclass(frozen=True)
 class SmithWalk:
-    """The multiple-scattering BRDF of a Smith microsurface of mirror facets, by random walks.
+    """The multiple-scattering BSDF of a Smith microsurface of smooth facets, by random walks.
 
     ``distribution``: :class:`gonio.microfacet.Beckmann` or :class:`GGX`
     (anisotropic and turned as they allow). ``fresnel``: the facets'
     reflectance at the local cosine (:class:`gonio.fresnel.Conductor`, ...),
-    None for F = 1; each bounce keeps that share of a walk's weight.
-    ``max_order``: a walk still on the surface after this many bounces stops
-    there (counted, never hidden).
+    a tuple of them (one per channel: a walk's weights are per channel, its
+    path the same in each), or None for F = 1; each bounce keeps that share
+    of a walk's weight. ``transmission``: the facets bound a dielectric
+    (``fresnel`` a :class:`gonio.fresnel.Dielectric`) that walks enter and
+    leave: at each bounce a walk reflects with probability F and refracts
+    otherwise (Heitz et al. 2016, §6), so weights stay 1; inside, it walks
+    on the microsurface seen from below (heights and directions negated),
+    and escapes downward into the dielectric. ``max_order``: a walk still on
+    the surface after this many bounces stops there (counted, never hidden).
+
+    Values are per channel: :meth:`eval` ``(n, ORDERS, C)``, weights ``(n, C)``.
     """
 
     distribution: Beckmann | GGX
     fresnel: object = None
+    transmission: bool = False
     max_order: int = 256
     walks: int = 200_000  # per incident cell, for cell_averages
     seed: int = 0
@@ -215,41 +249,79 @@ class SmithWalk:
         if not isinstance(self.distribution, (Beckmann, GGX)):
             raise GonioError(f"the Smith random walk takes Beckmann or GGX, not {type(self.distribution).__name__}")
         positive(self.max_order, "max_order")
+        if self.transmission and not isinstance(self.fresnel, Dielectric):
+            raise GonioError(f"transmission needs fresnel = Dielectric(ior), one index; got {self.fresnel!r}")
+
+    @property
+    def terms(self) -> tuple:
+        """The Fresnel term of each channel (empty for F = 1)."""
+        if self.fresnel is None:
+            return ()
+        return tuple(self.fresnel) if isinstance(self.fresnel, (tuple, list)) else (self.fresnel,)
+
+    @property
+    def channels(self) -> int:
+        return max(len(self.terms), 1)
+
+    def _F(self, cos: np.ndarray) -> np.ndarray:
+        """The facets' reflectance per channel at signed cosines (negative: from inside). ``(k,) -> (k, C)``"""
+        if not self.terms:
+            return np.ones((len(cos), 1))
+        return np.stack([f(cos) for f in self.terms], -1)
 
     def eval(self, wi: np.ndarray, wo: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One walk per row: its estimate of ``f(wi, wo) cos(theta_o)`` by order, ``(n, 3) x2 -> (n, ORDERS)``.
+        """One walk per row: its estimate of ``f(wi, wo) |cos(theta_o)|`` by order, ``(n, 3) x2 -> (n, ORDERS, C)``.
 
         Next-event estimation (Heitz et al. 2016, §5): at every bounce the
         phase function toward ``wo`` times the chance of escaping to it from
         that height. Columns: order 1, 2 and >= 3; their sum is the total.
-        The mean over walks is unbiased; its error is their spread.
+        With transmission ``wo`` below the surface is a direction in the
+        dielectric, and the value is the BTDF's, in flux (no 1/eta^2 of
+        radiance). The mean over walks is unbiased; its error is their spread.
         """
         d = self.distribution
         wi, wo = unit(np.asarray(wi, float)), unit(np.asarray(wo, float))
-        out = np.zeros((len(wi), ORDERS))
-        w, h, weight = -wi, np.ones(len(wi)), np.ones(len(wi))
-        rows = np.arange(len(wi))
+        out = np.zeros((len(wi), ORDERS, self.channels))
+        w, h, weight = -wi, np.ones(len(wi)), np.ones((len(wi), self.channels))
+        side, rows = np.ones(len(wi)), np.arange(len(wi))  # side: +1 above the microsurface, -1 inside
         for order in range(1, self.max_order + 1):
-            h = sample_height(d, w, h, rng.random(len(rows)))
-            on = h != ESCAPED
+            h = side * sample_height(d, side[:, None] * w, side * h, rng.random(len(rows)))
+            on = np.abs(h) != ESCAPED
             if not on.any():
                 break
-            rows, w, h, weight = rows[on], w[on], h[on], weight[on]
-            seen = weight * phase(d, -w, wo[rows]) * G1(d, wo[rows], h)
-            if self.fresnel is not None:  # the facet that sends the ray to wo: its normal is the half vector
-                seen = seen * self.fresnel(np.sum(-w * unit(wo[rows] - w), -1))
+            rows, w, h, weight, side = rows[on], w[on], h[on], weight[on], side[on]
+            wi_f, wo_f, h_f = -side[:, None] * w, side[:, None] * wo[rows], side * h  # the walk's own side up
+            wh = unit(wi_f + wo_f)
+            seen = (phase(d, wi_f, wo_f) * G1(d, wo_f, h_f))[:, None] * weight
+            if self.terms:  # the facet that sends the ray to wo: its normal is the half vector
+                seen = seen * self._F(side * np.sum(wi_f * wh, -1))
+            if self.transmission:  # or through the facet into the other side
+                eta = np.where(side > 0, self.fresnel.ior, 1.0 / self.fresnel.ior)
+                p, wt = transmission_phase(d, wi_f, wo_f, eta)
+                through = p * G1(d, -wo_f, -h_f) * (1.0 - self._F(side * np.sum(wi_f * wt, -1))[:, 0])
+                seen = seen + through[:, None]
             np.add.at(out, (rows, min(order, ORDERS) - 1), np.nan_to_num(seen))
-            w, weight = self._bounce(w, weight, rng)
+            w, weight, side = self._bounce(w, weight, side, rng)
         return out
 
-    def _bounce(self, w: np.ndarray, weight: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
-        """Walks along ``w`` reflected at visible normals; their weights times the facets' reflectance."""
-        wm = sample_visible(self.distribution, -w, rng)
-        if self.fresnel is not None:
-            weight = weight * self.fresnel(np.sum(-w * wm, -1))
-        return _reflect(w, wm), weight
+    def _bounce(self, w: np.ndarray, weight: np.ndarray, side: np.ndarray, rng) -> tuple:
+        """Walks along ``w`` scattered at visible normals: new directions, weights and sides."""
+        w_f = side[:, None] * w  # on the walk's own side, the microsurface below it
+        wm = sample_visible(self.distribution, -w_f, rng)
+        if not self.terms:
+            return side[:, None] * _reflect(w_f, wm), weight, side
+        F = self._F(side * np.sum(-w_f * wm, -1))
+        if not self.transmission:
+            return side[:, None] * _reflect(w_f, wm), weight * F, side
+        through = rng.random(len(w)) >= F[:, 0]
+        out = _reflect(w_f, wm)
+        if through.any():
+            out[through] = refract(w_f[through], wm[through], self.fresnel.ior, side[through] < 0)
+        return side[:, None] * out, weight, np.where(through, -side, side)
 
-    def cell_averages(self, incident, outgoing, order: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def cell_averages(
+        self, incident, outgoing, order: int | None = None, channel: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Cell averages of order ``order`` (1, 2, 3 for >= 3; None: all) and their errors, ``(n_in, n_out)`` each.
 
         :func:`walk_table` with :attr:`walks` walks per incident cell from
@@ -257,28 +329,32 @@ class SmithWalk:
         """
         k = ORDERS if order is None else order - 1
         t = walk_table(self, incident, outgoing, self.walks, np.random.default_rng(self.seed))
-        return t["brdf"][..., k], t["stderr"][..., k]
+        return t["brdf"][..., k, channel], t["stderr"][..., k, channel]
 
     def scatter(self, wi: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Walk a ray in from each ``wi`` to where it escapes: directions ``(n, 3)``, orders and weights ``(n,)``.
+        """Walk a ray in from each ``wi`` to its escape: directions ``(n, 3)``, orders ``(n,)``, weights ``(n, C)``.
 
-        Order 0 means still on the surface after :attr:`max_order` bounces
-        (its direction is nan); a weight is the product of the facets'
-        reflectances along the walk (1 with F = 1).
+        A direction below the surface (transmission only) is one into the
+        dielectric. Order 0 means still on the surface after
+        :attr:`max_order` bounces (its direction is nan); a weight is the
+        product of the facets' reflectances along the walk (1 with F = 1 and
+        with transmission).
         """
         d = self.distribution
         wi = unit(np.asarray(wi, float))
         escaped = np.full(wi.shape, np.nan)
-        orders, weights = np.zeros(len(wi), np.int64), np.zeros(len(wi))
-        w, h, rows, weight = -wi, np.ones(len(wi)), np.arange(len(wi)), np.ones(len(wi))
+        orders, weights = np.zeros(len(wi), np.int64), np.zeros((len(wi), self.channels))
+        w, h, rows = -wi, np.ones(len(wi)), np.arange(len(wi))
+        weight, side = np.ones((len(wi), self.channels)), np.ones(len(wi))
         for order in range(1, self.max_order + 2):
-            h = sample_height(d, w, h, rng.random(len(rows)))
-            out = h == ESCAPED
+            h = side * sample_height(d, side[:, None] * w, side * h, rng.random(len(rows)))
+            out = np.abs(h) == ESCAPED
             escaped[rows[out]], orders[rows[out]], weights[rows[out]] = w[out], order - 1, weight[out]
-            rows, w, h, weight = rows[~out], w[~out], h[~out], weight[~out]
+            keep = ~out
+            rows, w, h, weight, side = rows[keep], w[keep], h[keep], weight[keep], side[keep]
             if len(rows) == 0 or order > self.max_order:
                 break
-            w, weight = self._bounce(w, weight, rng)
+            w, weight, side = self._bounce(w, weight, side, rng)
         return escaped, orders, weights
 
 
@@ -292,34 +368,45 @@ def walk_table(walk: SmithWalk, incident, outgoing, walks: int, rng: np.random.G
 
     For incident cell i, ``walks`` directions drawn in the cell as gonio's
     rays are (:meth:`gonio.binning.Partition.sample`) walk to their escape;
-    ``f_ij = (weight escaped into j) / (walks P_j)`` (DESIGN §3). Returns ``brdf``
-    and ``stderr`` ``(n_in, n_out, ORDERS + 1)`` (orders 1, 2, >= 3, all),
-    ``energy`` ``(n_in, ORDERS + 1)`` and ``energy_stderr``, and
-    ``trapped (n_in,)``, the share still on the surface after max_order.
+    ``f_ij = (weight escaped into j) / (walks P_j)``, as gonio's tables. Returns
+    ``brdf`` and ``stderr`` ``(n_in, n_out, ORDERS + 1, C)`` (orders 1, 2,
+    >= 3, all), ``energy`` ``(n_in, ORDERS + 1, C)`` and ``energy_stderr``,
+    and ``trapped (n_in,)``, the share still on the surface after max_order.
+    With transmission also ``btdf``, ``btdf_stderr`` on the cells mirrored
+    below the surface (as a table's ``/btdf``), ``transmitted`` and
+    ``transmitted_stderr``.
     """
     P = outgoing.projected_solid_angle
-    n_in, n_out = incident.n, outgoing.n
-    sums, squares = np.zeros((n_in, n_out, ORDERS + 1)), np.zeros((n_in, n_out, ORDERS + 1))
-    energy, energy_squares = np.zeros((n_in, ORDERS + 1)), np.zeros((n_in, ORDERS + 1))
+    n_in, n_out, C = incident.n, outgoing.n, walk.channels
+    sides = ("brdf", "btdf") if walk.transmission else ("brdf",)
+    sums = {s: np.zeros((n_in, n_out, ORDERS + 1, C)) for s in sides}
+    squares = {s: np.zeros((n_in, n_out, ORDERS + 1, C)) for s in sides}
+    energy = {s: np.zeros((n_in, ORDERS + 1, C)) for s in sides}
+    energy_squares = {s: np.zeros((n_in, ORDERS + 1, C)) for s in sides}
     trapped = np.zeros(n_in)
     for i in range(n_in):
         wo, order, weight = walk.scatter(incident.sample(i, walks, rng), rng)
-        out = order > 0
-        cells, k, w = outgoing.cell_of(wo[out]), np.minimum(order[out], ORDERS) - 1, weight[out]
-        for kk in (k, np.full_like(k, ORDERS)):  # each order, then all of them
-            np.add.at(sums[i], (cells, kk), w)
-            np.add.at(squares[i], (cells, kk), w * w)
-            np.add.at(energy[i], kk, w)
-            np.add.at(energy_squares[i], kk, w * w)
-        trapped[i] = 1.0 - out.mean()
-    with np.errstate(divide="ignore", invalid="ignore"):  # the mean over walks and its error, each walk one score
-        mean, spread = sums / walks, np.sqrt(np.maximum(squares / walks - (sums / walks) ** 2, 0.0) / walks)
-        e_mean = energy / walks
-        e_spread = np.sqrt(np.maximum(energy_squares / walks - e_mean**2, 0.0) / walks)
-    return {
-        "brdf": mean / P[None, :, None],
-        "stderr": spread / P[None, :, None],
-        "energy": e_mean,
-        "energy_stderr": e_spread,
-        "trapped": trapped,
-    }
+        for s, leaving in zip(sides, (wo[:, 2] > 0, wo[:, 2] < 0), strict=False):
+            out = (order > 0) & leaving
+            cells = outgoing.cell_of(wo[out] * np.array([1.0, 1.0, 1.0 if s == "brdf" else -1.0]))
+            k, w = np.minimum(order[out], ORDERS) - 1, weight[out]
+            for kk in (k, np.full_like(k, ORDERS)):  # each order, then all of them
+                np.add.at(sums[s][i], (cells, kk), w)
+                np.add.at(squares[s][i], (cells, kk), w * w)
+                np.add.at(energy[s][i], kk, w)
+                np.add.at(energy_squares[s][i], kk, w * w)
+        trapped[i] = np.mean(order == 0)
+    result = {"trapped": trapped}
+    for s, e in zip(sides, ("energy", "transmitted"), strict=False):
+        with np.errstate(divide="ignore", invalid="ignore"):  # the mean over walks and its error, each walk one score
+            mean = sums[s] / walks
+            spread = np.sqrt(np.maximum(squares[s] / walks - mean**2, 0.0) / walks)
+            e_mean = energy[s] / walks
+            e_spread = np.sqrt(np.maximum(energy_squares[s] / walks - e_mean**2, 0.0) / walks)
+        result |= {
+            s: mean / P[None, :, None, None],
+            f"{s}_stderr" if s == "btdf" else "stderr": spread / P[None, :, None, None],
+            e: e_mean,
+            f"{e}_stderr": e_spread,
+        }
+    return result

@@ -25,6 +25,7 @@ from .estimate import GROUPS, ORDERS, relative_error
 from .reciprocity import Reciprocity, reciprocity
 
 ENERGY_TERMS = ("reflected", "absorbed", "trapped", "unresolved")
+BREAKDOWNS = ("by_bounce", "transmitted_by_order")  # energy terms that split another (by bounce, by order)
 STATS = ("rays", "segments", "seconds")
 INTERPOLATIONS = ("nearest", "linear", "linear-outgoing")  # of BRDFTable.eval
 
@@ -59,6 +60,7 @@ def cells_done(path: Path | str) -> np.ndarray:
 
 
 BY_ORDER_ARRAYS = ("brdf", "stderr", "stderr_surface")  # under /by_order
+BTDF_BY_ORDER_ARRAYS = ("btdf", "btdf_stderr", "btdf_stderr_surface")  # beside them, with transmission
 
 
 @dataclass
@@ -79,7 +81,9 @@ class BRDFTable:
     channels : (n_channels,) wavelengths in nm, or names
     incident, outgoing : Partition
     energy : dict of (n_in, n_channels) arrays, ``ENERGY_TERMS`` plus "by_bounce"
-        ``(n_in, max_bounces, n_channels)``; the terms of one cell sum to 1.
+        ``(n_in, max_bounces, n_channels)`` (and, with transmission by order,
+        "transmitted_by_order" ``(n_in, ORDERS, n_channels)``); the terms of
+        one cell not in :data:`BREAKDOWNS` sum to 1.
     energy_stderr_surface : dict of arrays shaped as ``energy``
         Their surface standard errors (``reflected`` is the albedo's).
     batches : (GROUPS, n_in, n_out, n_channels) float32 or None
@@ -98,8 +102,11 @@ class BRDFTable:
         With ``effects.brdf_by_order = true``: ``brdf``, ``stderr`` and
         ``stderr_surface`` ``(n_in, ORDERS, n_out, n_channels)`` of the rays
         that left after 1, 2 and 3 or more bounces (they add up to ``brdf``);
-        {} otherwise. ``by_order_batches`` ``(GROUPS, n_in, ORDERS, n_out,
-        n_channels)``: their groups' estimates, as ``batches`` of the total.
+        {} otherwise; with transmission also ``btdf``, ``btdf_stderr`` and
+        ``btdf_stderr_surface`` of the same shape, the transmitted rays by the
+        hits they made (they add up to ``btdf``). ``by_order_batches``
+        ``(GROUPS, n_in, ORDERS, n_out, n_channels)``: the reflected orders'
+        groups' estimates, as ``batches`` of the total.
     target_split : dict
         For ``surface.realisations = "auto"``: the realisations and rays the
         run worked out for its surface-error target, what it expected of
@@ -152,6 +159,8 @@ class BRDFTable:
         n_in, n_out, nc = incident.n, outgoing.n, len(channels)
         energy = {term: np.zeros((n_in, nc)) for term in ENERGY_TERMS + (("transmitted",) if transmission else ())}
         energy["by_bounce"] = np.zeros((n_in, max_bounces, nc))
+        if transmission and by_order:
+            energy["transmitted_by_order"] = np.zeros((n_in, ORDERS, nc))
         table_stats = {name: np.zeros(n_in) for name in STATS}
         table_stats["rays"] = np.zeros(n_in, np.int64)
         table_stats["segments"] = np.zeros(n_in, np.int64)
@@ -177,7 +186,12 @@ class BRDFTable:
             btdf=per_bin() if transmission else None,
             btdf_stderr=per_bin() if transmission else None,
             btdf_stderr_surface=per_bin() if transmission else None,
-            by_order={name: np.zeros((n_in, ORDERS, n_out, nc)) for name in BY_ORDER_ARRAYS} if by_order else {},
+            by_order={
+                name: np.zeros((n_in, ORDERS, n_out, nc))
+                for name in BY_ORDER_ARRAYS + (BTDF_BY_ORDER_ARRAYS if transmission else ())
+            }
+            if by_order
+            else {},
             by_order_batches=np.zeros((GROUPS, n_in, ORDERS, n_out, nc), np.float32) if by_order else None,
         )
 
@@ -272,7 +286,7 @@ class BRDFTable:
 
     def energy_closure(self) -> np.ndarray:
         """``reflected + absorbed + trapped + unresolved (+ transmitted) - 1`` per cell. ``(n_in, n_channels)``"""
-        return sum(self.energy[t] for t in self.energy if t != "by_bounce") - 1.0
+        return sum(self.energy[t] for t in self.energy if t not in BREAKDOWNS) - 1.0
 
     def relative_error(self, mass: float = 0.9, error: str = "mc") -> np.ndarray:
         """:func:`gonio.estimate.relative_error` of every incident cell, of one kind of error. ``(n_in, n_channels)``"""
@@ -288,7 +302,8 @@ class BRDFTable:
         Its ``brdf`` and both errors are the order's, its groups its own, its
         reflected energy the order's energy by bounce; the surface error of
         order 3's energy is the sum of its bounces' (a bound: they are not
-        independent). Everything else is the table's.
+        independent). With transmission its ``btdf``, errors and transmitted
+        energy are the order's too. Everything else is the table's.
         """
         if not self.by_order:
             raise GonioError("the table has no BRDF by order: simulate it with [effects] brdf_by_order = true")
@@ -299,8 +314,14 @@ class BRDFTable:
         surface = dict(self.energy_stderr_surface)
         if "by_bounce" in surface:
             surface["reflected"] = surface["by_bounce"][:, bounces].sum(1)
+        through = {}
+        if "btdf" in self.by_order:
+            through = {name: self.by_order[name][:, k - 1] for name in BTDF_BY_ORDER_ARRAYS}
+            energy["transmitted"] = self.energy["transmitted_by_order"][:, k - 1]
+            surface["transmitted"] = self.energy_stderr_surface["transmitted_by_order"][:, k - 1]
         return replace(
             self,
+            **through,
             brdf=self.by_order["brdf"][:, k - 1],
             stderr=self.by_order["stderr"][:, k - 1],
             stderr_surface=self.by_order["stderr_surface"][:, k - 1],
@@ -311,7 +332,7 @@ class BRDFTable:
             by_order_batches=None,
             unpooled={  # each cell pair's own values of the order, for reciprocity
                 name: self.unpooled[f"by_order_{name}"][:, k - 1]
-                for name in BY_ORDER_ARRAYS
+                for name in BY_ORDER_ARRAYS + BTDF_BY_ORDER_ARRAYS
                 if f"by_order_{name}" in self.unpooled
             },
         )

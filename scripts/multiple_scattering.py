@@ -25,14 +25,16 @@ Writes outputs/studies/multiple_scattering.csv and .md.
 
 from __future__ import annotations
 
-import numpy as np
-from _study import markdown_table, publish, table_for
+import time
 
+import numpy as np
+from _study import markdown_table, plus_minus, publish, table_for
+
+import gonio
 from gonio import models
 from gonio.compare import project
 from gonio.microfacet import Beckmann
 from gonio.smith_walk import ORDERS, SmithWalk
-from gonio.vec import spherical
 
 ALPHAS = (0.2, 0.5, 1.0)
 THETAS = (0.0, 40.0, 70.0, 80.0)
@@ -79,80 +81,257 @@ def findings(rows: list[dict]) -> list[str]:
     return lines
 
 
-ORDER_THETAS = (0.0, 40.0, 70.0)
+STUDY_THETAS = (0.0, 20.0, 40.0, 60.0, 70.0, 80.0, 85.0)
 WALKS = 1_000_000
+# (alpha, facets, samples per correlation length, surface target): the surfaces set against the models
+STUDY = (
+    (0.3, "F = 1", 8, 0.01),
+    (0.6, "F = 1", 8, 0.01),
+    (1.0, "F = 1", 8, 0.01),
+    (1.0, "F = 1", 16, 0.02),
+    (1.0, "gold", 8, 0.01),
+    (1.0, "glass 1.5", 8, 0.01),
+    (1.0, "glass 1.5", 16, 0.02),
+)
+FACETS = {
+    "F = 1": {},
+    "gold": {"fresnel": "conductor", "material": "Au"},
+    "glass 1.5": {"fresnel": "dielectric", "ior": 1.5, "transmission": True},
+}
 
 
-def order_scene(samples: int) -> dict:
-    """Beckmann roughness 1, 32 correlation lengths per period, ``samples`` per correlation length."""
-    res = 32 * samples
+def study_scene(alpha: float, facets: str, samples: int, target: float) -> dict:
+    """Beckmann roughness ``alpha``, 32 correlation lengths per period, ``samples`` per correlation length.
+
+    As many realisations as bring every lobe bin of the total BRDF to a
+    surface error of ``target`` (``realisations = "auto"``).
+    """
     return {
         "surface": {
             "generator": "gaussian",
-            "resolution": res,
+            "resolution": 32 * samples,
             "correlation_length": 1 / 32,
-            "alpha": 1.0,
-            "realisations": 8,
+            "alpha": alpha,
+            "realisations": "auto",
         },
-        "incident": {"scheme": "directions", "directions": [[t, 0.0] for t in ORDER_THETAS]},
+        "incident": {"scheme": "directions", "directions": [[t, 0.0] for t in STUDY_THETAS]},
         "receiver": {"resolution": 16},
-        "simulation": {"rays_per_cell": 800_000, "max_bounces": BOUNCES},
-        "effects": {"brdf_by_order": True},
+        "simulation": {
+            "rays_per_cell": 100_000,
+            "max_bounces": BOUNCES,
+            "target_error": target,
+            "target_error_kind": "surface",
+        },
+        "effects": {"brdf_by_order": True, **FACETS[facets]},
     }
 
 
-def against_heitz() -> list[str]:
-    """Energy by order (1, 2, >= 3), traced (two meshes) and walked, as a Markdown table."""
-    traced = {}
-    for samples in (8, 16):
-        table, _ = table_for(f"multiple_scattering_orders_{samples}", order_scene(samples))
-        e, s = table.energy["by_bounce"][..., 0], table.energy_stderr_surface["by_bounce"][..., 0]
-        traced[samples] = (
-            np.stack([e[:, 0], e[:, 1], e[:, 2:].sum(1)], 1),
-            np.stack([s[:, 0], s[:, 1], np.sqrt((s[:, 2:] ** 2).sum(1))], 1),
-        )
-    walk, rng = SmithWalk(Beckmann(1.0)), np.random.default_rng(0)
-    lines = [
-        "| theta_i | order | traced, 8 samples per l | traced, 16 samples per l | Heitz 2016 (Beckmann 1) |",
-        "|---|---|---|---|---|",
-    ]
-    for i, theta in enumerate(ORDER_THETAS):
-        _, order, _ = walk.scatter(np.repeat(spherical(np.radians(theta), 0.0)[None], WALKS, 0), rng)
-        share = np.bincount(np.minimum(order, ORDERS), minlength=ORDERS + 1)[1:] / WALKS
-        error = np.sqrt(share * (1 - share) / WALKS)
-        for k, name in enumerate(("1", "2", ">= 3")):
-            cells = [f"{traced[n][0][i, k]:.4f} +- {traced[n][1][i, k]:.4f}" for n in (8, 16)]
-            lines.append(f"| {theta:g} | {name} | {cells[0]} | {cells[1]} | {share[k]:.4f} +- {error[k]:.4f} |")
-    return lines
+def study_name(alpha: float, facets: str, samples: int) -> str:
+    short = {"F = 1": "white", "gold": "gold", "glass 1.5": "glass"}[facets]
+    return f"multiple_scattering_{short}_a{alpha}_{samples}"
 
 
-def brdf_against_heitz() -> list[str]:
-    """The traced BRDF of alpha 1 against the walk's on the same cells, order by order and in all."""
+def the_walk(alpha: float, facets: str, table) -> SmithWalk:
+    """The Smith microsurface of the same roughness and facets: per channel as the table's."""
+    from gonio.effects import Optics
+    from gonio.fresnel import Dielectric
+
+    if facets == "glass 1.5":
+        return SmithWalk(Beckmann(alpha), fresnel=Dielectric(1.5), transmission=True)
+    optics = Optics.from_effects(gonio.Scene.from_toml_text(table.scene).effects)
+    return SmithWalk(Beckmann(alpha), fresnel=optics.fresnel)
+
+
+def kulla_conty(alpha: float, facets: str, channel: int, table):
+    """Kulla-Conty over height-correlated Beckmann-Smith with the table's Fresnel term; None for glass."""
+    from gonio.effects import Optics
+
+    if facets == "glass 1.5":
+        return None
+    optics = Optics.from_effects(gonio.Scene.from_toml_text(table.scene).effects)
+    fresnel = None if optics.fresnel is None else optics.fresnel[channel]
+    return models.KullaConty(models.MicrofacetBRDF(Beckmann(alpha), fresnel=fresnel, masking="height-correlated"))
+
+
+def metrics(f, s, g, e, P, lobe) -> tuple[float, float, int]:
+    """Relative L2 of ``f`` against ``g`` (``P``-weighted) and chi2/dof in units of ``hypot(s, e)`` over ``lobe``."""
+    l2 = float(np.sqrt(np.sum((f - g) ** 2 * P) / np.sum(g**2 * P)))
+    with np.errstate(divide="ignore", invalid="ignore"):  # outside the lobe bins
+        z = ((f - g) / np.hypot(s, e))[lobe]
+    return l2, float(np.mean(z**2)), int(lobe.sum())
+
+
+def study_rows() -> tuple[list[dict], dict]:
+    """Every surface of :data:`STUDY` against the walk and Kulla-Conty: a row per (surface, theta_i, side, order)."""
     from gonio.estimate import lobe_bins
     from gonio.smith_walk import walk_table
 
+    rows, tables = [], {}
+    for alpha, facets, samples, target in STUDY:
+        table, seconds = table_for(study_name(alpha, facets, samples), study_scene(alpha, facets, samples, target))
+        tables[(alpha, facets, samples)] = table
+        walk = the_walk(alpha, facets, table)
+        began = time.perf_counter()
+        walked = walk_table(walk, table.incident, table.outgoing, WALKS, np.random.default_rng(1))
+        walk_seconds = time.perf_counter() - began
+        P = table.outgoing.projected_solid_angle
+        split = table.target_split or {}
+        sides = [("reflected", "brdf", "stderr", "reflected")]
+        if table.btdf is not None:
+            sides.append(("transmitted", "btdf", "btdf_stderr", "transmitted"))
+        channels = range(len(table.channels))
+        kc = {c: kulla_conty(alpha, facets, c, table) for c in channels}
+        kc_ms = {}
+        for c, model in kc.items():
+            if model is not None:
+                kc_ms[c] = project(model, table.incident, table.outgoing) - project(
+                    model.base, table.incident, table.outgoing
+                )
+        for side, f_name, w_name, energy_name in sides:
+            for c in channels:
+                for k in range(ORDERS + 1):  # orders 1, 2, >= 3, and all
+                    part = table if k == ORDERS else table.order(k + 1)
+                    f = getattr(part, f_name)[..., c]
+                    s = (part.stderr_surface if f_name == "brdf" else part.btdf_stderr_surface)[..., c]
+                    g, e = walked[f_name][..., k, c], walked[w_name][..., k, c]
+                    lobe = lobe_bins(g[..., None], P)[..., 0] & (s > 0) & (e > 0)
+                    we = walked["energy" if f_name == "brdf" else "transmitted"][:, k, c]
+                    we_s = walked[("energy" if f_name == "brdf" else "transmitted") + "_stderr"][:, k, c]
+                    for i, theta in enumerate(STUDY_THETAS):
+                        l2, chi2, bins = metrics(f[i], s[i], g[i], e[i], P, lobe[i])
+                        row = {
+                            "alpha": alpha,
+                            "facets": facets,
+                            "samples_per_l": samples,
+                            "channel": str(table.channels[c]),
+                            "side": side,
+                            "order": ("1", "2", ">=3", "all")[k],
+                            "theta_i": theta,
+                            "energy": float(part.energy[energy_name][i, c]),
+                            "energy_stderr_surface": float(part.energy_stderr_surface[energy_name][i, c]),
+                            "heitz_energy": float(we[i]),
+                            "heitz_energy_stderr": float(we_s[i]),
+                            "heitz_l2": l2,
+                            "heitz_chi2": chi2,
+                            "lobe_bins": bins,
+                            "realisations": split.get("realisations", np.nan),
+                            "seconds": seconds,
+                            "walk_seconds": walk_seconds,
+                        }
+                        if k == 1 and c in kc_ms:  # orders >= 2 against Kulla-Conty's added lobe
+                            f2 = f + table.order(3).brdf[..., c]
+                            s2 = np.hypot(s, table.order(3).stderr_surface[..., c])
+                            g2 = kc_ms[c]
+                            l2k, chi2k, _ = metrics(f2[i], s2[i], g2[i], 0 * g2[i], P, lobe[i] & (s2[i] > 0))
+                            row |= {
+                                "kc_energy_2plus": float(g2[i] @ P),
+                                "traced_energy_2plus": float(f2[i] @ P),
+                                "kc_l2_2plus": l2k,
+                                "kc_chi2_2plus": chi2k,
+                            }
+                        rows.append(row)
+    return rows, tables
+
+
+def mesh_check(tables: dict) -> list[str]:
+    """The traced tables of 8 and 16 samples per correlation length against each other, order by order."""
     lines = [
-        "| theta_i | order | relative L2, 8 / 16 samples per l | chi2/dof, 8 / 16 samples per l | lobe bins |",
+        "| facets | side | order | 8 vs 16 samples per l: rms z (bins with both errors) "
+        "| energy, 8 / 16 (theta_i 0, 40, 70) |",
         "|---|---|---|---|---|",
     ]
-    walk = SmithWalk(Beckmann(1.0))
-    found = {}
-    for samples in (8, 16):
-        table, _ = table_for(f"multiple_scattering_orders_{samples}", order_scene(samples))
-        walked = walk_table(walk, table.incident, table.outgoing, WALKS, np.random.default_rng(1))
-        P = table.outgoing.projected_solid_angle
-        traced = [(table.by_order["brdf"][:, k, :, 0], table.by_order["stderr_surface"][:, k, :, 0]) for k in range(3)]
-        traced.append((table.brdf[..., 0], table.stderr_surface[..., 0]))
-        for k, (f, s) in enumerate(traced):
-            g, e = walked["brdf"][..., k], walked["stderr"][..., k]
-            lobe = lobe_bins(g[..., None], P)[..., 0] & (s > 0) & (e > 0)
-            for i in range(len(ORDER_THETAS)):
-                l2 = np.sqrt(np.sum((f[i] - g[i]) ** 2 * P) / np.sum(g[i] ** 2 * P))
-                z = ((f[i] - g[i]) / np.hypot(s[i], e[i]))[lobe[i]]
-                found.setdefault((i, k), []).append((l2, np.mean(z**2), lobe[i].sum()))
-    for (i, k), ((l2a, ca, n), (l2b, cb, _)) in sorted(found.items()):
-        name = ("1", "2", ">= 3", "all")[k]
-        lines.append(f"| {ORDER_THETAS[i]:g} | {name} | {l2a:.1%} / {l2b:.1%} | {ca:.2f} / {cb:.2f} | {n} |")
+    for (alpha, facets, samples), fine in tables.items():
+        if samples != 16:
+            continue
+        coarse = tables[(alpha, facets, 8)]
+        for side, f_name, s_name, e_name in (
+            ("reflected", "brdf", "stderr_surface", "reflected"),
+            ("transmitted", "btdf", "btdf_stderr_surface", "transmitted"),
+        ):
+            if getattr(fine, f_name) is None:
+                continue
+            for k, order in enumerate(("1", "2", ">=3")):
+                a, b = coarse.order(k + 1), fine.order(k + 1)
+                s = np.hypot(getattr(a, s_name), getattr(b, s_name))
+                seen = (s > 0) & (getattr(a, f_name) > 0) & (getattr(b, f_name) > 0)
+                z = ((getattr(a, f_name) - getattr(b, f_name)) / np.where(seen, s, 1.0))[seen]
+                at = [STUDY_THETAS.index(t) for t in (0.0, 40.0, 70.0)]
+                energies = ", ".join(f"{a.energy[e_name][i, 0]:.4f} / {b.energy[e_name][i, 0]:.4f}" for i in at)
+                lines.append(
+                    f"| {facets}, alpha {alpha:g} | {side} | {order} | {np.sqrt(np.mean(z**2)):.2f} "
+                    f"({seen.sum()}) | {energies} |"
+                )
+    return lines
+
+
+def energy_lines(rows: list[dict]) -> list[str]:
+    """Energy of each order, traced (+- surface error) against the walk (+- Monte Carlo error)."""
+    lines = [
+        "| surface | side | theta_i | order 1: traced / Heitz | order 2: traced / Heitz | order >= 3: traced / Heitz "
+        "| orders >= 2: Kulla-Conty |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    keyed = {
+        (r["alpha"], r["facets"], r["samples_per_l"], r["channel"], r["side"], r["theta_i"], r["order"]): r
+        for r in rows
+    }
+    for key in sorted({k[:6] for k in keyed}, key=lambda k: (k[1], k[0], k[2], k[3], k[4], k[5])):
+        cells = []
+        for order in ("1", "2", ">=3"):
+            r = keyed[(*key, order)]
+            traced = plus_minus(r["energy"], r["energy_stderr_surface"])
+            cells.append(f"{traced} / {plus_minus(r['heitz_energy'], r['heitz_energy_stderr'])}")
+        kc = keyed[(*key, "2")].get("kc_energy_2plus")
+        alpha, facets, samples, channel, side, theta = key
+        name = f"{facets}{'' if channel == '1' else ' ' + channel}, alpha {alpha:g}, {samples}/l"
+        lines.append(
+            f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + f" | {'-' if kc is None else f'{kc:.4f}'} |"
+        )
+    return lines
+
+
+def brdf_lines(rows: list[dict]) -> list[str]:
+    """The BRDF (BTDF) by order against the walk: relative L2 and chi2/dof over the walk's lobe bins."""
+    lines = [
+        "| surface | side | theta_i | order 1 | order 2 | order >= 3 | all | orders >= 2 against Kulla-Conty |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    keyed = {
+        (r["alpha"], r["facets"], r["samples_per_l"], r["channel"], r["side"], r["theta_i"], r["order"]): r
+        for r in rows
+    }
+    for key in sorted({k[:6] for k in keyed}, key=lambda k: (k[1], k[0], k[2], k[3], k[4], k[5])):
+        cells = [
+            f"{keyed[(*key, o)]['heitz_l2']:.1%}, {keyed[(*key, o)]['heitz_chi2']:.3g}"
+            for o in ("1", "2", ">=3", "all")
+        ]
+        r2 = keyed[(*key, "2")]
+        kc = f"{r2['kc_l2_2plus']:.1%}, {r2['kc_chi2_2plus']:.3g}" if "kc_l2_2plus" in r2 else "-"
+        alpha, facets, samples, channel, side, theta = key
+        name = f"{facets}{'' if channel == '1' else ' ' + channel}, alpha {alpha:g}, {samples}/l"
+        lines.append(f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + f" | {kc} |")
+    return lines
+
+
+def where_lines(rows: list[dict]) -> list[str]:
+    """Where the walk holds (chi2/dof below 2) and where it fails, per surface and order."""
+    lines = []
+    for alpha, facets, samples, _ in STUDY:
+        mine = [r for r in rows if (r["alpha"], r["facets"], r["samples_per_l"]) == (alpha, facets, samples)]
+        for side in ("reflected", "transmitted"):
+            for order in ("1", "2", ">=3", "all"):
+                these = [
+                    r for r in mine if r["side"] == side and r["order"] == order and r["channel"] == mine[0]["channel"]
+                ]
+                if not these:
+                    continue
+                held = [f"{r['theta_i']:g}" for r in these if r["heitz_chi2"] < 2]
+                worst = max(these, key=lambda r: r["heitz_chi2"])
+                lines.append(
+                    f"- {facets}, alpha {alpha:g}, {samples}/l, {side}, order {order}: holds (chi2/dof < 2) at "
+                    f"{', '.join(held) or 'no'} deg; worst at {worst['theta_i']:g} deg, chi2/dof "
+                    f"{worst['heitz_chi2']:.3g}, L2 {worst['heitz_l2']:.1%}"
+                )
     return lines
 
 
@@ -201,8 +380,18 @@ def main() -> None:
         "unresolved": lambda r: f"{r['unresolved']:.1e}",
     }
     closure = max(r["closure"] for r in rows)
+    study, tables = study_rows()
+    runs = []
+    for alpha, facets, samples, target in STUDY:
+        r = next(x for x in study if (x["alpha"], x["facets"], x["samples_per_l"]) == (alpha, facets, samples))
+        runs.append(
+            f"{facets}, alpha {alpha:g}, {samples}/l: {r['realisations']} realisations for a {target:.0%} surface "
+            f"error, {r['seconds']:.0f} s traced, {r['walk_seconds']:.0f} s walked"
+        )
     summary = [
-        "# Multiple scattering on mirror facets (white furnace)",
+        "# Multiple scattering on rough surfaces, against the models that claim to predict it",
+        "",
+        "## Where the light single scattering loses goes (white furnace)",
         "",
         f"Gaussian surfaces {RESOLUTION} x {RESOLUTION}, correlation length 8 samples, F = 1 mirror facets, "
         f"up to {BOUNCES} bounces, 200,000 rays per direction; energy split by bounce order (`/energy/by_bounce`). "
@@ -216,21 +405,56 @@ def main() -> None:
         "",
         "Seconds per surface: " + ", ".join(f"alpha {r['alpha']}: {r['seconds']:.1f}" for r in rows[:: len(THETAS)]),
         "",
-        "## Energy by order against the Smith random walk (Heitz et al. 2016)",
+        "## Order by order against Heitz et al. (2016) and Kulla-Conty (2017)",
         "",
-        "Gaussian surfaces of alpha 1, 8 realisations x 100,000 rays per direction, 16 bounces, F = 1; "
-        f"the walk on the Smith microsurface of Beckmann 1, {WALKS:,} walks per direction. Traced: +- the "
-        "surface error; walked: +- the Monte Carlo error.",
+        "Gaussian surfaces of Beckmann roughness alpha, 32 correlation lengths per period, 8 or 16 samples per "
+        f"correlation length, up to {BOUNCES} bounces, `brdf_by_order`, the Shirley-Chiu 16 x 16 receiver; "
+        '`realisations = "auto"` for the surface error of the total BRDF\'s lobe bins named below. Facets: F = 1, '
+        "gold (Johnson & Christy, R G B at 700, 546.1, 435.8 nm) and a dielectric of index 1.5 with transmission "
+        "(BTDF over directions inside it, in flux). Heitz: the random walk on the Smith microsurface of the same "
+        f"Beckmann alpha and facets (`gonio.smith_walk`), {WALKS:,} walks per direction, binned on the same cells. "
+        "Kulla-Conty: its added lobe over height-correlated Beckmann-Smith with the same Fresnel term (it has no "
+        "model of transmission here).",
         "",
-        *against_heitz(),
+        *[f"- {line}" for line in runs],
         "",
-        "The BRDF on the same cells (Shirley-Chiu 16 x 16 receiver), by order (`effects.brdf_by_order`): the "
-        "traced table against the walk's, 1,000,000 walks per direction; chi2/dof in units of the traced surface "
-        "error and the walk's Monte Carlo error combined, over the walk's lobe bins (90% of its energy).",
+        "### Energy by order",
         "",
-        *brdf_against_heitz(),
+        "Traced +- its surface error (order >= 3: the sum of its bounces' errors, a bound); Heitz +- its Monte "
+        "Carlo error.",
+        "",
+        *energy_lines(study),
+        "",
+        "### The BRDF by order",
+        "",
+        "Each cell: relative L2 (weighted by the cells' projected solid angles) and chi2/dof in units of the traced "
+        "surface error and the walk's Monte Carlo error combined, over the walk's lobe bins (90% of its energy). "
+        "Kulla-Conty: the traced orders >= 2 against its added lobe, in units of the traced errors alone (orders 2 "
+        "and >= 3 combined in quadrature).",
+        "",
+        *brdf_lines(study),
+        "",
+        "### Where each holds",
+        "",
+        *where_lines(study),
+        "",
+        "### Physics or discretisation: the mesh refined",
+        "",
+        "The same surfaces traced at 8 and 16 samples per correlation length, order by order, against each "
+        "other in units of their combined surface errors (1 if they agree).",
+        "",
+        *mesh_check(tables),
     ]
     publish("multiple_scattering", rows, summary)
+    import csv
+
+    from _study import OUT
+
+    with open(OUT / "multiple_scattering_orders.csv", "w", newline="") as f:
+        fields = list(dict.fromkeys(k for r in study for k in r))
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(study)
     print("\n".join(summary))
 
 

@@ -268,6 +268,27 @@ def test_kulla_conty_puts_back_exactly_what_single_scattering_traps(base, figure
         m.KullaConty(m.MicrofacetBRDF(m.GGX(0.2, 0.4)))
 
 
+def test_kulla_conty_with_fresnel_facets_adds_a_series_of_lossy_bounces(figure):
+    """Conductor facets: at F = 1 the Fresnel form is the white one exactly; for gold it adds less than F = 1 does,
+    and more than nothing, so the albedo lies between single scattering's and the F = 1 lobe's."""
+    from gonio.fresnel import Conductor, Schlick
+
+    d = m.Beckmann(1.0)
+    white = m.KullaConty(m.MicrofacetBRDF(d, masking="height-correlated"))
+    one = m.KullaConty(m.MicrofacetBRDF(d, fresnel=Schlick(1.0), masking="height-correlated"))
+    wi, wo = direction(0.3, 0.0), direction(np.array([0.2, 0.9, 1.3]), np.array([2.0, 3.0, 0.5]))
+    np.testing.assert_allclose(one.eval(wi, wo), white.eval(wi, wo), rtol=1e-12)
+    gold = m.KullaConty(m.MicrofacetBRDF(d, fresnel=Conductor(0.47, 2.4), masking="height-correlated"))
+    found = []
+    for t in np.radians([0.0, 45.0, 80.0]):
+        single, added = albedo(gold.base, t), albedo(gold, t) - albedo(gold.base, t)
+        lost = 1 - albedo(white.base, t)
+        found.append(f"{np.degrees(t):g} deg: single {single:.4f}, added {added:.4f} (F = 1 adds {lost:.4f})")
+        assert 0 < added < lost
+        assert albedo(gold, t) < 1
+    figure("Kulla-Conty over gold-like facets, Beckmann 1", "; ".join(found))
+
+
 def test_lambert_albedo_is_exact_and_smooth_microfacets_reflect_all():
     assert albedo(m.Lambert(0.6), 0.7) == pytest.approx(0.6, rel=1e-12)
     # with F = 1 only masking loses light: a smooth surface at normal incidence reflects ~everything

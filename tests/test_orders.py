@@ -28,6 +28,9 @@ SCENE = {
 def scene(**changes) -> gonio.Scene:
     raw = {k: dict(v) for k, v in SCENE.items()}
     for path, value in changes.items():
+        if "__" not in path:  # a whole section
+            raw[path] = value
+            continue
         section, key = path.split("__")
         raw[section][key] = value
     return gonio.Scene.from_dict(raw)
@@ -65,24 +68,43 @@ def test_off_costs_nothing(in_tmp):
     assert Run(plain).job(0).tally().orders is None
 
 
-def test_order_error_bars_follow_other_ray_seeds(figure):
-    """The Monte Carlo error of each order against the spread over 8 ray seeds on one surface."""
+GLASS = {"effects__fresnel": "dielectric", "effects__ior": 1.5, "effects__transmission": True}
+
+
+COLLIMATED = {"scheme": "directions", "directions": [[0.0, 0.0], [40.0, 0.0], [70.0, 0.0]]}
+
+
+@pytest.mark.parametrize(
+    ("facets", "side"), [({}, "brdf"), (GLASS | {"incident": COLLIMATED}, "btdf")], ids=["mirror", "glass btdf"]
+)
+def test_order_error_bars_follow_other_ray_seeds(figure, facets, side):
+    """The Monte Carlo error of each order against the spread over 8 ray seeds on one surface.
+
+    Glass splits every ray at every hit: copies of one primary ray of the
+    same order that meet in a bin must be squared together. Its rays are
+    collimated: directions stratified over a cell make the spread of the
+    BTDF, which follows the incident direction closely, about 8% smaller
+    than the independent rays' error says.
+    """
     rays = 100_000
     tables = [
-        gonio.simulate(scene(simulation__seed=seed, simulation__rays_per_cell=rays, effects__pool="none"))
+        gonio.simulate(scene(simulation__seed=seed, simulation__rays_per_cell=rays, effects__pool="none", **facets))
         for seed in range(8)
     ]
-    f = np.array([t.by_order["brdf"][..., 0] for t in tables])  # (seeds, n_in, orders, n_out)
-    s = np.array([t.by_order["stderr"][..., 0] for t in tables])
+    error = "stderr" if side == "brdf" else "btdf_stderr"
+    f = np.array([t.by_order[side][..., 0] for t in tables])  # (seeds, n_in, orders, n_out)
+    s = np.array([t.by_order[error][..., 0] for t in tables])
     counts = f.mean(0) * rays * tables[0].outgoing.projected_solid_angle
     found = []
     for k in range(3):
-        enough = counts[:, k] > 30  # bins with rays enough for a spread
+        enough = counts[:, k] > 30  # bins with rays enough for a spread (weighted: a lower bound on rays)
+        if side == "btdf" and k == 2 and enough.sum() < 20:
+            continue  # glass sends too little into order >= 3 below for a spread of 8
         ratio = f[:, :, k].std(0, ddof=1)[enough] / s[:, :, k].mean(0)[enough]
         rms = float(np.sqrt(np.mean(ratio**2)))
         found.append(f"order {k + 1}: {rms:.2f} over {enough.sum()} bins")
         assert 0.85 < rms < 1.15, found
-    figure("by-order spread over 8 ray seeds / stated Monte Carlo error (RMS)", "; ".join(found))
+    figure(f"by-order {side} spread over 8 ray seeds / stated Monte Carlo error (RMS)", "; ".join(found))
 
 
 def test_an_interrupted_run_by_order_resumes_to_the_same_table(in_tmp, capsys, monkeypatch):
@@ -97,22 +119,33 @@ def test_an_interrupted_run_by_order_resumes_to_the_same_table(in_tmp, capsys, m
         np.testing.assert_array_equal(resumed.by_order[name], values)
 
 
-@pytest.mark.parametrize(
-    ("extra", "message"),
-    [
-        ("[simulation]\nmax_bounces = 1\n", "max_bounces >= 2"),
-        (
-            '[simulation]\nmax_bounces = 4\n[effects]\nfresnel = "dielectric"\nior = 1.5\ntransmission = true\n',
-            "transmission",
-        ),
-    ],
-)
-def test_orders_need_bounces_and_reflection(in_tmp, capsys, extra, message):
-    text = extra.replace("[effects]\n", "[effects]\nbrdf_by_order = true\n")
-    if "[effects]" not in text:
-        text += "[effects]\nbrdf_by_order = true\n"
-    (in_tmp / "s.toml").write_text(text)
-    assert message in one_line_error(capsys, main(["simulate", "s.toml", "--quiet"]))
+def test_orders_need_bounces(in_tmp, capsys):
+    (in_tmp / "s.toml").write_text("[simulation]\nmax_bounces = 1\n[effects]\nbrdf_by_order = true\n")
+    assert "max_bounces >= 2" in one_line_error(capsys, main(["simulate", "s.toml", "--quiet"]))
+
+
+def test_a_dielectric_splits_its_btdf_by_order_too(in_tmp):
+    """Index 1.5 with transmission: the BTDF's orders add up to it; order 1 of both sides is a run of one bounce."""
+    t = gonio.simulate(scene(surface__realisations=2, **GLASS))
+    assert t.by_order["btdf"].shape == (4, 3, 64, 1)
+    for name in ("brdf", "btdf"):
+        np.testing.assert_allclose(t.by_order[name].sum(1), getattr(t, name), rtol=1e-12, atol=1e-15)
+    P = t.outgoing.projected_solid_angle
+    through = np.einsum("ikjc,j->ikc", t.by_order["btdf"], P)[..., 0]
+    assert (through[:, 1] > 0.01).all()  # light that refracts after a reflection, or leaves and comes back
+    single = gonio.simulate(
+        scene(surface__realisations=2, simulation__max_bounces=1, effects__brdf_by_order=False, **GLASS)
+    )
+    first = t.order(1)
+    for name in ("brdf", "stderr", "btdf", "btdf_stderr", "btdf_stderr_surface"):
+        np.testing.assert_allclose(getattr(first, name), getattr(single, name), rtol=1e-9, atol=1e-15, err_msg=name)
+    np.testing.assert_allclose(first.energy["transmitted"], single.energy["transmitted"], rtol=1e-9)
+    assert (first.energy_stderr_surface["transmitted"] > 0).all()
+    np.testing.assert_allclose(t.energy["transmitted_by_order"][..., 0], through, rtol=1e-9)
+    np.testing.assert_allclose(t.energy_closure(), 0.0, atol=1e-9)  # the breakdown is not counted twice
+    t.save(in_tmp / "t.h5")
+    back = gonio.BRDFTable.load(in_tmp / "t.h5")
+    np.testing.assert_array_equal(back.order(2).btdf, t.order(2).btdf)
 
 
 def test_compare_by_order_is_the_comparison_with_a_run_of_that_order():

@@ -70,7 +70,7 @@ def test_white_furnace_every_walk_escapes_and_next_event_estimation_integrates_t
         n = 100_000
         u = rng.random((n, 2))
         wo = spherical(np.arcsin(np.sqrt(u[:, 0])), 2 * np.pi * u[:, 1])
-        values = walk.eval(np.repeat(wi[None], n, 0), wo, rng).sum(1) * np.pi / wo[:, 2]
+        values = walk.eval(np.repeat(wi[None], n, 0), wo, rng).sum(1)[:, 0] * np.pi / wo[:, 2]
         albedo, error = mean_and_error(values)
         found.append(f"{theta:g} deg {albedo:.4f} +- {error:.4f}")
         assert abs(albedo - 1) < 4 * error, (theta, albedo, error)
@@ -87,7 +87,7 @@ def test_the_first_order_is_the_height_correlated_smith_brdf(name):
     n = 100_000
     for (ti, pi), (to, po) in pairs:
         wi, wo = spherical(np.radians(ti), np.radians(pi)), spherical(np.radians(to), np.radians(po))
-        first = walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 0]
+        first = walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 0, 0]
         value, error = mean_and_error(first)
         expected = float(smith.eval(wi[None], wo[None])[0]) * wo[2]
         assert abs(value - expected) < 4 * error + 1e-12 * expected, (ti, to, value, expected, error)
@@ -99,8 +99,8 @@ def test_multiple_scattering_is_reciprocal():
     rng = np.random.default_rng(4)
     wi, wo = spherical(np.radians(20.0), 0.0), spherical(np.radians(65.0), np.radians(120.0))
     n = 200_000
-    a, ea = mean_and_error(walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 1:].sum(1))
-    b, eb = mean_and_error(walk.eval(np.repeat(wo[None], n, 0), np.repeat(wi[None], n, 0), rng)[:, 1:].sum(1))
+    a, ea = mean_and_error(walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 1:, 0].sum(1))
+    b, eb = mean_and_error(walk.eval(np.repeat(wo[None], n, 0), np.repeat(wi[None], n, 0), rng)[:, 1:, 0].sum(1))
     assert abs(a / wo[2] - b / wi[2]) < 4 * np.hypot(ea / wo[2], eb / wi[2])
     assert a > 10 * ea  # a value worth testing: orders >= 2 are there
 
@@ -144,13 +144,13 @@ def test_walk_table_order_one_is_the_projected_smith_brdf_and_the_energy_closes(
     incident, outgoing = ShirleyChiu(2), ShirleyChiu(8)
     t = walk_table(SmithWalk(d), incident, outgoing, 100_000, np.random.default_rng(6))
     smith = project_converged(m.MicrofacetBRDF(d, masking="height-correlated"), incident, outgoing).values
-    f, s = t["brdf"][..., 0], t["stderr"][..., 0]
+    f, s = t["brdf"][..., 0, 0], t["stderr"][..., 0, 0]
     seen = s > 0
     z = (f - smith)[seen] / s[seen]
     figure("Smith walk, order 1 on 4 x 64 cells", f"chi2/dof {np.mean(z**2):.2f} over {seen.sum()} bins")
     assert 0.8 < np.mean(z**2) < 1.25
     P = outgoing.projected_solid_angle
-    np.testing.assert_allclose((t["brdf"][..., ORDERS] * P).sum(1), 1.0, rtol=1e-12)  # F = 1: all of it leaves
+    np.testing.assert_allclose((t["brdf"][..., ORDERS, 0] * P).sum(1), 1.0, rtol=1e-12)  # F = 1: all of it leaves
     np.testing.assert_allclose(t["energy"][:, :ORDERS].sum(1), t["energy"][:, ORDERS], rtol=1e-12)
 
 
@@ -166,14 +166,102 @@ def test_a_conductor_walk_keeps_the_facets_reflectance_and_its_first_order_is_sm
     n = 100_000
     for (ti, pi), (to, po) in [((0.0, 0.0), (30.0, 180.0)), ((60.0, 0.0), (50.0, 170.0))]:
         wi, wo = spherical(np.radians(ti), np.radians(pi)), spherical(np.radians(to), np.radians(po))
-        value, error = mean_and_error(walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 0])
+        value, error = mean_and_error(walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 0, 0])
         expected = float(smith.eval(wi[None], wo[None])[0]) * wo[2]
         assert abs(value - expected) < 4 * error + 1e-12 * expected, (ti, value, expected, error)
     t = walk_table(walk, ShirleyChiu(1), ShirleyChiu(8), 100_000, rng)
     white = walk_table(SmithWalk(d), ShirleyChiu(1), ShirleyChiu(8), 100_000, rng)
-    e, w = t["energy"][0], white["energy"][0]
+    e, w = t["energy"][0, :, 0], white["energy"][0, :, 0]
     figure(
         "gold walk, Beckmann 0.6", f"energy by order {np.round(e[:3], 4).tolist()}, all {e[3]:.4f}; F = 1: {w[3]:.4f}"
     )
     assert 0 < e[3] < w[3]  # the facets absorb
     assert e[1] / w[1] < e[0] / w[0]  # a second bounce loses more: two reflectances
+
+
+def test_channels_share_their_paths_and_keep_their_own_reflectance():
+    """A walk of three conductors at once is, channel by channel, the walk of each alone on the same random numbers."""
+    from gonio.fresnel import Conductor
+
+    d = Beckmann(0.7)
+    metals = (Conductor(0.18, 3.4), Conductor(0.47, 2.4), Conductor(1.3, 1.9))
+    wi = np.repeat(spherical(np.radians(35.0), 0.2)[None], 5_000, 0)
+    wo = np.repeat(spherical(np.radians(50.0), 2.9)[None], 5_000, 0)
+    every = SmithWalk(d, fresnel=metals).eval(wi, wo, np.random.default_rng(11))
+    assert every.shape == (5_000, ORDERS, 3)
+    for c, metal in enumerate(metals):
+        alone = SmithWalk(d, fresnel=metal).eval(wi, wo, np.random.default_rng(11))
+        np.testing.assert_array_equal(every[..., c], alone[..., 0])
+    assert len({float(every[..., c].mean()) for c in range(3)}) == 3  # the channels differ
+
+
+def walter_btdf_cos(d, ior: float, wi: np.ndarray, wo: np.ndarray) -> float:
+    """``f_t cos(theta_o)`` of a rough dielectric, single scattering (Walter et al. 2007, eq. 21), written afresh.
+
+    ``wo`` below; ``eta = ior``; the masking-shadowing height-correlated for
+    transmission, ``G2 = B(1 + Lambda(wi), 1 + Lambda(-wo))`` (Heitz 2014, eq. 101).
+    """
+    from scipy.special import beta
+
+    from gonio.fresnel import Dielectric
+
+    ht = -(wi + ior * wo)
+    ht = ht / np.linalg.norm(ht) * np.sign(ht[2])
+    i, o = wi @ ht, wo @ ht
+    if i <= 0 or o >= 0:
+        return 0.0
+    G2 = beta(1 + d.Lambda(wi[None])[0], 1 + d.Lambda(-wo[None])[0])
+    F = Dielectric(ior)(i)
+    D = d.D(ht[None])[0]
+    return float(abs(i) * abs(o) * ior**2 * (1 - F) * D * G2 / (wi[2] * (i + ior * o) ** 2))
+
+
+@pytest.mark.parametrize("name", ["beckmann 0.3", "ggx 1"])
+def test_a_dielectric_walk_reflects_or_refracts_and_its_first_order_is_walter(name):
+    """Index 1.5: order 1 is the height-correlated single-scattering BSDF, reflected (with F) and transmitted."""
+    from gonio.fresnel import Dielectric
+
+    d = DISTRIBUTIONS[name]
+    walk, rng = SmithWalk(d, fresnel=Dielectric(1.5), transmission=True), np.random.default_rng(12)
+    smith = m.MicrofacetBRDF(d, fresnel=Dielectric(1.5), masking="height-correlated")
+    n = 100_000
+    checked = 0
+    for (ti, pi), (to, po) in [
+        ((0.0, 0.0), (160.0, 180.0)),
+        ((40.0, 0.0), (150.0, 180.0)),
+        ((70.0, 0.0), (140.0, 170.0)),
+        ((30.0, 0.0), (35.0, 180.0)),
+    ]:
+        wi, wo = spherical(np.radians(ti), np.radians(pi)), spherical(np.radians(to), np.radians(po))
+        value, error = mean_and_error(walk.eval(np.repeat(wi[None], n, 0), np.repeat(wo[None], n, 0), rng)[:, 0, 0])
+        expected = walter_btdf_cos(d, 1.5, wi, wo) if wo[2] < 0 else float(smith.eval(wi[None], wo[None])[0]) * wo[2]
+        assert expected > 0
+        assert abs(value - expected) < 4 * error + 1e-12 * expected, (ti, to, value, expected, error)
+        checked += 1
+    assert checked == 4
+
+
+@pytest.mark.parametrize("name", ["beckmann 0.3", "beckmann 1", "ggx 1"])
+def test_dielectric_white_furnace_what_is_not_reflected_is_transmitted(name, figure):
+    """No absorption: R + T = 1 by the walks' escapes and by integrating eval over the whole sphere; T by order."""
+    from gonio.fresnel import Dielectric
+
+    walk = SmithWalk(DISTRIBUTIONS[name], fresnel=Dielectric(1.5), transmission=True)
+    rng = np.random.default_rng(13)
+    found = []
+    for theta in (0.0, 40.0, 70.0, 85.0):
+        wi = spherical(np.radians(theta), 0.0)
+        wo, order, weight = walk.scatter(np.repeat(wi[None], 20_000, 0), rng)
+        assert (order > 0).all()
+        assert (weight == 1).all()
+        down = wo[:, 2] < 0
+        assert 0 < down.mean() < 1  # some of each
+        n = 100_000  # wo cosine-weighted on the upper or lower hemisphere, each with probability 1/2
+        u = rng.random((n, 3))
+        wo = spherical(np.arcsin(np.sqrt(u[:, 0])), 2 * np.pi * u[:, 1])
+        wo[:, 2] *= np.where(u[:, 2] < 0.5, 1.0, -1.0)
+        values = walk.eval(np.repeat(wi[None], n, 0), wo, rng).sum(1)[:, 0] * 2 * np.pi / np.abs(wo[:, 2])
+        total, error = mean_and_error(values)
+        found.append(f"{theta:g} deg R + T {total:.4f} +- {error:.4f}, T {down.mean():.3f}")
+        assert abs(total - 1) < 4 * error, (theta, total, error)
+    figure(f"dielectric white furnace of the Smith walk, {name}, index 1.5", "; ".join(found))
