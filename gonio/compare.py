@@ -215,6 +215,12 @@ def compare(
             raise GonioError(
                 f"{type(model).__name__} bins walks on full cells: compare it with a table of symmetry 'none'"
             )
+        walked = getattr(model, "channels", 1)
+        if walked not in (1, len(table.channels)):
+            raise GonioError(
+                f"{type(model).__name__} has {walked} channels and the table {len(table.channels)}: "
+                "give it one Fresnel term, or one per channel of the table"
+            )
         values, other_errors = model.cell_averages(table.incident, table.outgoing, order, channel)
     error = table.default_error() if error is None else error
     s = table.errors(error)[..., channel]  # refuses an error the table does not have

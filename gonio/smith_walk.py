@@ -276,8 +276,10 @@ class SmithWalk:
         phase function toward ``wo`` times the chance of escaping to it from
         that height. Columns: order 1, 2 and >= 3; their sum is the total.
         With transmission ``wo`` below the surface is a direction in the
-        dielectric, and the value is the BTDF's, in flux (no 1/eta^2 of
-        radiance). The mean over walks is unbiased; its error is their spread.
+        dielectric, and the value is the BTDF's (Walter et al. 2007, with its
+        eta^2): ``f |cos(theta_o)|`` over the lower hemisphere integrates to
+        the transmitted fraction. The mean over walks is unbiased; its error
+        is their spread.
         """
         d = self.distribution
         wi, wo = unit(np.asarray(wi, float)), unit(np.asarray(wo, float))
@@ -325,11 +327,16 @@ class SmithWalk:
         """Cell averages of order ``order`` (1, 2, 3 for >= 3; None: all) and their errors, ``(n_in, n_out)`` each.
 
         :func:`walk_table` with :attr:`walks` walks per incident cell from
-        :attr:`seed`: how :func:`gonio.compare.compare` sets a table against the walk.
+        :attr:`seed`: how :func:`gonio.compare.compare` sets a table against
+        the walk. ``channel``: the walk's channel of that index (a walk of
+        one channel, F = 1 or one Fresnel term, is the same in every channel).
         """
+        if not 0 <= channel < self.channels and self.channels > 1:
+            raise GonioError(f"channel {channel}: the walk has channels 0 to {self.channels - 1}")
         k = ORDERS if order is None else order - 1
         t = walk_table(self, incident, outgoing, self.walks, np.random.default_rng(self.seed))
-        return t["brdf"][..., k, channel], t["stderr"][..., k, channel]
+        c = 0 if self.channels == 1 else channel
+        return t["brdf"][..., k, c], t["stderr"][..., k, c]
 
     def scatter(self, wi: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Walk a ray in from each ``wi`` to its escape: directions ``(n, 3)``, orders ``(n,)``, weights ``(n, C)``.

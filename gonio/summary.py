@@ -230,7 +230,7 @@ def table_info(table: BRDFTable) -> dict:
         "surface_error": table.surface_error.get("note", "none (a table older than /stderr_surface)"),
         "pooling": pooling_line(table),
         "target_split": split_line(table.target_split) if table.target_split else None,
-        "by_order": "f_ij of orders 1, 2 and >= 3 with both errors (/by_order)" if table.by_order else None,
+        "by_order": _by_order_line(table),
         "warnings": table.warnings,
         "max_energy_closure_error": float(np.abs(table.energy_closure()[done]).max(initial=0.0)),
         "max_unresolved": float(table.energy["unresolved"][done].max(initial=0.0)),
@@ -280,3 +280,11 @@ def print_comparison(c, table: BRDFTable, seconds: float) -> None:
             f"   {c.albedo_table[i]:.4f} +- {c.albedo_stderr[i]:.1e}   {c.albedo_model[i]:.4f}"
         )
     print(f"{seconds:.2f} s")
+
+
+def _by_order_line(table) -> str | None:
+    """What a table keeps by scattering order, in words (None if nothing)."""
+    if not table.by_order:
+        return None
+    sides = "f_ij and the BTDF" if "btdf" in table.by_order else "f_ij"
+    return f"{sides} of orders 1, 2 and >= 3 with both errors (/by_order)"

@@ -19,7 +19,8 @@ def table_for(name: str, raw: dict, fresh: bool = False) -> tuple[gonio.BRDFTabl
     scene = gonio.Scene.from_dict(raw)
     if path.exists() and not fresh:
         table = gonio.BRDFTable.load(path)
-        if table.scene == scene.to_toml() and table.complete:
+        written = table.target_split.get("scene", table.scene)  # "auto" realisations: the scene before they resolved
+        if written == scene.to_toml() and table.complete:
             return table, float(table.stats["seconds"].sum())
     began = time.perf_counter()
     table = gonio.simulate(scene)

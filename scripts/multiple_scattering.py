@@ -1,26 +1,34 @@
-"""Multiple scattering on mirror facets: where the light single scattering loses goes, bounce by bounce.
+"""Multiple scattering on rough surfaces, and the models that claim to predict it.
 
-Gaussian surfaces of Beckmann roughness alpha 0.2, 0.5 and 1.0 (256 x 256,
-correlation length 8 samples), F = 1 mirror facets, up to 16 bounces, four
-collimated incident directions. With F = 1 nothing is absorbed, so the white
-furnace must close: reflected + trapped + unresolved = 1, and trapped (light
-still between facets after the last bounce allowed) must fall towards 0 as
+First, where the light single scattering loses goes: Gaussian surfaces of
+Beckmann roughness alpha 0.2, 0.5 and 1.0 (256 x 256, correlation length 8
+samples), F = 1 mirror facets, up to 16 bounces, four collimated incident
+directions. With F = 1 nothing is absorbed, so the white furnace must
+close: reflected + trapped + unresolved = 1, and trapped (light still
+between facets after the last bounce allowed) must fall towards 0 as
 bounces are allowed. One run per surface gives the trapped energy at every
 bounce limit k: mirror paths do not depend on the limit, so what a k-bounce
-run traps is what the 16-bounce run reflects after bounce k, plus what it traps.
+run traps is what the 16-bounce run reflects after bounce k, plus what it
+traps. The single-scattering albedo is set beside that of the analytic
+Beckmann-Smith model (Walter et al. 2007) for the surface's own alpha.
 
-The single-scattering albedo is set beside that of the analytic
-Beckmann-Smith model (Walter et al. 2007) for the surface's own alpha: the
-energy it lacks is what multiple-scattering models restore (Heitz et al. 2016).
-
-Then the energy of each order on surfaces of alpha 1 (8 realisations, 8 and
-16 samples per correlation length, with surface errors) against the random
-walk on the Smith microsurface of Heitz et al. (``gonio.smith_walk``, 1 M
-walks per direction, with Monte Carlo errors).
+Then order by order (``effects.brdf_by_order``), on the surfaces of
+:data:`STUDY`: alpha 0.3, 0.6 and 1.0 with F = 1, alpha 1 with gold facets
+(R, G, B) and with a dielectric of index 1.5 with transmission, each with
+``realisations = "auto"`` for a 1% surface error of the total BRDF's lobe
+bins, at 8 samples per correlation length, and alpha 1 again at 16 (2%) to
+separate physics from discretisation; theta_i 0 to 85 deg. Against each:
+the random walk on the Smith microsurface of the same alpha and facets
+(Heitz et al. 2016, ``gonio.smith_walk``, 1 M walks per direction, with
+Monte Carlo errors) and, for reflection, Kulla-Conty's added lobe (2017,
+``gonio.models.KullaConty``): the energy of each order and the BRDF (BTDF)
+of each, in units of both errors.
 
     python scripts/multiple_scattering.py
 
-Writes outputs/studies/multiple_scattering.csv and .md.
+Writes outputs/studies/multiple_scattering.csv, multiple_scattering_orders.csv
+and multiple_scattering.md; the tables are kept beside them and reused.
+About 15 minutes on 2 cores the first time, 4 minutes (the walks) after.
 """
 
 from __future__ import annotations
@@ -218,19 +226,32 @@ def study_rows() -> tuple[list[dict], dict]:
                             "seconds": seconds,
                             "walk_seconds": walk_seconds,
                         }
-                        if k == 1 and c in kc_ms:  # orders >= 2 against Kulla-Conty's added lobe
-                            f2 = f + table.order(3).brdf[..., c]
-                            s2 = np.hypot(s, table.order(3).stderr_surface[..., c])
-                            g2 = kc_ms[c]
-                            l2k, chi2k, _ = metrics(f2[i], s2[i], g2[i], 0 * g2[i], P, lobe[i] & (s2[i] > 0))
-                            row |= {
-                                "kc_energy_2plus": float(g2[i] @ P),
-                                "traced_energy_2plus": float(f2[i] @ P),
-                                "kc_l2_2plus": l2k,
-                                "kc_chi2_2plus": chi2k,
-                            }
+                        if k == 1 and side == "reflected":  # orders >= 2 together, against both models
+                            row |= beyond_first(table, walked, kc_ms.get(c), c, i, P)
                         rows.append(row)
     return rows, tables
+
+
+def beyond_first(table, walked: dict, kc: np.ndarray | None, c: int, i: int, P: np.ndarray) -> dict:
+    """Orders >= 2 of the traced BRDF against the walk's and Kulla-Conty's added lobe, over the walk's lobe bins.
+
+    The traced errors of orders 2 and >= 3 are combined in quadrature, and so
+    are the walk's (a walk escapes once, so its two are anti-correlated: a
+    little conservative).
+    """
+    from gonio.estimate import lobe_bins
+
+    f = table.order(2).brdf[i, :, c] + table.order(3).brdf[i, :, c]
+    s = np.hypot(table.order(2).stderr_surface[i, :, c], table.order(3).stderr_surface[i, :, c])
+    g = walked["brdf"][i, :, 1, c] + walked["brdf"][i, :, 2, c]
+    e = np.hypot(walked["stderr"][i, :, 1, c], walked["stderr"][i, :, 2, c])
+    lobe = lobe_bins(g[None, :, None], P)[0, :, 0] & (s > 0) & (e > 0)
+    l2, chi2, _ = metrics(f, s, g, e, P, lobe)
+    out = {"traced_energy_2plus": float(f @ P), "heitz_l2_2plus": l2, "heitz_chi2_2plus": chi2}
+    if kc is not None:
+        l2, chi2, _ = metrics(f, s, kc[i], np.zeros_like(s), P, lobe)
+        out |= {"kc_energy_2plus": float(kc[i] @ P), "kc_l2_2plus": l2, "kc_chi2_2plus": chi2}
+    return out
 
 
 def mesh_check(tables: dict) -> list[str]:
@@ -264,6 +285,18 @@ def mesh_check(tables: dict) -> list[str]:
     return lines
 
 
+def cases(rows: list[dict]):
+    """Each (surface, side, theta_i) of the study's rows, in order: its name, side, theta and rows by order."""
+    keyed = {
+        (r["alpha"], r["facets"], r["samples_per_l"], r["channel"], r["side"], r["theta_i"], r["order"]): r
+        for r in rows
+    }
+    for key in sorted({k[:6] for k in keyed}, key=lambda k: (k[1], k[0], k[2], k[3], k[4], k[5])):
+        alpha, facets, samples, channel, side, theta = key
+        name = f"{facets}{'' if channel == '1' else ' ' + channel}, alpha {alpha:g}, {samples}/l"
+        yield name, side, theta, {o: keyed[(*key, o)] for o in ("1", "2", ">=3", "all")}
+
+
 def energy_lines(rows: list[dict]) -> list[str]:
     """Energy of each order, traced (+- surface error) against the walk (+- Monte Carlo error)."""
     lines = [
@@ -271,66 +304,65 @@ def energy_lines(rows: list[dict]) -> list[str]:
         "| orders >= 2: Kulla-Conty |",
         "|---|---|---|---|---|---|---|",
     ]
-    keyed = {
-        (r["alpha"], r["facets"], r["samples_per_l"], r["channel"], r["side"], r["theta_i"], r["order"]): r
-        for r in rows
-    }
-    for key in sorted({k[:6] for k in keyed}, key=lambda k: (k[1], k[0], k[2], k[3], k[4], k[5])):
-        cells = []
-        for order in ("1", "2", ">=3"):
-            r = keyed[(*key, order)]
-            traced = plus_minus(r["energy"], r["energy_stderr_surface"])
-            cells.append(f"{traced} / {plus_minus(r['heitz_energy'], r['heitz_energy_stderr'])}")
-        kc = keyed[(*key, "2")].get("kc_energy_2plus")
-        alpha, facets, samples, channel, side, theta = key
-        name = f"{facets}{'' if channel == '1' else ' ' + channel}, alpha {alpha:g}, {samples}/l"
-        lines.append(
-            f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + f" | {'-' if kc is None else f'{kc:.4f}'} |"
-        )
+    for name, side, theta, by in cases(rows):
+        cells = [
+            f"{plus_minus(r['energy'], r['energy_stderr_surface'])} / "
+            f"{plus_minus(r['heitz_energy'], r['heitz_energy_stderr'])}"
+            for r in (by["1"], by["2"], by[">=3"])
+        ]
+        kc = by["2"].get("kc_energy_2plus")
+        cells.append("-" if kc is None else f"{kc:.4f}")
+        lines.append(f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + " |")
     return lines
 
 
 def brdf_lines(rows: list[dict]) -> list[str]:
     """The BRDF (BTDF) by order against the walk: relative L2 and chi2/dof over the walk's lobe bins."""
     lines = [
-        "| surface | side | theta_i | order 1 | order 2 | order >= 3 | all | orders >= 2 against Kulla-Conty |",
-        "|---|---|---|---|---|---|---|---|",
+        "| surface | side | theta_i | order 1 | order 2 | order >= 3 | all | orders >= 2 | orders >= 2 against "
+        "Kulla-Conty |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    keyed = {
-        (r["alpha"], r["facets"], r["samples_per_l"], r["channel"], r["side"], r["theta_i"], r["order"]): r
-        for r in rows
-    }
-    for key in sorted({k[:6] for k in keyed}, key=lambda k: (k[1], k[0], k[2], k[3], k[4], k[5])):
-        cells = [
-            f"{keyed[(*key, o)]['heitz_l2']:.1%}, {keyed[(*key, o)]['heitz_chi2']:.3g}"
-            for o in ("1", "2", ">=3", "all")
-        ]
-        r2 = keyed[(*key, "2")]
-        kc = f"{r2['kc_l2_2plus']:.1%}, {r2['kc_chi2_2plus']:.3g}" if "kc_l2_2plus" in r2 else "-"
-        alpha, facets, samples, channel, side, theta = key
-        name = f"{facets}{'' if channel == '1' else ' ' + channel}, alpha {alpha:g}, {samples}/l"
-        lines.append(f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + f" | {kc} |")
+    for name, side, theta, by in cases(rows):
+        cells = [pair(by[o], "heitz") for o in ("1", "2", ">=3", "all")]
+        cells += [pair(by["2"], "heitz", "_2plus"), pair(by["2"], "kc", "_2plus")]
+        lines.append(f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + " |")
     return lines
 
 
+def pair(row: dict, model: str, suffix: str = "") -> str:
+    """``L2, chi2/dof`` of a row against ``model``, "-" where there is none (no model, or no lobe bins)."""
+    l2, chi2 = row.get(f"{model}_l2{suffix}"), row.get(f"{model}_chi2{suffix}")
+    if l2 is None:
+        return "-"
+    return f"{l2:.1%}, " + (f"{chi2:.3g}" if np.isfinite(chi2) else "-")
+
+
 def where_lines(rows: list[dict]) -> list[str]:
-    """Where the walk holds (chi2/dof below 2) and where it fails, per surface and order."""
+    """Where each model holds (chi2/dof below 2) and where it fails, per surface, side and order (first channel)."""
     lines = []
+    cases = [(o, "heitz", "", "Heitz") for o in ("1", "2", ">=3", "all")]
+    cases += [("2", "heitz", "_2plus", "Heitz"), ("2", "kc", "_2plus", "Kulla-Conty")]
     for alpha, facets, samples, _ in STUDY:
         mine = [r for r in rows if (r["alpha"], r["facets"], r["samples_per_l"]) == (alpha, facets, samples)]
         for side in ("reflected", "transmitted"):
-            for order in ("1", "2", ">=3", "all"):
+            for order, model, suffix, name in cases:
+                chi2 = f"{model}_chi2{suffix}"
                 these = [
-                    r for r in mine if r["side"] == side and r["order"] == order and r["channel"] == mine[0]["channel"]
+                    r
+                    for r in mine
+                    if (r["side"], r["order"], r["channel"]) == (side, order, mine[0]["channel"])
+                    and np.isfinite(r.get(chi2, np.nan))
                 ]
                 if not these:
                     continue
-                held = [f"{r['theta_i']:g}" for r in these if r["heitz_chi2"] < 2]
-                worst = max(these, key=lambda r: r["heitz_chi2"])
+                held = [f"{r['theta_i']:g}" for r in these if r[chi2] < 2]
+                worst = max(these, key=lambda r: r[chi2])
+                what = ">= 2" if suffix else order
                 lines.append(
-                    f"- {facets}, alpha {alpha:g}, {samples}/l, {side}, order {order}: holds (chi2/dof < 2) at "
-                    f"{', '.join(held) or 'no'} deg; worst at {worst['theta_i']:g} deg, chi2/dof "
-                    f"{worst['heitz_chi2']:.3g}, L2 {worst['heitz_l2']:.1%}"
+                    f"- {facets}, alpha {alpha:g}, {samples}/l, {side}, order {what}, {name}: holds (chi2/dof < 2) "
+                    f"at {', '.join(held) or 'no'} deg; worst at {worst['theta_i']:g} deg, chi2/dof "
+                    f"{worst[chi2]:.3g}, L2 {worst[f'{model}_l2{suffix}']:.1%}"
                 )
     return lines
 
@@ -420,8 +452,8 @@ def main() -> None:
         "",
         "### Energy by order",
         "",
-        "Traced +- its surface error (order >= 3: the sum of its bounces' errors, a bound); Heitz +- its Monte "
-        "Carlo error.",
+        "Traced +- its surface error (reflected order >= 3: the sum of its bounces' errors, a bound; transmitted: "
+        "each order's own); Heitz +- its Monte Carlo error.",
         "",
         *energy_lines(study),
         "",
@@ -429,8 +461,9 @@ def main() -> None:
         "",
         "Each cell: relative L2 (weighted by the cells' projected solid angles) and chi2/dof in units of the traced "
         "surface error and the walk's Monte Carlo error combined, over the walk's lobe bins (90% of its energy). "
-        "Kulla-Conty: the traced orders >= 2 against its added lobe, in units of the traced errors alone (orders 2 "
-        "and >= 3 combined in quadrature).",
+        "'Orders >= 2': the traced orders 2 and >= 3 together against the walk's, over the walk's lobe bins of "
+        "those orders (the errors of the two orders combined in quadrature); Kulla-Conty: the same traced orders "
+        "against its added lobe, in units of the traced errors alone.",
         "",
         *brdf_lines(study),
         "",

@@ -269,8 +269,10 @@ def test_kulla_conty_puts_back_exactly_what_single_scattering_traps(base, figure
 
 
 def test_kulla_conty_with_fresnel_facets_adds_a_series_of_lossy_bounces(figure):
-    """Conductor facets: at F = 1 the Fresnel form is the white one exactly; for gold it adds less than F = 1 does,
-    and more than nothing, so the albedo lies between single scattering's and the F = 1 lobe's."""
+    """Conductor facets: the added lobe reflects ``(1 - E(mu)) F_avg^2 E_avg / (1 - F_avg (1 - E_avg))`` (Kulla and
+    Conty 2017), F_avg and E_avg integrated afresh; at F = 1 the form is the white one exactly."""
+    from scipy.integrate import quad
+
     from gonio.fresnel import Conductor, Schlick
 
     d = m.Beckmann(1.0)
@@ -278,15 +280,23 @@ def test_kulla_conty_with_fresnel_facets_adds_a_series_of_lossy_bounces(figure):
     one = m.KullaConty(m.MicrofacetBRDF(d, fresnel=Schlick(1.0), masking="height-correlated"))
     wi, wo = direction(0.3, 0.0), direction(np.array([0.2, 0.9, 1.3]), np.array([2.0, 3.0, 0.5]))
     np.testing.assert_allclose(one.eval(wi, wo), white.eval(wi, wo), rtol=1e-12)
-    gold = m.KullaConty(m.MicrofacetBRDF(d, fresnel=Conductor(0.47, 2.4), masking="height-correlated"))
+    metal = Conductor(0.47, 2.4)
+    gold = m.KullaConty(m.MicrofacetBRDF(d, fresnel=metal, masking="height-correlated"))
+    F_avg = 2 * quad(lambda mu: float(metal(mu)) * mu, 0, 1)[0]
+
+    def E(theta):  # the single-scattering albedo with F = 1, by the midpoint rule of this file
+        return albedo(white.base, theta, n_theta=1200)
+
+    E_avg = 2 * quad(lambda mu: E(np.arccos(mu)) * mu, 0, 1, limit=20, epsabs=1e-4)[0]
+    scale = F_avg**2 * E_avg / (1 - F_avg * (1 - E_avg))
     found = []
     for t in np.radians([0.0, 45.0, 80.0]):
-        single, added = albedo(gold.base, t), albedo(gold, t) - albedo(gold.base, t)
-        lost = 1 - albedo(white.base, t)
-        found.append(f"{np.degrees(t):g} deg: single {single:.4f}, added {added:.4f} (F = 1 adds {lost:.4f})")
-        assert 0 < added < lost
+        added = albedo(gold, t, n_theta=1200) - albedo(gold.base, t, n_theta=1200)
+        expected = (1 - E(t)) * scale
+        found.append(f"{np.degrees(t):g} deg: added {added:.4f}, expected {expected:.4f}")
+        assert added == pytest.approx(expected, rel=3e-3, abs=1e-3), found
         assert albedo(gold, t) < 1
-    figure("Kulla-Conty over gold-like facets, Beckmann 1", "; ".join(found))
+    figure(f"Kulla-Conty over gold-like facets, Beckmann 1 (F_avg {F_avg:.4f})", "; ".join(found))
 
 
 def test_lambert_albedo_is_exact_and_smooth_microfacets_reflect_all():

@@ -75,7 +75,9 @@ COLLIMATED = {"scheme": "directions", "directions": [[0.0, 0.0], [40.0, 0.0], [7
 
 
 @pytest.mark.parametrize(
-    ("facets", "side"), [({}, "brdf"), (GLASS | {"incident": COLLIMATED}, "btdf")], ids=["mirror", "glass btdf"]
+    ("facets", "side"),
+    [({}, "brdf"), (GLASS | {"incident": COLLIMATED}, "btdf")],
+    ids=["mirror", "glass btdf"],
 )
 def test_order_error_bars_follow_other_ray_seeds(figure, facets, side):
     """The Monte Carlo error of each order against the spread over 8 ray seeds on one surface.
@@ -98,8 +100,9 @@ def test_order_error_bars_follow_other_ray_seeds(figure, facets, side):
     found = []
     for k in range(3):
         enough = counts[:, k] > 30  # bins with rays enough for a spread (weighted: a lower bound on rays)
-        if side == "btdf" and k == 2 and enough.sum() < 20:
-            continue  # glass sends too little into order >= 3 below for a spread of 8
+        if facets and k == 2 and enough.sum() < 20:
+            found.append(f"order 3: {enough.sum()} bins, too few")  # glass sends little into order >= 3
+            continue
         ratio = f[:, :, k].std(0, ddof=1)[enough] / s[:, :, k].mean(0)[enough]
         rms = float(np.sqrt(np.mean(ratio**2)))
         found.append(f"order {k + 1}: {rms:.2f} over {enough.sum()} bins")

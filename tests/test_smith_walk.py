@@ -225,7 +225,6 @@ def test_a_dielectric_walk_reflects_or_refracts_and_its_first_order_is_walter(na
     walk, rng = SmithWalk(d, fresnel=Dielectric(1.5), transmission=True), np.random.default_rng(12)
     smith = m.MicrofacetBRDF(d, fresnel=Dielectric(1.5), masking="height-correlated")
     n = 100_000
-    checked = 0
     for (ti, pi), (to, po) in [
         ((0.0, 0.0), (160.0, 180.0)),
         ((40.0, 0.0), (150.0, 180.0)),
@@ -237,31 +236,43 @@ def test_a_dielectric_walk_reflects_or_refracts_and_its_first_order_is_walter(na
         expected = walter_btdf_cos(d, 1.5, wi, wo) if wo[2] < 0 else float(smith.eval(wi[None], wo[None])[0]) * wo[2]
         assert expected > 0
         assert abs(value - expected) < 4 * error + 1e-12 * expected, (ti, to, value, expected, error)
-        checked += 1
-    assert checked == 4
 
 
 @pytest.mark.parametrize("name", ["beckmann 0.3", "beckmann 1", "ggx 1"])
 def test_dielectric_white_furnace_what_is_not_reflected_is_transmitted(name, figure):
-    """No absorption: R + T = 1 by the walks' escapes and by integrating eval over the whole sphere; T by order."""
+    """No absorption: R + T = 1 by integrating eval over the whole sphere; and each order's transmitted share
+    is the same by the walks' escapes and by next-event estimation over the lower hemisphere."""
     from gonio.fresnel import Dielectric
 
     walk = SmithWalk(DISTRIBUTIONS[name], fresnel=Dielectric(1.5), transmission=True)
     rng = np.random.default_rng(13)
-    found = []
+    found, tested = [], []
     for theta in (0.0, 40.0, 70.0, 85.0):
         wi = spherical(np.radians(theta), 0.0)
-        wo, order, weight = walk.scatter(np.repeat(wi[None], 20_000, 0), rng)
-        assert (order > 0).all()
-        assert (weight == 1).all()
+        m = 100_000
+        wo, order, _ = walk.scatter(np.repeat(wi[None], m, 0), rng)
+        assert (order > 0).all()  # none trapped
         down = wo[:, 2] < 0
-        assert 0 < down.mean() < 1  # some of each
+        escaped = np.array([np.mean(down & (np.minimum(order, ORDERS) == k)) for k in range(1, ORDERS + 1)])
+        escaped_error = np.sqrt(escaped * (1 - escaped) / m)
         n = 100_000  # wo cosine-weighted on the upper or lower hemisphere, each with probability 1/2
         u = rng.random((n, 3))
         wo = spherical(np.arcsin(np.sqrt(u[:, 0])), 2 * np.pi * u[:, 1])
-        wo[:, 2] *= np.where(u[:, 2] < 0.5, 1.0, -1.0)
-        values = walk.eval(np.repeat(wi[None], n, 0), wo, rng).sum(1)[:, 0] * 2 * np.pi / np.abs(wo[:, 2])
-        total, error = mean_and_error(values)
-        found.append(f"{theta:g} deg R + T {total:.4f} +- {error:.4f}, T {down.mean():.3f}")
+        below = u[:, 2] >= 0.5
+        wo[:, 2] *= np.where(below, -1.0, 1.0)
+        values = walk.eval(np.repeat(wi[None], n, 0), wo, rng)[..., 0] * 2 * np.pi / np.abs(wo[:, 2])[:, None]
+        total, error = mean_and_error(values.sum(1))
+        estimated, estimated_error = mean_and_error(values * below[:, None])  # (ORDERS,): the lower half alone
+        found.append(
+            f"{theta:g} deg R + T {total:.4f} +- {error:.4f}, T by order {np.round(escaped, 4).tolist()} "
+            f"escaped, {np.round(estimated, 4).tolist()} estimated"
+        )
         assert abs(total - 1) < 4 * error, (theta, total, error)
+        assert 0 < escaped.sum() < 1  # some of each
+        # an order's next-event estimate is heavy-tailed where few walks reach it and its lobe is sharp: compare
+        # the orders that carry 0.5% of the light or more
+        shown = escaped > 0.005
+        assert np.all((np.abs(escaped - estimated) <= 4 * np.hypot(escaped_error, estimated_error))[shown]), found[-1]
+        tested.append(escaped[1] > 10 * escaped_error[1])
+    assert any(tested)  # a second order worth testing, at some incidence
     figure(f"dielectric white furnace of the Smith walk, {name}, index 1.5", "; ".join(found))
