@@ -98,6 +98,11 @@ def _against_table(table: BRDFTable, args, channel: int):
     if args.model is not None or _model_params(args):
         raise GonioError("give --model or --table, not both")
     other, order = cmp.other_table(args.other, table), getattr(args, "order", None)
+    if order is not None and not other.by_order:
+        raise GonioError(
+            f"--table {args.other} has no BRDF by order: --order compares tables simulated with "
+            "[effects] brdf_by_order = true"
+        )
     values, errors, what = cmp.other_channel(other if order is None else other.order(order), table, channel)
     c = cmp.compare(
         table,

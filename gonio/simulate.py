@@ -37,7 +37,7 @@ import numpy as np
 
 from .binning import Partition
 from .effects import Optics
-from .estimate import Estimates, Moments, Tally, lobe_bins, relative_error
+from .estimate import Estimates, Moments, lobe_bins, relative_error
 from .mesh import build_tile
 from .pooling import images_of, pool
 from .rays import primary_rays, sobol_dimensions, sobol_rays, stream_of, substream
@@ -45,6 +45,7 @@ from .realisations import Pieces
 from .scene import Scene
 from .schema import FINITE_MARGIN, SOBOL_REPLICATES
 from .table import BRDFTable
+from .tally import Tally
 from .tracer import Tracer
 from .vec import rotate_z
 

@@ -9,7 +9,7 @@ import pytest
 import gonio
 from gonio.cli import main
 from gonio.effects import Optics
-from gonio.estimate import Tally
+from gonio.tally import Tally
 
 from .conftest import rough, run
 from .test_fresnel import conductor_real_form, fresnel_sin_tan

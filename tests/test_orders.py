@@ -202,6 +202,8 @@ def test_compare_by_order_on_the_command_line(in_tmp, capsys):
     gonio.simulate(scene(effects__brdf_by_order=False)).save(in_tmp / "plain.h5")
     err = one_line_error(capsys, main(["compare", "plain.h5", "--model", "beckmann", "--order", "2"]))
     assert "brdf_by_order = true" in err
+    err = one_line_error(capsys, main(["compare", "t.h5", "--table", "plain.h5", "--order", "2"]))
+    assert "--table plain.h5 has no BRDF by order" in err
 
 
 def test_kulla_conty_fits_a_rough_multiply_scattering_surface_where_single_scattering_cannot(figure):

@@ -353,7 +353,7 @@ def test_v_grooves_follow_torrance_sparrow_masking(figure):
 
 def _scored_tally(rng, rays=5000, n_out=7, pieces=1):
     """A tally of ``rays`` weighted rays escaping into random bins, from random pieces; and what went in."""
-    from gonio.estimate import Tally
+    from gonio.tally import Tally
 
     bins, w = rng.integers(0, n_out, rays), rng.uniform(0.2, 1.0, (rays, 2))
     piece = rng.integers(0, pieces, rays)
