@@ -16,8 +16,8 @@ Then order by order (``effects.brdf_by_order``), on the surfaces of
 :data:`STUDY`: alpha 0.3, 0.6 and 1.0 with F = 1, alpha 1 with gold facets
 (R, G, B) and with a dielectric of index 1.5 with transmission, each with
 ``realisations = "auto"`` for a 1% surface error of the total BRDF's lobe
-bins, at 8 samples per correlation length, and alpha 1 again at 16 (2%) to
-separate physics from discretisation; theta_i 0 to 85 deg. Against each:
+bins, at 8 samples per correlation length, and F = 1 and glass again at 16
+(2%) to separate physics from discretisation; theta_i 0 to 85 deg. Against each:
 the random walk on the Smith microsurface of the same alpha and facets
 (Heitz et al. 2016, ``gonio.smith_walk``, 1 M walks per direction, with
 Monte Carlo errors) and, for reflection, Kulla-Conty's added lobe (2017,
@@ -94,7 +94,9 @@ WALKS = 1_000_000
 # (alpha, facets, samples per correlation length, surface target): the surfaces set against the models
 STUDY = (
     (0.3, "F = 1", 8, 0.01),
+    (0.3, "F = 1", 16, 0.02),
     (0.6, "F = 1", 8, 0.01),
+    (0.6, "F = 1", 16, 0.02),
     (1.0, "F = 1", 8, 0.01),
     (1.0, "F = 1", 16, 0.02),
     (1.0, "gold", 8, 0.01),
@@ -297,37 +299,40 @@ def cases(rows: list[dict]):
         yield name, side, theta, {o: keyed[(*key, o)] for o in ("1", "2", ">=3", "all")}
 
 
+def case_table(rows: list[dict], header: list[str], cells) -> list[str]:
+    """A Markdown table of one line per :func:`cases` entry: ``cells(rows by order)`` after its name, side, theta."""
+    columns = ["surface", "side", "theta_i", *header]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for name, side, theta, by in cases(rows):
+        lines.append(f"| {name} | {side} | {theta:g} | " + " | ".join(cells(by)) + " |")
+    return lines
+
+
 def energy_lines(rows: list[dict]) -> list[str]:
     """Energy of each order, traced (+- surface error) against the walk (+- Monte Carlo error)."""
-    lines = [
-        "| surface | side | theta_i | order 1: traced / Heitz | order 2: traced / Heitz | order >= 3: traced / Heitz "
-        "| orders >= 2: Kulla-Conty |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, side, theta, by in cases(rows):
-        cells = [
+
+    def cells(by):
+        out = [
             f"{plus_minus(r['energy'], r['energy_stderr_surface'])} / "
             f"{plus_minus(r['heitz_energy'], r['heitz_energy_stderr'])}"
             for r in (by["1"], by["2"], by[">=3"])
         ]
         kc = by["2"].get("kc_energy_2plus")
-        cells.append("-" if kc is None else f"{kc:.4f}")
-        lines.append(f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + " |")
-    return lines
+        return [*out, "-" if kc is None else f"{kc:.4f}"]
+
+    header = [f"order {o}: traced / Heitz" for o in ("1", "2", ">= 3")] + ["orders >= 2: Kulla-Conty"]
+    return case_table(rows, header, cells)
 
 
 def brdf_lines(rows: list[dict]) -> list[str]:
     """The BRDF (BTDF) by order against the walk: relative L2 and chi2/dof over the walk's lobe bins."""
-    lines = [
-        "| surface | side | theta_i | order 1 | order 2 | order >= 3 | all | orders >= 2 | orders >= 2 against "
-        "Kulla-Conty |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, side, theta, by in cases(rows):
-        cells = [pair(by[o], "heitz") for o in ("1", "2", ">=3", "all")]
-        cells += [pair(by["2"], "heitz", "_2plus"), pair(by["2"], "kc", "_2plus")]
-        lines.append(f"| {name} | {side} | {theta:g} | " + " | ".join(cells) + " |")
-    return lines
+
+    def cells(by):
+        out = [pair(by[o], "heitz") for o in ("1", "2", ">=3", "all")]
+        return [*out, pair(by["2"], "heitz", "_2plus"), pair(by["2"], "kc", "_2plus")]
+
+    header = ["order 1", "order 2", "order >= 3", "all", "orders >= 2", "orders >= 2 against Kulla-Conty"]
+    return case_table(rows, header, cells)
 
 
 def pair(row: dict, model: str, suffix: str = "") -> str:
