@@ -340,14 +340,20 @@ class KullaConty(BRDF):
         _, _, average = _albedo_table(self._white)
         lobe = (1 - self.albedo(ci)) * (1 - self.albedo(co)) / (np.pi * (1 - average))
         if self.base.fresnel is not None:
-            x, w = np.polynomial.legendre.leggauss(64)
-            mu = 0.5 * (x + 1)
-            F = float(np.sum(self.base.fresnel(mu) * mu * w))  # 2 int_0^1 F mu dmu, weights w / 2
+            F = _fresnel_average(self.base.fresnel)
             lobe = lobe * F * F * average / (1 - F * (1 - average))
         return np.where(up, lobe, 0.0)
 
     def eval(self, wi, wo):
         return self.base.eval(wi, wo) + self.multiple(wi, wo)
+
+
+@cache
+def _fresnel_average(fresnel) -> float:
+    """``F_avg = 2 int_0^1 F(mu) mu dmu`` by 64-point Gauss-Legendre (once per Fresnel term)."""
+    x, w = np.polynomial.legendre.leggauss(64)
+    mu = 0.5 * (x + 1)
+    return float(np.sum(fresnel(mu) * mu * w))  # the (0, 1) rule's weights are w / 2
 
 
 @cache

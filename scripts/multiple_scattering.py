@@ -243,8 +243,9 @@ def beyond_first(table, walked: dict, kc: np.ndarray | None, c: int, i: int, P: 
     """
     from gonio.estimate import lobe_bins
 
-    f = table.order(2).brdf[i, :, c] + table.order(3).brdf[i, :, c]
-    s = np.hypot(table.order(2).stderr_surface[i, :, c], table.order(3).stderr_surface[i, :, c])
+    second, third = table.order(2), table.order(3)
+    f = second.brdf[i, :, c] + third.brdf[i, :, c]
+    s = np.hypot(second.stderr_surface[i, :, c], third.stderr_surface[i, :, c])
     g = walked["brdf"][i, :, 1, c] + walked["brdf"][i, :, 2, c]
     e = np.hypot(walked["stderr"][i, :, 1, c], walked["stderr"][i, :, 2, c])
     lobe = lobe_bins(g[None, :, None], P)[0, :, 0] & (s > 0) & (e > 0)
